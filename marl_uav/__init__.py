@@ -1,0 +1,23 @@
+"""marl_uav: UAV-assisted cooperative edge inference as a PettingZoo environment, and HDRL-MoE.
+
+`marl_uav.env()` / `marl_uav.raw_env` (AEC), `marl_uav.parallel_env()` (one step per slot) and
+`marl_uav.joint_env()` (Gymnasium, one centralised controller) are views of one simulator,
+`marl_uav.sim`. Nothing heavy happens at import time.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__version__ = "0.1.0"
+
+__all__ = ["env", "raw_env", "parallel_env", "joint_env", "__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy: importing marl_uav must not import pettingzoo/gymnasium (or torch).
+    if name in ("env", "raw_env", "parallel_env", "joint_env"):
+        from marl_uav.envs import coinference
+
+        return getattr(coinference, name)
+    raise AttributeError(f"module 'marl_uav' has no attribute {name!r}")
