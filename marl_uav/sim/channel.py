@@ -1,0 +1,27 @@
+"""Uplink channel (paper §II-D): free-space path loss on orthogonal channels.
+
+d_k = sqrt(‖q − l_k‖² + H²), γ_k = λ p / (σ² d_k²), r_k = B log2(1 + γ_k).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from marl_uav.config import ChannelConfig
+
+
+def slant_distance(q_B2: np.ndarray, gd_K2: np.ndarray, altitude_m: float) -> np.ndarray:
+    """(B, K) UAV–GD distances (m)."""
+    d = q_B2[:, None, :] - gd_K2[None, :, :]
+    return np.sqrt(np.sum(d * d, axis=-1) + altitude_m**2)
+
+
+def rate_from_distance(dist: np.ndarray, channel: ChannelConfig) -> np.ndarray:
+    """Achievable rate (bit/s) at slant distance `dist` (m)."""
+    snr = channel.snr_at_1m / (dist * dist)
+    return channel.bandwidth_hz * np.log2(1.0 + snr)
+
+
+def rates(q_B2: np.ndarray, gd_K2: np.ndarray, altitude_m: float, channel: ChannelConfig) -> np.ndarray:
+    """(B, K) uplink rates (bit/s) with the UAV at q."""
+    return rate_from_distance(slant_distance(q_B2, gd_K2, altitude_m), channel)

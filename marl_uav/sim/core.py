@@ -1,0 +1,153 @@
+"""The simulator's transition: reset, the per-period offloading decision, and one slot's advance.
+
+Pure numpy over B episodes in lockstep. This is the only place the model's equations are
+applied (mobility, channel, upload success, inference outcome, reward); the AEC, parallel,
+joint-gym and trainer paths all call these functions.
+
+Order inside slot n: (at a decision slot) `decide` sets ξ, ω; then `advance(θ)`:
+ 1. rate r[n] at q[n]; if n is in the period's window, add r[n]·Δt to each GD's delivered bits;
+ 2. if n ends a period: each offloading GD succeeds iff delivered ≥ ω·D; its answer is p^s(ω)
+    if so, else p^d; cross-entropy and correctness are read from the precomputed outcomes;
+ 3. reward r[n] = −Σ_k CE_k·[n ends a period] − λ·‖q[n] − q_ref[n]‖² (km²);
+ 4. move q[n] → q[n+1] with the return rule (no move after the last slot);
+ 5. at a period's end, clear ξ, ω and the delivered bits for the next period.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from marl_uav.sim.channel import rates
+from marl_uav.sim.data import draw_samples
+from marl_uav.sim.geometry import deviation_sq
+from marl_uav.sim.mobility import step_positions
+from marl_uav.sim.offload import outcome_option, upload_bits
+from marl_uav.sim.state import BatchState
+from marl_uav.sim.world import World
+
+M2_PER_KM2 = 1e6
+
+
+@dataclass(frozen=True, eq=False)
+class SlotResult:
+    """What happened in one slot, per episode. Period fields are zero except at a period's end."""
+
+    slot: int
+    rate_BK: np.ndarray
+    deviation_sq_B: np.ndarray
+    """‖q[n] − q_ref[n]‖² in m²."""
+    reward_inference_B: np.ndarray
+    reward_deviation_B: np.ndarray
+    reward_B: np.ndarray
+    period_end: bool
+    offloaded_BK: np.ndarray
+    upload_ok_BK: np.ndarray
+    correct_BK: np.ndarray
+    ce_BK: np.ndarray
+    returned_B: np.ndarray
+    """The return rule overrode the heading of this slot's move."""
+    done: bool
+
+
+def reset(world: World, seeds: Sequence[int]) -> BatchState:
+    """B fresh episodes, one per seed (the seed drives the episode's data stream)."""
+    seeds = tuple(int(s) for s in seeds)
+    b, k, n = len(seeds), world.num_gds, world.num_slots
+    if b < 1:
+        raise ValueError("reset needs at least one episode seed")
+    samples = np.stack([draw_samples(world.pools, world.schedule.num_periods, s) for s in seeds])
+    traj = np.zeros((b, n, 2))
+    traj[:, 0] = world.start_2
+    return BatchState(
+        slot=0,
+        q_B2=np.repeat(world.start_2[None], b, axis=0),
+        traj_BN2=traj,
+        samples_BPK=samples,
+        selected_BK=np.zeros((b, k), dtype=bool),
+        ratio_idx_BK=np.zeros((b, k), dtype=np.int64),
+        delivered_BK=np.zeros((b, k)),
+        seeds=seeds,
+    )
+
+
+def decide(world: World, st: BatchState, selected_BK: np.ndarray, ratio_idx_BK: np.ndarray) -> None:
+    """Set the period's offloading decision ξ and ratio indices (valid only at a decision slot).
+
+    `ratio_idx_BK` of unselected GDs is ignored (set to 0)."""
+    if not world.schedule.is_decision(st.slot):
+        raise ValueError(f"slot {st.slot} is not a decision slot")
+    sel = np.asarray(selected_BK, dtype=bool)
+    idx = np.asarray(ratio_idx_BK, dtype=np.int64)
+    shape = (st.batch, world.num_gds)
+    if sel.shape != shape or idx.shape != shape:
+        raise ValueError(f"decide: expected selected and ratio_idx of shape {shape}, got {sel.shape}, {idx.shape}")
+    u = world.cfg.offload.max_offload
+    if np.any(sel.sum(axis=1) > u):
+        raise ValueError(f"decide: at most U = {u} GDs may be selected, got {sel.sum(axis=1).max()}")
+    if np.any((idx < 0) | (idx >= len(world.ratios_W))):
+        raise ValueError(f"decide: ratio indices must lie in [0, {len(world.ratios_W)}), got {idx.min()}..{idx.max()}")
+    st.selected_BK = sel.copy()
+    st.ratio_idx_BK = np.where(sel, idx, 0)
+
+
+def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
+    """Run slot `st.slot` with headings θ (rad) and move to the next slot."""
+    n = st.slot
+    cfg = world.cfg
+    if n >= world.num_slots:
+        raise ValueError("the mission is over: reset before advancing")
+    theta = np.asarray(theta_B, dtype=np.float64)
+    if theta.shape != (st.batch,):
+        raise ValueError(f"advance: expected headings of shape ({st.batch},), got {theta.shape}")
+    if not np.all(np.isfinite(theta)):
+        raise ValueError("advance: headings must be finite")
+    sch = world.schedule
+    r = rates(st.q_B2, world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel)
+    if sch.in_window_N[n]:
+        st.delivered_BK = st.delivered_BK + r * cfg.flight.slot_s
+    dev = deviation_sq(st.q_B2, world.ref_xy_N2[n])
+    r_dev = -cfg.reward.deviation_weight * dev / M2_PER_KM2
+    b, k = st.batch, world.num_gds
+    end = bool(sch.is_period_end_N[n])
+    if end:
+        needed = upload_bits(world.ratios_W[st.ratio_idx_BK], cfg.offload.payload_bits)
+        option, offloaded, ok = outcome_option(st.selected_BK, st.ratio_idx_BK, st.delivered_BK, needed)
+        samples = st.samples_BPK[:, sch.period_of(n), :]
+        ce = world.outcomes.ce_SO[samples, option]
+        correct = world.outcomes.correct_SO[samples, option]
+        r_inf = -ce.sum(axis=1)
+    else:
+        offloaded = ok = correct = np.zeros((b, k), dtype=bool)
+        ce = np.zeros((b, k))
+        r_inf = np.zeros(b)
+    if n < world.num_slots - 1:
+        q_next, returned = step_positions(
+            st.q_B2, theta, n, num_slots=world.num_slots, step_m=cfg.flight.step_m, end_2=world.end_2
+        )
+        st.traj_BN2[:, n + 1] = q_next
+        st.q_B2 = q_next
+    else:
+        returned = np.zeros(b, dtype=bool)
+    if end:
+        st.selected_BK = np.zeros((b, k), dtype=bool)
+        st.ratio_idx_BK = np.zeros((b, k), dtype=np.int64)
+        st.delivered_BK = np.zeros((b, k))
+    st.slot = n + 1
+    return SlotResult(
+        slot=n,
+        rate_BK=r,
+        deviation_sq_B=dev,
+        reward_inference_B=r_inf,
+        reward_deviation_B=r_dev,
+        reward_B=r_inf + r_dev,
+        period_end=end,
+        offloaded_BK=offloaded,
+        upload_ok_BK=ok,
+        correct_BK=correct,
+        ce_BK=ce,
+        returned_B=returned,
+        done=st.slot >= world.num_slots,
+    )

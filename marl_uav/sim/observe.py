@@ -1,0 +1,111 @@
+"""Observation, UAV observation and global state vectors, with their bounds.
+
+o[n] = (n/N, q[n] normalised by the area, t_1..t_K / log C) — the paper's o[n] — optionally
+followed by per-GD rates / r_max and GD positions relative to the UAV (normalised by the area).
+The UAV's observation appends the current period's ξ (K) and ω (K). The global state (for
+centralised critics) appends, to the UAV observation, the per-GD rates and the delivered bits
+of the current window as a fraction of D.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from marl_uav.sim.channel import rates
+from marl_uav.sim.state import BatchState
+from marl_uav.sim.world import World
+
+
+@dataclass(frozen=True, eq=False)
+class ObsLayout:
+    """Sizes and bounds of the three vectors, computed from the config only."""
+
+    obs_low: np.ndarray
+    obs_high: np.ndarray
+    uav_low: np.ndarray
+    uav_high: np.ndarray
+    state_low: np.ndarray
+    state_high: np.ndarray
+
+    @property
+    def obs_dim(self) -> int:
+        return len(self.obs_low)
+
+    @property
+    def uav_dim(self) -> int:
+        return len(self.uav_low)
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_low)
+
+    @classmethod
+    def of(cls, world: World) -> ObsLayout:
+        cfg = world.cfg
+        k = cfg.num_gds
+        cx, cy = cfg.area.center
+        hx, hy = cfg.area.half_extent
+        # Reachable set: within the ellipse dist(start,q) + dist(q,end) ≤ vΔt(N−1); its bounding box.
+        reach = cfg.flight.step_m * (cfg.flight.num_slots - 1) / 2
+        mx = (cfg.flight.start[0] + cfg.flight.end[0]) / 2
+        my = (cfg.flight.start[1] + cfg.flight.end[1]) / 2
+        q_lo = np.array([(mx - reach - cx) / hx, (my - reach - cy) / hy])
+        q_hi = np.array([(mx + reach - cx) / hx, (my + reach - cy) / hy])
+        lo = [np.zeros(1), q_lo, np.zeros(k)]
+        hi = [np.ones(1), q_hi, np.ones(k)]
+        if cfg.observation.extra_features:
+            gd = world.gd_xy_K2
+            rel_lo = np.stack([(gd[:, 0] - (mx + reach)) / hx, (gd[:, 1] - (my + reach)) / hy], 1).ravel()
+            rel_hi = np.stack([(gd[:, 0] - (mx - reach)) / hx, (gd[:, 1] - (my - reach)) / hy], 1).ravel()
+            lo += [np.zeros(k), rel_lo]
+            hi += [np.ones(k), rel_hi]
+        obs_lo, obs_hi = np.concatenate(lo), np.concatenate(hi)
+        ratio_max = float(world.ratios_W[-1])
+        uav_lo = np.concatenate([obs_lo, np.zeros(2 * k)])
+        uav_hi = np.concatenate([obs_hi, np.ones(k), np.full(k, ratio_max)])
+        cap = world.max_rate * cfg.flight.slot_s * world.max_window_slots / cfg.offload.payload_bits
+        st_lo = np.concatenate([uav_lo, np.zeros(2 * k)])
+        st_hi = np.concatenate([uav_hi, np.ones(k), np.full(k, cap)])
+        f32 = np.float32
+        return cls(
+            obs_lo.astype(f32), obs_hi.astype(f32), uav_lo.astype(f32), uav_hi.astype(f32),
+            st_lo.astype(f32), st_hi.astype(f32),
+        )
+
+
+def observation(world: World, st: BatchState) -> np.ndarray:
+    """(B, obs_dim) float32 global observation o[n]."""
+    cfg = world.cfg
+    b = st.q_B2.shape[0]
+    slot = min(st.slot, world.num_slots - 1) if st.slot < world.num_slots else world.num_slots
+    period = world.schedule.period_of(min(st.slot, world.num_slots - 1))
+    c = np.asarray(cfg.area.center)
+    h = np.asarray(cfg.area.half_extent)
+    parts = [np.full((b, 1), slot / world.num_slots), (st.q_B2 - c) / h]
+    if cfg.observation.observe_entropy:
+        ent = world.outcomes.entropy_S[st.samples_BPK[:, period, :]] / np.log(world.outcomes.num_classes)
+        parts.append(np.clip(ent, 0.0, 1.0))  # float16 table rounding can exceed log C by 1e-4
+    else:
+        parts.append(np.zeros((b, world.num_gds)))
+    if cfg.observation.extra_features:
+        parts.append(rates(st.q_B2, world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel) / world.max_rate)
+        parts.append(((world.gd_xy_K2[None] - st.q_B2[:, None, :]) / h).reshape(b, -1))
+    return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+def uav_observation(world: World, st: BatchState, obs_BD: np.ndarray | None = None) -> np.ndarray:
+    """(B, uav_dim): o[n] ⊕ ξ ⊕ ω of the current period."""
+    o = observation(world, st) if obs_BD is None else obs_BD
+    omega = world.ratios_W[st.ratio_idx_BK] * st.selected_BK
+    return np.concatenate([o, st.selected_BK, omega], axis=1).astype(np.float32)
+
+
+def global_state(world: World, st: BatchState) -> np.ndarray:
+    """(B, state_dim): UAV observation ⊕ rates / r_max ⊕ delivered bits / D."""
+    cfg = world.cfg
+    r = rates(st.q_B2, world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel) / world.max_rate
+    return np.concatenate(
+        [uav_observation(world, st), r, st.delivered_BK / cfg.offload.payload_bits], axis=1
+    ).astype(np.float32)

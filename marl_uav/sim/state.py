@@ -1,0 +1,42 @@
+"""The mutable state of B episodes stepped in lockstep (all at the same slot)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(eq=False)
+class BatchState:
+    slot: int
+    """The current slot n (0-based); == N once the mission is over."""
+    q_B2: np.ndarray
+    """UAV position in the current slot (m)."""
+    traj_BN2: np.ndarray
+    """Positions flown so far; rows after `slot` are not yet defined (zeros)."""
+    samples_BPK: np.ndarray
+    """Sample index each GD sees in each period (drawn at reset)."""
+    selected_BK: np.ndarray
+    """ξ of the current period (bool); zeros before its decision slot."""
+    ratio_idx_BK: np.ndarray
+    """Index into Ω of each GD's ratio this period (0 when not selected)."""
+    delivered_BK: np.ndarray
+    """Bits deliverable so far in the current window, per GD (the channel capacity used)."""
+    seeds: tuple[int, ...]
+
+    @property
+    def batch(self) -> int:
+        return int(self.q_B2.shape[0])
+
+    def copy(self) -> BatchState:
+        return BatchState(
+            slot=self.slot,
+            q_B2=self.q_B2.copy(),
+            traj_BN2=self.traj_BN2.copy(),
+            samples_BPK=self.samples_BPK.copy(),
+            selected_BK=self.selected_BK.copy(),
+            ratio_idx_BK=self.ratio_idx_BK.copy(),
+            delivered_BK=self.delivered_BK.copy(),
+            seeds=self.seeds,
+        )
