@@ -1,0 +1,8 @@
+"""Everything that decides: the Agent protocol, batched team policies, networks, heuristics.
+
+Imports only the world layer (`marl_uav.sim`, `marl_uav.config`, `marl_uav.envs`).
+"""
+
+from agents.base import Agent, ComposedTeam, ExpertPart, HeadingPart, RouterPart, TeamPolicy
+
+__all__ = ["Agent", "ComposedTeam", "ExpertPart", "HeadingPart", "RouterPart", "TeamPolicy"]
