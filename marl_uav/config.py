@@ -314,8 +314,12 @@ class ObservationConfig:
 class ScenarioConfig:
     """The whole scenario. Defaults are the paper's §V-A setting."""
 
-    seed: int = 0
-    """Scenario seed: GD placement (not the episode seed)."""
+    seed: int = 3
+    """Scenario seed: GD placement and the IID partition (not the episode seed). **(ours)** 3:
+    with D = 40 Mbit its placement gives the paper's regime along the reference path — ω = 0.55
+    infeasible for 52% of (GD, period) pairs, ω = 0.4 for 21%, ω = 0.2 for none — while seed 0
+    happens to put every GD within ω = 0.4 range of the circle (`marl-uav scenario` prints the
+    table for any seed)."""
     area: AreaConfig = field(default_factory=AreaConfig)
     gds: GDConfig = field(default_factory=GDConfig)
     flight: FlightConfig = field(default_factory=FlightConfig)

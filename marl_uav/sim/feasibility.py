@@ -1,0 +1,48 @@
+"""Upload capacity along a known trajectory, and the per-ratio feasibility it implies.
+
+Used by `marl-uav scenario` (feasibility along the reference path, the payload calibration of
+DESIGN §2), by the channel-aware genie bounds, and by tests. Capacities are accumulated slot by
+slot in the same order as `core.advance`, so they equal what the simulator delivers bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from marl_uav.sim.channel import rates
+from marl_uav.sim.world import World
+
+
+def trajectory_rates(world: World, traj_BN2: np.ndarray) -> np.ndarray:
+    """(B, N, K) rates (bit/s) with the UAV at each trajectory point."""
+    traj = np.asarray(traj_BN2, dtype=np.float64)
+    b, n, _ = traj.shape
+    cfg = world.cfg
+    r = rates(traj.reshape(b * n, 2), world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel)
+    return r.reshape(b, n, world.num_gds)
+
+
+def period_capacity(world: World, traj_BN2: np.ndarray) -> np.ndarray:
+    """(B, P, K) bits each GD could deliver in each period's window along the trajectory."""
+    r = trajectory_rates(world, traj_BN2)
+    b = r.shape[0]
+    sch = world.schedule
+    out = np.zeros((b, sch.num_periods, world.num_gds))
+    dt = world.cfg.flight.slot_s
+    for p in range(sch.num_periods):
+        acc = np.zeros((b, world.num_gds))
+        for s in sch.window_slots(p):
+            acc = acc + r[:, s] * dt
+        out[:, p] = acc
+    return out
+
+
+def feasible_share(world: World, traj_N2: np.ndarray | None = None) -> dict[float, float]:
+    """Share of (GD, period) pairs, over periods that have a decision, for which each ratio's
+    payload ω·D fits the window capacity along `traj_N2` (default: the reference path)."""
+    traj = world.ref_xy_N2 if traj_N2 is None else np.asarray(traj_N2)
+    cap = period_capacity(world, traj[None])[0]
+    periods = [p for p in range(world.schedule.num_periods) if world.schedule.decision_slot(p) is not None]
+    cap = cap[periods]
+    d = world.cfg.offload.payload_bits
+    return {float(w): float(np.mean(w * d <= cap)) for w in world.ratios_W}
