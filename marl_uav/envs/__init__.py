@@ -1,0 +1,50 @@
+"""PettingZoo / Gymnasium views of the simulator: AEC (`coinference`), parallel, joint (Gymnasium).
+
+Importing this package registers the versioned ids (importing `marl_uav` alone does not):
+
+* `pettingzoo.make("aec", "marl_uav/CoInference-v0", **kw)` — the AEC env with PettingZoo's
+  standard wrapper (`marl_uav.env`);
+* `pettingzoo.make("parallel", "marl_uav/CoInference-v0", **kw)` — the parallel view;
+* `gymnasium.make("marl_uav/CoInferenceJoint-v0", **kw)` — one centralised controller.
+
+`marl_uav.envs.make(id, **kw)` is the same as the PettingZoo call for the AEC id (and builds the
+joint env for the joint id).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+AEC_ID = "marl_uav/CoInference-v0"
+JOINT_ID = "marl_uav/CoInferenceJoint-v0"
+
+__all__ = ["AEC_ID", "JOINT_ID", "make", "register_envs"]
+
+
+def register_envs() -> None:
+    """Register the ids with PettingZoo's and Gymnasium's registries (idempotent)."""
+    import gymnasium
+    import pettingzoo
+
+    if AEC_ID not in pettingzoo.aec_registry:
+        pettingzoo.register("aec", AEC_ID, entry_point="marl_uav.envs.coinference:env")
+    if AEC_ID not in pettingzoo.parallel_registry:
+        pettingzoo.register("parallel", AEC_ID, entry_point="marl_uav.envs.coinference:parallel_env")
+    if JOINT_ID not in gymnasium.registry:
+        gymnasium.register(JOINT_ID, entry_point="marl_uav.envs.joint:CoInferenceJointEnv")
+
+
+def make(env_id: str, *, parallel: bool = False, **kwargs: Any) -> Any:
+    """Build a registered env by id: the AEC env (or, with parallel=True, the parallel env) for
+    `marl_uav/CoInference-v0`, the Gymnasium joint env for `marl_uav/CoInferenceJoint-v0`."""
+    register_envs()
+    if env_id == JOINT_ID:
+        import gymnasium
+
+        return gymnasium.make(env_id, **kwargs)
+    import pettingzoo
+
+    return pettingzoo.make("parallel" if parallel else "aec", env_id, **kwargs)
+
+
+register_envs()

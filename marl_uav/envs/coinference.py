@@ -1,0 +1,304 @@
+"""# CoInference — UAV-assisted cooperative edge inference (AEC env card)
+
+| | |
+|---|---|
+| id | `marl_uav/CoInference-v0` (`pettingzoo.make("aec", "marl_uav/CoInference-v0")` after `import marl_uav.envs`) |
+| import | `marl_uav.env()` (with PettingZoo's `OrderEnforcingWrapper`), `marl_uav.raw_env(...)` |
+| agents | `uav`, `router`, `expert_0` … `expert_{K-1}` (fixed for the episode) |
+| actions | `uav` Box([-π], [π]) heading (rad); `router` Box(0, 1, (K,)) priority scores; `expert_k` Discrete(\\|Ω\\|) |
+| observations | flat float32 Box: `uav` o ⊕ ξ ⊕ ω; `router`, `expert_k` o |
+| state | `state()` / `state_space`: uav observation ⊕ rates / r_max ⊕ delivered bits / D |
+| parallel API | no (`metadata["is_parallelizable"] = False`); use `marl_uav.parallel_env()` |
+
+The mission (paper §II–III): a UAV flies N slots from the start back to the end point while K
+ground devices (GDs) run a split CNN. Every sync period (N_sync slots) each GD senses a sample;
+after N_local slots of local inference the router picks at most U GDs to offload, each picked
+GD's expert picks a compression ratio ω ∈ Ω, and the upload over the rest of the period succeeds
+iff the channel along the flown positions carries ω·D bits. The physics is `marl_uav.sim`; this
+module only turns it into PettingZoo's agent-by-agent protocol.
+
+## Turn order
+Inside slot n, at a decision slot (n = m + N_local): `router`, then the `expert_k` of each
+selected GD in index order, then `uav`; at every other slot only `uav`. The world advances one
+slot after `uav` acts. The sim's `Schedule.turn_order` answers who acts. The router's scores are
+turned into the selection at once (top-U, ties to the lower index, sim `top_u`), so the right
+experts are asked; the experts' ratio indices are committed to the sim (`decide`) when the last
+selected expert has acted, so the uav's observation at a decision slot already shows this
+period's ξ and ω; `advance` runs when `uav` acts.
+
+## Observations
+o[n] = (n/N, q[n] normalised by the area, t_1..t_K / log C) — the paper's o[n]
+(`observation.extra_features` appends per-GD rates / r_max and GD positions relative to the
+UAV). `uav` sees o[n] ⊕ ξ (K) ⊕ ω (K) of the current period (zeros before its decision).
+HDRL-UE: `observation.observe_entropy=False` (or `--set observation.observe_entropy=false`)
+zeroes the entropies. Bounds come from `ObsLayout` (config only). `observe(agent)` is valid for
+every agent at every step, also after the end (then n/N = 1); each call returns a fresh array.
+
+## Rewards
+The team reward r[n] = −Σ_k CE_k·[n ends a period] − λ‖q[n] − q_ref[n]‖² (km²) goes to every
+agent when the slot advances (i.e. in the `uav`'s step). With PettingZoo's standard
+`_cumulative_rewards` bookkeeping, `last()` gives each agent the reward summed since its own last
+turn: `uav` gets r[n−1]; `router` and the experts get the sum over the slots since they last
+acted (N_sync slots between two decisions). Steps that do not advance the world give 0.
+
+## Termination
+After slot N every agent is terminated (the mission cycle is over; no truncation, no time limit
+wrapper needed); every agent then steps `None` once, in `possible_agents` order, as PettingZoo
+expects. `max_cycles_test` does not apply: the agents act at different rates (the uav every slot,
+the router once per period, an expert only when its GD is selected), so there is no common cycle.
+
+## Infos
+Every agent's info has the same keys and shapes at every step (TorchRL needs it). They describe
+the last slot the world advanced (they are refreshed when it advances):
+`slot` (int, −1 after reset), `uav_xy` (2,) float (m, the position during that slot),
+`deviation_sq` (m², ‖q[n] − q_ref[n]‖²), `rate_bps` (K,) float (the uplink rate at q[n]),
+`offloaded`, `upload_ok`, `correct` (K,) bool (filled at a period's last slot, else False),
+`reward_inference`, `reward_deviation` (the two reward terms; their sum is the reward), and
+`slots_since_last_turn` (int, slot advances since this agent last acted, or since reset).
+
+## Arguments
+`raw_env(scenario=None, *, config_path=None, overrides=None, split=None, table=None,
+box_actions=False, render_mode=None)`:
+- `scenario`: a resolved `ScenarioConfig`; or `config_path` (YAML, values only) and/or
+  `overrides` (`["offload.max_offload=1", ...]`, `--set` syntax); none = the paper's defaults.
+  Bad values raise `ConfigError` naming the field.
+- `split`: the logit-table split episodes draw from (default `data.split`).
+- `table`: a `LogitTable` to use instead of resolving `data.table`.
+- `box_actions`: all agents get Box actions: `expert_k` Box(0, 1, (1,)), value x → ratio index
+  ⌊x·|Ω|⌋ (x = 1 → the last), i.e. |Ω| equal bins of [0, 1] (for SuperSuit padding and
+  libraries that need homogeneous spaces).
+- `render_mode`: `"rgb_array"` (an (H, W, 3) uint8 frame) or `"human"` (a pygame window;
+  headless, it warns once and draws nothing).
+
+`reset(seed=s)` rebuilds the episode from the sim's `reset(world, [s])` (the seed drives the
+data stream; the GD placement is the scenario seed's) and seeds every action space (s + i for the
+i-th agent); `reset()` continues the seed sequence of the last seeded reset.
+
+Introspection: `env.unwrapped.scenario` (resolved config), `.gd_xy` (K, 2) and `.reference_xy`
+(N, 2) in metres, `.world` (the sim's `World`), `.sim_state` (its `BatchState`, B = 1; read it,
+do not change it), `.episode_seed`.
+
+## Bad input
+A wrong action raises `ValueError` naming the agent, the expected space and what arrived: a
+NaN, infinite or out-of-[−π, π] heading (no silent clipping: wrap the env in `ClipHeading` to
+clip/wrap on purpose), a wrong shape, an expert index out of range, NaN router scores.
+`env.unwrapped.act(agent, action)` steps with an explicit agent and raises if it is not that
+agent's turn.
+
+## Version history
+- v0 (marl_uav 0.1.0): first release.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv
+from pettingzoo.utils import BaseWrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+from marl_uav.config import ScenarioConfig
+from marl_uav.envs.episode import Episode, EpisodeViews, resolve_scenario
+from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
+from marl_uav.inference.table import LogitTable
+from marl_uav.sim.schedule import ROUTER, UAV
+
+ENV_ID = "marl_uav/CoInference-v0"
+RENDER_MODES = ("human", "rgb_array")
+RenderMode = Literal["human", "rgb_array"]
+
+
+class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
+    """The AEC env; see the module docstring (the env card)."""
+
+    metadata = {
+        "name": "coinference_v0",
+        "render_modes": list(RENDER_MODES),
+        "is_parallelizable": False,
+        "render_fps": 4,
+    }
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig | None = None,
+        *,
+        config_path: str | None = None,
+        overrides: list[str] | None = None,
+        split: str | None = None,
+        table: LogitTable | None = None,
+        box_actions: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
+        cfg = resolve_scenario(scenario, config_path, overrides)
+        self._ep = Episode(cfg, table=table, split=split)
+        self._spaces = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=bool(box_actions))
+        self.box_actions = bool(box_actions)
+        self.render_mode = render_mode
+        self.possible_agents = list(self._spaces.agents)
+        self.agents: list[str] = []
+        self.observation_spaces = self._spaces.observation
+        self.action_spaces = self._spaces.action
+        self.state_space = self._spaces.state
+        self._expert_k = {a: k for k, a in enumerate(self.possible_agents[2:])}
+        self._renderer: Any = None
+        self._finished = False
+
+    # -- spaces -------------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Space[Any]:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space[Any]:
+        return self.action_spaces[agent]
+
+    # -- API ----------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        ep = self._ep
+        ep.reset(seed)
+        if seed is not None:
+            for i, a in enumerate(self.possible_agents):
+                self.action_spaces[a].seed(int(seed) + i)
+        agents = list(self.possible_agents)
+        self.agents = agents
+        self.rewards = dict.fromkeys(agents, 0.0)
+        self._cumulative_rewards = dict.fromkeys(agents, 0.0)
+        self.terminations = dict.fromkeys(agents, False)
+        self.truncations = dict.fromkeys(agents, False)
+        self._last_turn = dict.fromkeys(agents, 0)
+        self.infos = {a: {**ep.info, "slots_since_last_turn": 0} for a in agents}
+        self._rewarded = False
+        self._finished = False
+        self._selected = np.zeros(ep.num_gds, dtype=bool)
+        self._ratio_idx = np.zeros(ep.num_gds, dtype=np.int64)
+        self._queue: list[str] = [ROUTER] if ep.is_decision() else [UAV]
+        self._qi = 0
+        self.agent_selection = self._queue[0]
+        if self._renderer is not None:
+            self._renderer.reset()
+
+    def observe(self, agent: str) -> np.ndarray:
+        if agent == UAV:
+            return self._ep.uav_obs().copy()
+        if agent not in self.observation_spaces:
+            raise ValueError(f"observe: unknown agent {agent!r}; expected one of {self.possible_agents}")
+        return self._ep.obs().copy()
+
+    def state(self) -> np.ndarray:
+        return self._ep.state()
+
+    def act(self, agent: str, action: Any) -> None:
+        """`step(action)` for an explicit agent: raises if it is not `agent`'s turn."""
+        if agent != self.agent_selection:
+            raise ValueError(
+                f"{agent}: it is not this agent's turn: slot {self._ep.slot} waits for {self.agent_selection!r} "
+                f"(turn order this slot: {self._queue})"
+            )
+        self.step(action)
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if self._finished:
+            self._was_dead_step(action)
+            return
+        if self._rewarded:  # the last step advanced the world: its rewards are delivered
+            for a in self.rewards:
+                self.rewards[a] = 0.0
+            self._rewarded = False
+        self._cumulative_rewards[agent] = 0.0
+        ep = self._ep
+        if agent == UAV:
+            theta = check_heading(agent, action, self.action_spaces[UAV])
+            n = ep.slot
+            self._last_turn[UAV] = n
+            res = ep.advance(theta)
+            r = float(res.reward_B[0])
+            rewards, cum = self.rewards, self._cumulative_rewards
+            for a in rewards:
+                rewards[a] = r
+                cum[a] += r
+            self._rewarded = True
+            n1 = n + 1
+            base, last = ep.info, self._last_turn
+            self.infos = {a: {**base, "slots_since_last_turn": n1 - last[a]} for a in self.agents}
+            if res.done:
+                self._finished = True
+                for a in self.terminations:
+                    self.terminations[a] = True
+                self.agent_selection = self.agents[0]
+            elif ep.decision_slots[n1]:
+                self._queue, self._qi = [ROUTER], 0
+                self.agent_selection = ROUTER
+            else:
+                self._queue, self._qi = [UAV], 0
+                self.agent_selection = UAV
+        elif agent == ROUTER:
+            scores = check_scores(agent, action, self.action_spaces[ROUTER], ep.num_gds)
+            self._last_turn[ROUTER] = ep.slot
+            self._selected = ep.select(scores)
+            self._ratio_idx = np.zeros(ep.num_gds, dtype=np.int64)
+            self._queue = ep.world.schedule.turn_order(ep.slot, self._selected)
+            self._qi = 1
+            self._next_in_queue()
+        else:
+            k = self._expert_k[agent]
+            self._ratio_idx[k] = check_expert(
+                agent, action, self.action_spaces[agent], self._spaces.num_ratios, self.box_actions
+            )
+            self._last_turn[agent] = ep.slot
+            self._qi += 1
+            self._next_in_queue()
+
+    def _next_in_queue(self) -> None:
+        nxt = self._queue[self._qi]
+        if nxt == UAV:  # the period's decision is complete: commit it before the uav looks
+            self._ep.decide(self._selected, self._ratio_idx)
+        self.agent_selection = nxt
+
+
+raw_env = CoInferenceEnv
+
+
+def env(**kwargs: Any) -> AECEnv[str, np.ndarray, Any]:
+    """The AEC env with PettingZoo's standard wrapper (`OrderEnforcingWrapper`; the action
+    spaces are mixed, so neither the Box-only clip nor the Discrete-only assert wrapper applies
+    — the raw env checks every action itself). Arguments: see `raw_env`."""
+    return OrderEnforcingWrapper(CoInferenceEnv(**kwargs))
+
+
+def parallel_env(**kwargs: Any) -> Any:
+    """The parallel view (one step per slot); see `marl_uav.envs.parallel`."""
+    from marl_uav.envs.parallel import CoInferenceParallelEnv
+
+    return CoInferenceParallelEnv(**kwargs)
+
+
+def joint_env(**kwargs: Any) -> Any:
+    """The Gymnasium view with one centralised controller; see `marl_uav.envs.joint`."""
+    from marl_uav.envs.joint import CoInferenceJointEnv
+
+    return CoInferenceJointEnv(**kwargs)
+
+
+class ClipHeading(BaseWrapper[str, np.ndarray, Any]):
+    """Explicit heading repair for the `uav`: `mode="wrap"` maps any finite θ into [−π, π]
+    (angles are periodic: same direction), `mode="clip"` clips it. NaN still raises."""
+
+    def __init__(self, env: AECEnv[str, np.ndarray, Any], mode: Literal["wrap", "clip"] = "wrap") -> None:
+        if mode not in ("wrap", "clip"):
+            raise ValueError(f"ClipHeading: mode must be 'wrap' or 'clip', got {mode!r}")
+        super().__init__(env)
+        self.mode = mode
+
+    def step(self, action: Any) -> None:
+        if self.agent_selection == UAV and action is not None:
+            a = np.asarray(action, dtype=np.float64)
+            if np.all(np.isfinite(a)):
+                if self.mode == "wrap":
+                    a = np.where(np.abs(a) <= math.pi, a, (a + math.pi) % (2 * math.pi) - math.pi)
+                action = np.clip(a, -math.pi, math.pi).astype(np.float32)
+        super().step(action)

@@ -1,0 +1,214 @@
+"""One episode of the simulator (B = 1) with the per-slot caches the env adapters share.
+
+The AEC, parallel and joint envs all drive an `Episode`: it owns the `World`, the sim's
+`BatchState` and the last `SlotResult`, computes each slot's observation vectors once, and keeps
+the info record of the last slot. It holds no physics: every transition is `marl_uav.sim`'s
+`decide` / `advance`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from marl_uav.config import ScenarioConfig, load_scenario
+from marl_uav.inference.table import LogitTable
+from marl_uav.sim import core
+from marl_uav.sim.observe import ObsLayout, global_state, observation, uav_observation
+from marl_uav.sim.offload import top_u
+from marl_uav.sim.rng import stream
+from marl_uav.sim.state import BatchState
+from marl_uav.sim.world import World
+
+INFO_KEYS = (
+    "slot", "uav_xy", "deviation_sq", "rate_bps", "offloaded", "upload_ok", "correct",
+    "reward_inference", "reward_deviation", "slots_since_last_turn",
+)
+"""Keys of every agent's info dict, at every step (see the env card for their meaning)."""
+
+
+def resolve_scenario(
+    scenario: ScenarioConfig | None, config_path: str | None, overrides: list[str] | None
+) -> ScenarioConfig:
+    """A ScenarioConfig, or one loaded from `config_path` (None = the paper defaults) + overrides."""
+    if scenario is not None:
+        if config_path is not None or overrides:
+            raise ValueError("pass either scenario or config_path/overrides, not both")
+        if not isinstance(scenario, ScenarioConfig):
+            raise ValueError(f"scenario: expected a ScenarioConfig, got {type(scenario).__name__}")
+        return scenario
+    return load_scenario(config_path, list(overrides or []))
+
+
+class Episode:
+    """A single-episode view of the simulator, shared by the env adapters."""
+
+    def __init__(self, scenario: ScenarioConfig, *, table: LogitTable | None = None, split: str | None = None) -> None:
+        self.world = World.build(scenario, table=table, split=split)
+        self.layout = ObsLayout.of(self.world)
+        self.scenario = scenario
+        self.num_gds = scenario.num_gds
+        self.num_slots = scenario.flight.num_slots
+        self.max_offload = scenario.offload.max_offload
+        self.decision_slots = tuple(bool(x) for x in self.world.schedule.is_decision_N)
+        self.st: BatchState | None = None
+        self.result: core.SlotResult | None = None
+        self.seed: int | None = None
+        self._seed_rng: np.random.Generator | None = None
+        self._obs: np.ndarray | None = None
+        self._uav: np.ndarray | None = None
+        self.info: dict[str, Any] = {}
+
+    # -- episode control --------------------------------------------------------------------
+    def reset(self, seed: int | None) -> int:
+        """Start an episode. seed=None continues the seed sequence of the last seeded reset (or
+        OS entropy before any); the episode seed drives the sim's data stream. Returns it."""
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"reset: seed must be a non-negative integer or None, got {seed!r}")
+            episode_seed = int(seed)
+            self._seed_rng = stream(episode_seed, "episode_seeds")
+        else:
+            if self._seed_rng is None:
+                self._seed_rng = np.random.default_rng()
+            episode_seed = int(self._seed_rng.integers(0, 2**63 - 1))
+        self.st = core.reset(self.world, [episode_seed])
+        self.seed = int(episode_seed)
+        self.result = None
+        self._obs = self._uav = None
+        k = self.num_gds
+        zeros_b = np.zeros(k, dtype=bool)
+        self.info = {
+            "slot": -1,
+            "uav_xy": self.st.q_B2[0].copy(),
+            "deviation_sq": 0.0,
+            "rate_bps": np.zeros(k),
+            "offloaded": zeros_b,
+            "upload_ok": zeros_b,
+            "correct": zeros_b,
+            "reward_inference": 0.0,
+            "reward_deviation": 0.0,
+        }
+        return self.seed
+
+    @property
+    def state_(self) -> BatchState:
+        if self.st is None:
+            raise RuntimeError("reset the env before stepping or observing it")
+        return self.st
+
+    @property
+    def slot(self) -> int:
+        return self.state_.slot
+
+    @property
+    def done(self) -> bool:
+        return self.state_.slot >= self.num_slots
+
+    def is_decision(self) -> bool:
+        n = self.state_.slot
+        return n < self.num_slots and self.decision_slots[n]
+
+    # -- transitions (the sim's) ------------------------------------------------------------
+    def select(self, scores_K: np.ndarray) -> np.ndarray:
+        """(K,) bool: the top-U GDs by score, ties to the lower index (sim `top_u`)."""
+        return top_u(scores_K[None, :], self.max_offload)[0]
+
+    def decide(self, selected_K: np.ndarray, ratio_idx_K: np.ndarray) -> None:
+        core.decide(self.world, self.state_, selected_K[None, :], ratio_idx_K[None, :])
+        self._uav = None
+
+    def advance(self, theta: float) -> core.SlotResult:
+        st = self.state_
+        n = st.slot
+        res = core.advance(self.world, st, np.array([theta]))
+        self.result = res
+        self._obs = self._uav = None
+        self.info = {
+            "slot": n,
+            "uav_xy": st.traj_BN2[0, n].copy(),
+            "deviation_sq": float(res.deviation_sq_B[0]),
+            "rate_bps": res.rate_BK[0],
+            "offloaded": res.offloaded_BK[0],
+            "upload_ok": res.upload_ok_BK[0],
+            "correct": res.correct_BK[0],
+            "reward_inference": float(res.reward_inference_B[0]),
+            "reward_deviation": float(res.reward_deviation_B[0]),
+        }
+        return res
+
+    # -- views --------------------------------------------------------------------------------
+    def obs(self) -> np.ndarray:
+        """o[n] (obs_dim,) float32, computed once per slot; do not mutate (adapters copy)."""
+        if self._obs is None:
+            self._obs = observation(self.world, self.state_)[0]
+        return self._obs
+
+    def uav_obs(self) -> np.ndarray:
+        """o[n] ⊕ ξ ⊕ ω (uav_dim,) float32, once per slot (and again after a decision)."""
+        if self._uav is None:
+            self._uav = uav_observation(self.world, self.state_, self.obs()[None, :])[0]
+        return self._uav
+
+    def state(self) -> np.ndarray:
+        return global_state(self.world, self.state_)[0]
+
+
+class EpisodeViews:
+    """Introspection and rendering shared by the env classes that drive an `Episode`."""
+
+    _ep: Episode
+    _renderer: Any
+    render_mode: str | None
+    metadata: dict[str, Any]
+
+    @property
+    def scenario(self) -> ScenarioConfig:
+        """The resolved scenario config."""
+        return self._ep.scenario
+
+    @property
+    def world(self) -> World:
+        """The sim's static `World`."""
+        return self._ep.world
+
+    @property
+    def sim_state(self) -> BatchState:
+        """The sim's `BatchState` (B = 1) for heuristic agents: read it, do not change it."""
+        return self._ep.state_
+
+    @property
+    def gd_xy(self) -> np.ndarray:
+        """(K, 2) GD positions (m)."""
+        return self._ep.world.gd_xy_K2.copy()
+
+    @property
+    def reference_xy(self) -> np.ndarray:
+        """(N, 2) reference checkpoints q_ref[1..N] (m)."""
+        return self._ep.world.ref_xy_N2.copy()
+
+    @property
+    def episode_seed(self) -> int | None:
+        """The seed of the current episode (drives its data stream)."""
+        return self._ep.seed
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        from marl_uav.envs.render import EpisodeRenderer
+
+        if self._renderer is None:
+            self._renderer = EpisodeRenderer(self._ep, fps=int(self.metadata.get("render_fps", 4)))
+        if self.render_mode == "rgb_array":
+            return self._renderer.rgb_array()
+        self._renderer.show()
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

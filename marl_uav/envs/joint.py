@@ -1,0 +1,112 @@
+"""The joint view of CoInference: a Gymnasium env with one centralised controller.
+
+For SB3/CleanRL-style single-agent baselines against HDRL-MoE. One `step` per slot.
+
+* Observation: the global state (`state()` of the AEC env: uav observation ⊕ rates / r_max ⊕
+  delivered bits / D), float32 Box from the config.
+* Action: one float32 Box of 1 + 2K entries, all decisions at once:
+  `[θ, s_1..s_K, x_1..x_K]` — the heading θ ∈ [−π, π] (rad, used every slot); router priority
+  scores s ∈ [0, 1] (top-U, ties to the lower index) and expert values x ∈ [0, 1] (ratio index
+  ⌊x·|Ω|⌋, x = 1 → the last), used only at a decision slot (for the selected GDs) and ignored
+  otherwise — but always checked against the Box, so a policy's output stays valid.
+* Reward: the team reward r[n]; `terminated` after slot N; never truncated.
+* Info: the AEC env's info keys (without `slots_since_last_turn`), plus `is_decision` (bool:
+  whether the *next* step's scores and expert values will be used).
+
+Registered as `marl_uav/CoInferenceJoint-v0` (`gymnasium.make` after `import marl_uav.envs`).
+The constructor takes the AEC env's arguments except `box_actions` (the action is a Box anyway).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from marl_uav.config import ScenarioConfig
+from marl_uav.envs.coinference import RENDER_MODES
+from marl_uav.envs.episode import Episode, EpisodeViews, resolve_scenario
+from marl_uav.envs.spaces import F32, EnvSpaces, expert_bin
+from marl_uav.inference.table import LogitTable
+
+
+class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
+    """The joint env; see the module docstring."""
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig | None = None,
+        *,
+        config_path: str | None = None,
+        overrides: list[str] | None = None,
+        split: str | None = None,
+        table: LogitTable | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
+        cfg = resolve_scenario(scenario, config_path, overrides)
+        self._ep = Episode(cfg, table=table, split=split)
+        sp = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=True)
+        k = cfg.num_gds
+        self._k = k
+        self._num_ratios = sp.num_ratios
+        self.observation_space = sp.state
+        self.action_space = spaces.Box(
+            np.concatenate([[-math.pi], np.zeros(2 * k)]).astype(F32),
+            np.concatenate([[math.pi], np.ones(2 * k)]).astype(F32),
+            dtype=F32,
+        )
+        self._low = self.action_space.low.astype(np.float64)
+        self._high = self.action_space.high.astype(np.float64)
+        self.render_mode = render_mode
+        self._renderer: Any = None
+
+    def _info(self) -> dict[str, Any]:
+        return {**self._ep.info, "is_decision": self._ep.is_decision()}
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._ep.reset(seed)
+        if seed is not None:
+            self.action_space.seed(int(seed))
+        if self._renderer is not None:
+            self._renderer.reset()
+        return self._ep.state(), self._info()
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        ep = self._ep
+        if ep.st is None:
+            raise RuntimeError("reset the env before stepping it")
+        if ep.done:
+            raise ValueError("step: the mission is over; call reset()")
+        a = np.asarray(action, dtype=np.float64) if action is not None else None
+        k = self._k
+        if a is None or a.shape != (1 + 2 * k,):
+            shape = None if a is None else a.shape
+            raise ValueError(
+                f"joint action: expected an action in {self.action_space} ([heading, {k} router scores, "
+                f"{k} expert values]), got shape {shape}: {action!r}"
+            )
+        bad = ~((a >= self._low) & (a <= self._high))  # True for NaN too
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            part = "heading" if i == 0 else (f"router score {i - 1}" if i <= k else f"expert value {i - 1 - k}")
+            raise ValueError(
+                f"joint action: expected an action in {self.action_space}; entry {i} ({part}) = {a[i]!r} is NaN, "
+                f"infinite or outside [{self._low[i]:.7g}, {self._high[i]:.7g}]"
+            )
+        if ep.is_decision():
+            selected = ep.select(a[1 : 1 + k])
+            w = self._num_ratios
+            idx = np.array([expert_bin(float(x), w) for x in a[1 + k :]], dtype=np.int64)
+            ep.decide(selected, np.where(selected, idx, 0))
+        res = ep.advance(float(a[0]))
+        return ep.state(), float(res.reward_B[0]), bool(res.done), False, self._info()

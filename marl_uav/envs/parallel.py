@@ -1,0 +1,153 @@
+"""The parallel view of CoInference: one `step` per slot, every agent acts every slot.
+
+Same agents, actions, rewards, infos and termination as the AEC env (see its env card in
+`marl_uav.envs.coinference`), with these differences:
+
+* every live agent submits an action every slot; only the actions of agents *due* this slot are
+  used (and checked): `uav` every slot; `router` and every `expert_k` at a decision slot — an
+  expert's action is used only if the router selects its GD in the same step, otherwise it is
+  ignored. Actions of agents that are not due are ignored (any value, even None, is accepted);
+* each observation carries one more entry, `is_due` ∈ {0, 1}, the last element: whether that
+  agent's action will be used in the coming slot;
+* the router, the experts and the uav decide simultaneously, so at a decision slot the uav's
+  observation still shows ξ = ω = 0 (the period's decision is not known yet); in the AEC env
+  the uav acts after the router and experts and sees it;
+* `step` returns the team reward r[n] to every agent for the slot just played; after the last
+  slot every agent is terminated and `agents` becomes empty.
+
+`box_actions=True` gives every agent a Box action (experts: Box(0, 1, (1,)) binned into Ω) so
+SuperSuit's `pad_observations_v0` → `pad_action_space_v0` → `pettingzoo_env_to_vec_env_v1` →
+`concat_vec_envs_v1` chain works. The constructor takes the AEC env's arguments.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from marl_uav.config import ScenarioConfig
+from marl_uav.envs.coinference import RENDER_MODES
+from marl_uav.envs.episode import Episode, EpisodeViews, resolve_scenario
+from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
+from marl_uav.inference.table import LogitTable
+from marl_uav.sim.schedule import ROUTER, UAV, expert_name
+
+
+class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
+    """The parallel env; see the module docstring."""
+
+    metadata = {
+        "name": "coinference_parallel_v0",
+        "render_modes": list(RENDER_MODES),
+        "is_parallelizable": True,
+        "render_fps": 4,
+    }
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig | None = None,
+        *,
+        config_path: str | None = None,
+        overrides: list[str] | None = None,
+        split: str | None = None,
+        table: LogitTable | None = None,
+        box_actions: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
+        cfg = resolve_scenario(scenario, config_path, overrides)
+        self._ep = Episode(cfg, table=table, split=split)
+        self._spaces = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=bool(box_actions), due_flag=True)
+        self.box_actions = bool(box_actions)
+        self.render_mode = render_mode
+        self.possible_agents = list(self._spaces.agents)
+        self.agents: list[str] = []
+        self.observation_spaces = self._spaces.observation
+        self.action_spaces = self._spaces.action
+        self.state_space = self._spaces.state
+        self._experts = [expert_name(k) for k in range(cfg.num_gds)]
+        self._renderer: Any = None
+        self._last_turn: dict[str, int] = {}
+
+    def observation_space(self, agent: str) -> spaces.Space[Any]:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space[Any]:
+        return self.action_spaces[agent]
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        ep = self._ep
+        due = 1.0 if ep.is_decision() else 0.0
+        o, u = ep.obs(), ep.uav_obs()
+        out = {UAV: np.append(u, np.float32(1.0))}
+        for a in self.agents[1:]:
+            v = np.empty(len(o) + 1, dtype=np.float32)
+            v[:-1] = o
+            v[-1] = due
+            out[a] = v
+        return out
+
+    def _infos(self) -> dict[str, dict[str, Any]]:
+        base, n, last = self._ep.info, self._ep.slot, self._last_turn
+        return {a: {**base, "slots_since_last_turn": n - last[a]} for a in self.agents}
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        self._ep.reset(seed)
+        if seed is not None:
+            for i, a in enumerate(self.possible_agents):
+                self.action_spaces[a].seed(int(seed) + i)
+        self.agents = list(self.possible_agents)
+        self._last_turn = dict.fromkeys(self.agents, 0)
+        if self._renderer is not None:
+            self._renderer.reset()
+        return self._observations(), self._infos()
+
+    def step(self, actions: dict[str, Any]) -> tuple[
+        dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]
+    ]:
+        ep = self._ep
+        if not self.agents:
+            raise ValueError("step: the episode is over (all agents terminated); call reset()")
+        extra = [a for a in actions if a not in self._spaces.observation]
+        if extra:
+            raise ValueError(f"step: actions for unknown agents {extra}; expected agents {self.agents}")
+        n = ep.slot
+        if ep.is_decision():
+            scores = check_scores(ROUTER, self._due(actions, ROUTER, n), self.action_spaces[ROUTER], ep.num_gds)
+            selected = ep.select(scores)
+            idx = np.zeros(ep.num_gds, dtype=np.int64)
+            self._last_turn[ROUTER] = n
+            for k in np.flatnonzero(selected):
+                a = self._experts[k]
+                idx[k] = check_expert(a, self._due(actions, a, n), self.action_spaces[a], self._spaces.num_ratios,
+                                      self.box_actions)
+                self._last_turn[a] = n
+            ep.decide(selected, idx)
+        theta = check_heading(UAV, self._due(actions, UAV, n), self.action_spaces[UAV])
+        self._last_turn[UAV] = n
+        res = ep.advance(theta)
+        r = float(res.reward_B[0])
+        agents = self.agents
+        obs = self._observations()
+        infos = self._infos()
+        rewards = dict.fromkeys(agents, r)
+        terminations = dict.fromkeys(agents, bool(res.done))
+        truncations = dict.fromkeys(agents, False)
+        if res.done:
+            self.agents: list[str] = []
+        return obs, rewards, terminations, truncations, infos
+
+    @staticmethod
+    def _due(actions: dict[str, Any], agent: str, slot: int) -> Any:
+        if agent not in actions:
+            raise ValueError(f"{agent}: due at slot {slot} but no action was given (got actions for {list(actions)})")
+        return actions[agent]
+
+    def state(self) -> np.ndarray:
+        return self._ep.state()
