@@ -140,7 +140,7 @@ class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
         terminations = dict.fromkeys(agents, bool(res.done))
         truncations = dict.fromkeys(agents, False)
         if res.done:
-            self.agents: list[str] = []
+            self.agents = []
         return obs, rewards, terminations, truncations, infos
 
     @staticmethod
