@@ -1,0 +1,100 @@
+"""Config schema: strict YAML, overrides, validation messages naming the field (DESIGN §3.3)."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+from pathlib import Path
+
+import pytest
+
+import marl_uav.config as config_module
+from marl_uav.config import ScenarioConfig, load_scenario
+from marl_uav.schema import ConfigError, dump_yaml, from_dict, to_dict
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["offload.max_offload=5"], r"offload.max_offload: U = 5 exceeds gds.count K = 4"),
+        (["timing.n_local=4"], r"timing.n_local: need 0 <= n_local < n_sync \(4\), got 4"),
+        (["flight.num_slots=3"], r"flight.num_slots: N = 3 does not cover one sync period"),
+        (["offload.ratios=[0.0, 0.4, 0.2]"], r"offload.ratios: Ω must be strictly increasing"),
+        (["offload.ratios=[0.2, 0.4]"], r"offload.ratios: Ω must start with 0"),
+        (["offload.ratios=[0.0, 1.5]"], r"offload.ratios: every ratio must lie in \[0, 1\]"),
+        (["flight.speed_mps=0"], r"flight.speed_mps: must be > 0"),
+        (["flight.mission_s=-1"], r"flight.mission_s: must be > 0"),
+        (["reward.d_max_m=0"], r"reward.d_max_m: must be > 0"),
+        (["reward.deviation_weight=-1"], r"reward.deviation_weight: λ must be >= 0"),
+        (["gds.positions=[[0, 0]]"], r"gds.positions: 1 positions given for gds.count=4"),
+        (["flight.num_slots=4.5"], r"flight.num_slots: expected an integer"),
+        (["data.stream=shuffled"], r"data.stream: 'shuffled' is not one of \['iid', 'non_iid'\]"),
+        (["offload.payload_bits=.nan"], r"offload.payload_bits: nan is not a finite number"),
+    ],
+)
+def test_bad_config_names_the_field(overrides: list[str], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_scenario(overrides=overrides)
+
+
+def test_unknown_yaml_key_is_an_error_naming_it(tmp_path: Path) -> None:
+    p = tmp_path / "bad.yaml"
+    p.write_text("flight:\n  speed_mps: 30\n  sped: 40\n")
+    with pytest.raises(ConfigError, match=r"unknown config key\(s\) flight.sped"):
+        load_scenario(p)
+    p.write_text("channel_model: foo\n")
+    with pytest.raises(ConfigError, match="unknown config key.*channel_model"):
+        load_scenario(p)
+
+
+def test_yaml_roundtrip_and_overrides(tmp_path: Path) -> None:
+    cfg = load_scenario(overrides=["gds.count=8", "offload.max_offload=3", "path.kind=waypoints",
+                                   "path.waypoints=[[0, 500], [300, 500]]"])
+    assert cfg.num_gds == 8 and cfg.offload.max_offload == 3
+    assert cfg.path.waypoints == ((0.0, 500.0), (300.0, 500.0))
+    p = tmp_path / "resolved.yaml"
+    dump_yaml(cfg, p)
+    assert load_scenario(p) == cfg
+    assert from_dict(ScenarioConfig, to_dict(cfg)) == cfg
+
+
+def test_shipped_scenario_files_load() -> None:
+    root = Path(__file__).resolve().parents[1] / "configs" / "scenario"
+    files = sorted(root.glob("*.yaml"))
+    if not files:
+        pytest.skip("no scenario files yet")
+    for f in files:
+        cfg = load_scenario(f)
+        assert cfg.offload.max_offload <= cfg.num_gds
+
+
+def test_paper_defaults() -> None:
+    cfg = ScenarioConfig()
+    assert (cfg.num_gds, cfg.offload.max_offload, cfg.flight.num_slots, cfg.timing.n_sync) == (4, 2, 48, 4)
+    assert cfg.offload.ratios == (0.0, 0.2, 0.4, 0.55)
+    assert cfg.flight.slot_s == 1.25
+    assert cfg.reward.d_max_m == 800.0
+
+
+def test_configs_are_frozen() -> None:
+    cfg = ScenarioConfig()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.seed = 4  # type: ignore[misc]
+
+
+def test_every_config_field_has_an_attribute_docstring() -> None:
+    tree = ast.parse(inspect.getsource(config_module))
+    missing = []
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef) and node.name.endswith("Config"):
+            body = node.body
+            for i, stmt in enumerate(body):
+                if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name):
+                    nxt = body[i + 1] if i + 1 < len(body) else None
+                    is_doc = isinstance(nxt, ast.Expr) and isinstance(getattr(nxt, "value", None), ast.Constant)
+                    sub = stmt.annotation
+                    nested = isinstance(sub, ast.Name) and sub.id.endswith("Config")
+                    if not is_doc and not nested:
+                        missing.append(f"{node.name}.{stmt.target.id}")
+    assert not missing, f"fields without a docstring: {missing}"
