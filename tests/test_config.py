@@ -49,8 +49,14 @@ def test_unknown_yaml_key_is_an_error_naming_it(tmp_path: Path) -> None:
 
 
 def test_yaml_roundtrip_and_overrides(tmp_path: Path) -> None:
-    cfg = load_scenario(overrides=["gds.count=8", "offload.max_offload=3", "path.kind=waypoints",
-                                   "path.waypoints=[[0, 500], [300, 500]]"])
+    cfg = load_scenario(
+        overrides=[
+            "gds.count=8",
+            "offload.max_offload=3",
+            "path.kind=waypoints",
+            "path.waypoints=[[0, 500], [300, 500]]",
+        ]
+    )
     assert cfg.num_gds == 8 and cfg.offload.max_offload == 3
     assert cfg.path.waypoints == ((0.0, 500.0), (300.0, 500.0))
     p = tmp_path / "resolved.yaml"

@@ -40,7 +40,9 @@ def test_uav_ends_exactly_at_the_destination_for_any_headings(seq: list[float]) 
     end=st.tuples(st.floats(-400, 400), st.floats(-400, 400)),
     data=st.data(),
 )
-def test_arrival_holds_for_other_missions_and_endpoints(n_slots: int, end: tuple[float, float], data: st.DataObject) -> None:
+def test_arrival_holds_for_other_missions_and_endpoints(
+    n_slots: int, end: tuple[float, float], data: st.DataObject
+) -> None:
     step = 37.5
     reach = step * (n_slots - 1)
     if np.hypot(*end) > reach:
