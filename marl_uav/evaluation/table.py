@@ -70,7 +70,8 @@ def aggregate_metrics(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _write_json(path: Path, data: Any) -> Path:
+def write_json_atomic(path: Path, data: Any) -> Path:
+    """Write `data` as JSON (no NaN), then rename into place: a crash never leaves half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
@@ -170,4 +171,4 @@ class ComparisonTable:
 
     def write_json(self, path: str | Path) -> Path:
         """Write `to_dict()` as JSON (write-then-rename: a crash never leaves half a file)."""
-        return _write_json(Path(path), self.to_dict())
+        return write_json_atomic(Path(path), self.to_dict())

@@ -1,0 +1,80 @@
+"""`marl-uav sweep` (multi-seed experiments) and `marl-uav plot` (figures from their results)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+from typing import Any
+
+
+def _command(args: argparse.Namespace) -> list[str]:
+    """The command that reproduces this sweep (recorded in its results)."""
+    cmd = ["marl-uav", "sweep", "--config", str(args.config)]
+    if args.out:
+        cmd += ["--out", str(args.out)]
+    for s in args.set:
+        cmd += ["--set", s]
+    if args.workers != 1:
+        cmd += ["--workers", str(args.workers)]
+    if args.backend != "local":
+        cmd += ["--backend", args.backend]
+    return cmd
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from marl_uav.experiments.config import load_experiment
+    from marl_uav.experiments.runner import plan_runs, run_sweep
+
+    exp, path = load_experiment(args.config)
+    out = Path(args.out) if args.out else Path("runs") / exp.name
+    if args.dry_run:
+        for spec in plan_runs(exp, args.set):
+            print(spec.run_id, " ".join(spec.overrides))
+        return 0
+    command = shlex.join(_command(args))
+    results = run_sweep(
+        exp, out, workers=args.workers, backend=args.backend, extra_overrides=args.set, command=command,
+        progress=not args.no_progress,
+    )  # fmt: skip
+    print(f"results: {results} and {results.with_suffix('.md')}")
+    print(results.with_suffix(".md").read_text())
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from marl_uav.experiments.plots import plot_results
+
+    for p in plot_results(args.results, args.out, axis=args.axis, group=args.group):
+        print(p)
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "sweep",
+        help="train and evaluate methods x seeds x grid points (resumable), aggregate mean ± std",
+        description="Run an experiment file (configs/experiments/*.yaml): every (method, grid point, seed) is "
+        "trained, evaluated on the fixed test episodes with all bounds, and aggregated into results.json / "
+        "results.md. Finished runs are skipped, so re-running resumes.",
+    )
+    p.add_argument("--config", required=True, help="experiment YAML, e.g. configs/experiments/default_table.yaml")
+    p.add_argument("--out", default=None, help="sweep directory (default runs/<experiment name>)")
+    p.add_argument("--workers", type=int, default=1, help="parallel runs on the local process pool (default 1)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="run-config override for every run, applied last (e.g. train.episodes=20)")  # fmt: skip
+    p.add_argument("--dry-run", action="store_true", help="list the runs and their overrides, run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_sweep)
+
+    q = subparsers.add_parser(
+        "plot",
+        help="figures (PNG) from a sweep's results.json",
+        description="Accuracy vs the first grid axis and per-GD offloading success bars.",
+    )
+    q.add_argument("--results", required=True, help="a sweep's results.json (or its directory)")
+    q.add_argument("--out", default=None, help="folder for the PNGs (default: beside the results file)")
+    q.add_argument("--axis", default=None, help="grid key for the x axis (default: the first)")
+    q.add_argument("--group", default=None, help="grid point label for the per-GD bars (default: d_max_m=800)")
+    q.set_defaults(func=_plot)

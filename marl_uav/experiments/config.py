@@ -1,0 +1,113 @@
+"""Experiment (sweep) files: which methods, seeds and run-config grid points to train and evaluate.
+
+An experiment YAML under `configs/experiments/` holds values only (unknown keys are errors):
+
+    name: dmax_sweep
+    description: Fig. 3 — accuracy vs d_max
+    base: null                       # a run-config YAML (sections scenario/train/eval/run), or null
+    methods: [hdrl_moe, hdrl, hdrl_ue, ft, gi]
+    seeds: [0, 1, 2]                 # training seeds (train.seed)
+    overrides: ["scenario.gds.count=4"]       # `--set` strings applied to every run
+    grid:                            # the Cartesian product of the axes; each point is a group
+      - key: scenario.reward.d_max_m
+        values: [400, 600, 800, 1000]
+
+A relative `base` is resolved against the experiment file's folder.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from marl_uav.schema import ConfigError, load
+
+KNOWN_METHODS = ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
+
+
+@dataclass(frozen=True, kw_only=True)
+class GridAxis:
+    """One swept run-config field."""
+
+    key: str
+    """Dotted run-config key, e.g. `scenario.reward.d_max_m`."""
+    values: tuple[Any, ...]
+    """Values it takes (YAML scalars)."""
+
+    def __post_init__(self) -> None:
+        if not self.key or "." not in self.key:
+            raise ConfigError(
+                f"grid.key: expected a dotted run-config key like scenario.reward.d_max_m, got {self.key!r}"
+            )
+        if not self.values:
+            raise ConfigError(f"grid.values: axis {self.key} has no values")
+        if len(set(map(repr, self.values))) != len(self.values):
+            raise ConfigError(f"grid.values: axis {self.key} repeats values: {list(self.values)}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExperimentConfig:
+    """A multi-seed experiment: methods × seeds × grid points, each trained then evaluated."""
+
+    name: str
+    """Short name (used in result file titles)."""
+    description: str = ""
+    """What the experiment reproduces (paper figure/table)."""
+    base: str | None = None
+    """Run-config YAML the runs start from (None = the paper's defaults)."""
+    methods: tuple[str, ...]
+    """Trainer method names (`train.method`)."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Training seeds (`train.seed`); results are mean ± std over them."""
+    overrides: tuple[str, ...] = ()
+    """`section.key=value` overrides applied to every run (before the grid point's)."""
+    grid: tuple[GridAxis, ...] = ()
+    """Swept run-config fields (Cartesian product); empty = one group."""
+
+    def __post_init__(self) -> None:
+        if not self.name or "/" in self.name:
+            raise ConfigError(f"name: expected a non-empty name without '/', got {self.name!r}")
+        if not self.methods:
+            raise ConfigError("methods: name at least one method")
+        bad = [m for m in self.methods if m not in KNOWN_METHODS]
+        if bad:
+            raise ConfigError(f"methods: unknown method(s) {bad}; known: {list(KNOWN_METHODS)}")
+        if len(set(self.methods)) != len(self.methods):
+            raise ConfigError(f"methods: duplicates in {list(self.methods)}")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+            raise ConfigError(f"seeds: need distinct non-negative seeds, got {list(self.seeds)}")
+        keys = [a.key for a in self.grid]
+        if len(set(keys)) != len(keys):
+            raise ConfigError(f"grid: an axis key appears twice: {keys}")
+        for o in self.overrides:
+            if "=" not in o:
+                raise ConfigError(f"overrides: {o!r} is not section.key=value")
+        for reserved in ("train.method", "train.seed"):
+            if reserved in keys or any(o.split("=", 1)[0].strip() == reserved for o in self.overrides):
+                raise ConfigError(f"overrides/grid: {reserved} is set by methods/seeds, not by overrides")
+
+    def grid_points(self) -> list[dict[str, Any]]:
+        """Every grid point as {key: value}, in axis order (one empty point without a grid)."""
+        if not self.grid:
+            return [{}]
+        return [
+            dict(zip([a.key for a in self.grid], combo)) for combo in itertools.product(*(a.values for a in self.grid))
+        ]
+
+
+def load_experiment(path: str | Path, overrides: list[str] | None = None) -> tuple[ExperimentConfig, Path]:
+    """Read an experiment YAML strictly; returns it with `base` resolved, and the file's path."""
+    path = Path(path)
+    exp = load(ExperimentConfig, path, overrides)
+    if exp.base is not None:
+        base = Path(exp.base)
+        if not base.is_absolute():
+            base = (path.parent / base).resolve()
+        if not base.is_file():
+            raise ConfigError(f"base: run config {base} does not exist")
+        from dataclasses import replace
+
+        exp = replace(exp, base=str(base))
+    return exp, path

@@ -1,0 +1,316 @@
+"""The multi-seed sweep runner: train → evaluate → bounds for every (method, grid point, seed).
+
+Layout of a sweep directory (`--out`, default `runs/<experiment name>`):
+
+    experiment.yaml           the experiment as run (resolved)
+    runs/<run id>/train/      the trainer's run directory (`train(cfg, out_dir)`)
+    runs/<run id>/result.json this run's metrics, bounds and config (written last: its presence
+                              marks the run finished, so a re-run skips it)
+    runs/<run id>/trajectories.npz   the policy's evaluation trajectories (B, N, 2)
+    results.json              everything aggregated: per grid point a ComparisonTable (mean ± std
+                              over seeds), per-run metrics, and the exact command
+    results.md                the same tables in markdown
+
+Each run: build its RunConfig (`load_run_config(base, overrides + grid point + method + seed)`),
+`train(cfg, run_dir/train, resume=True)`, `load_policy`, `evaluate_team` on the test split
+(`cfg.eval`), `reference_points` with the policy's own trajectories, headroom. Runs go to a
+local process pool (`workers`, spawn start method) or to Ray (`backend="ray"`). The train and
+load functions are injectable so tests (and users with their own trainers) need not run the
+real trainer.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from marl_uav.evaluation.bounds import reference_points, with_headroom
+from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
+from marl_uav.evaluation.table import ComparisonTable, write_json_atomic
+from marl_uav.experiments.config import ExperimentConfig
+from marl_uav.schema import ConfigError, dump_yaml, to_dict
+
+RESULT = "result.json"
+RESULTS_JSON = "results.json"
+RESULTS_MD = "results.md"
+TRAJECTORIES = "trajectories.npz"
+BOUND_ROWS = ("local_only", "genie_reference_path", "genie", "ceiling")
+
+TrainFn = Callable[..., Path]
+"""`train(cfg, out_dir, *, resume, progress) -> run dir` (the trainer's signature)."""
+LoadFn = Callable[[Path], tuple[Any, Any]]
+"""`load_policy(run_dir) -> (RunConfig, TeamPolicy)`."""
+ConfigFn = Callable[[str | None, list[str]], Any]
+"""`load_run_config(path, overrides) -> RunConfig`."""
+
+
+def default_train(cfg: Any, out_dir: Path, *, resume: bool = True, progress: bool = False) -> Path:
+    from marl_uav.training.trainer import train
+
+    return train(cfg, out_dir, resume=resume, progress=progress)
+
+
+def default_load(run_dir: Path) -> tuple[Any, Any]:
+    from marl_uav.training.checkpoint import load_policy
+
+    return load_policy(run_dir)
+
+
+def default_config(path: str | None, overrides: list[str]) -> Any:
+    from marl_uav.training.config import load_run_config
+
+    return load_run_config(path, overrides)
+
+
+def _label(value: Any) -> str:
+    text = re.sub(r"[^A-Za-z0-9.+-]+", "_", str(value)).strip("_")
+    return text or "x"
+
+
+def grid_label(point: dict[str, Any]) -> str:
+    """`d_max_m=400` style label of a grid point (the last part of each key); `default` if none."""
+    if not point:
+        return "default"
+    return ",".join(f"{k.rsplit('.', 1)[-1]}={_label(v)}" for k, v in point.items())
+
+
+def _yaml_value(value: Any) -> str:
+    return json.dumps(value) if not isinstance(value, str) else value
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One (method, grid point, seed) run of a sweep."""
+
+    method: str
+    seed: int
+    point: dict[str, Any]
+    overrides: tuple[str, ...]
+    base: str | None
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.method}__{_label(grid_label(self.point))}__seed{self.seed}"
+
+    @property
+    def group(self) -> str:
+        return grid_label(self.point)
+
+
+def plan_runs(exp: ExperimentConfig, extra_overrides: Sequence[str] = ()) -> list[RunSpec]:
+    """Every run of `exp`, grid point major, then method, then seed. `extra_overrides` (the
+    command line's `--set`) apply last."""
+    runs = []
+    for point in exp.grid_points():
+        grid = [f"{k}={_yaml_value(v)}" for k, v in point.items()]
+        for method in exp.methods:
+            for seed in exp.seeds:
+                ov = (*exp.overrides, *grid, f"train.method={method}", f"train.seed={seed}", *extra_overrides)
+                runs.append(RunSpec(method=method, seed=seed, point=point, overrides=ov, base=exp.base))
+    return runs
+
+
+def run_one(
+    spec: RunSpec,
+    sweep_dir: str,
+    train_fn: TrainFn | None = None,
+    load_fn: LoadFn | None = None,
+    config_fn: ConfigFn | None = None,
+) -> dict[str, Any]:
+    """Train, evaluate and bound one run; returns (and writes) its result record. Finished runs
+    (a `result.json`) are read back, not redone."""
+    run_dir = Path(sweep_dir) / "runs" / spec.run_id
+    done = run_dir / RESULT
+    if done.is_file():
+        return dict(json.loads(done.read_text()), skipped=True)
+    train_fn = train_fn or default_train
+    load_fn = load_fn or default_load
+    config_fn = config_fn or default_config
+    t0 = time.perf_counter()
+    cfg = config_fn(spec.base, list(spec.overrides))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    trained = Path(train_fn(cfg, run_dir / "train", resume=True, progress=False))
+    t_train = time.perf_counter() - t0
+    cfg_loaded, team = load_fn(trained)
+    ev = cfg_loaded.eval
+    world = evaluation_world(cfg_loaded.effective_scenario, ev)
+    res = evaluate_team(world, team, episodes=ev.episodes, seed=ev.seed)
+    bounds = reference_points(world, episodes=ev.episodes, seed=ev.seed, policy_trajectories=res.trajectories_BN2)
+    record = {
+        "run_id": spec.run_id,
+        "method": spec.method,
+        "seed": spec.seed,
+        "group": spec.group,
+        "grid": spec.point,
+        "overrides": list(spec.overrides),
+        "train_dir": str(trained),
+        "metrics": with_headroom(res.metrics, bounds),
+        "bounds": {name: with_headroom(b.metrics, bounds) for name, b in bounds.items()},
+        "config": to_dict(cfg_loaded),
+        "train_s": t_train,
+        "eval_s": time.perf_counter() - t0 - t_train,
+    }
+    tmp = run_dir / (TRAJECTORIES + ".tmp.npz")
+    np.savez_compressed(tmp, policy=res.trajectories_BN2, reference=world.ref_xy_N2, gd_xy=world.gd_xy_K2)
+    tmp.replace(run_dir / TRAJECTORIES)
+    write_json_atomic(done, record)
+    return record
+
+
+def _run_local(
+    specs: list[RunSpec], sweep_dir: Path, workers: int, fns: tuple[Any, Any, Any], progress: bool
+) -> list[dict[str, Any]]:
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(specs), desc="sweep", unit="run", disable=not progress, dynamic_ncols=True)
+    out: list[dict[str, Any]] = []
+    try:
+        if workers <= 1:
+            for s in specs:
+                out.append(run_one(s, str(sweep_dir), *fns))
+                bar.update()
+            return out
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futs = {pool.submit(run_one, s, str(sweep_dir), *fns): s for s in specs}
+            for f in as_completed(futs):
+                out.append(f.result())
+                bar.update()
+        return out
+    finally:
+        bar.close()
+
+
+def _run_ray(specs: list[RunSpec], sweep_dir: Path, fns: tuple[Any, Any, Any]) -> list[dict[str, Any]]:
+    try:
+        import ray  # type: ignore[import-not-found, unused-ignore]
+    except ImportError as exc:
+        raise ConfigError(
+            "--backend ray: ray is not installed; install the optional extra (pip install 'marl_uav[ray]') "
+            "or use the default local process pool (--backend local)"
+        ) from exc
+    if not ray.is_initialized():
+        ray.init()  # joins the cluster named by RAY_ADDRESS, else starts a local one
+    remote = ray.remote(run_one)
+    return list(ray.get([remote.remote(s, str(sweep_dir), *fns) for s in specs]))
+
+
+def run_sweep(
+    exp: ExperimentConfig,
+    out_dir: str | Path,
+    *,
+    workers: int = 1,
+    backend: str = "local",
+    extra_overrides: Sequence[str] = (),
+    command: str | None = None,
+    train_fn: TrainFn | None = None,
+    load_fn: LoadFn | None = None,
+    config_fn: ConfigFn | None = None,
+    progress: bool = True,
+) -> Path:
+    """Run every unfinished run of `exp` and (re)write the aggregated results; returns the path
+    of `results.json`. Already finished runs are skipped (resumable)."""
+    if workers < 1:
+        raise ConfigError(f"--workers: must be >= 1, got {workers}")
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"--backend: expected local or ray, got {backend!r}")
+    sweep_dir = Path(out_dir)
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    dump_yaml(exp, sweep_dir / "experiment.yaml")
+    specs = plan_runs(exp, extra_overrides)
+    # Resolve every config up front: a bad override fails before hours of training, naming the field.
+    config_fn_ = config_fn or default_config
+    for s in specs:
+        config_fn_(s.base, list(s.overrides))
+    fns = (train_fn, load_fn, config_fn)
+    if backend == "ray":
+        records = _run_ray(specs, sweep_dir, fns)
+    else:
+        records = _run_local(specs, sweep_dir, workers, fns, progress)
+    return write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
+
+
+def collect_records(sweep_dir: str | Path) -> list[dict[str, Any]]:
+    """The finished runs' records under a sweep directory."""
+    return [json.loads(p.read_text()) for p in sorted(Path(sweep_dir).glob(f"runs/*/{RESULT}"))]
+
+
+def group_tables(exp: ExperimentConfig, records: list[dict[str, Any]]) -> dict[str, ComparisonTable]:
+    """Per grid point, a ComparisonTable: each method over its seeds, its own genie-on-path
+    bound, and the scenario bounds (identical across runs of a grid point; one per seed kept)."""
+    tables: dict[str, ComparisonTable] = {}
+    for point in exp.grid_points():
+        label = grid_label(point)
+        recs = [r for r in records if r["group"] == label]
+        table = ComparisonTable(title=f"{exp.name} — {label}")
+        for method in exp.methods:
+            mine = sorted((r for r in recs if r["method"] == method), key=lambda r: r["seed"])
+            if not mine:
+                continue
+            table.add(method, [r["metrics"] for r in mine])
+            paths = [r["bounds"]["genie_policy_path"] for r in mine if "genie_policy_path" in r["bounds"]]
+            if paths:
+                table.add(f"genie_policy_path:{method}", paths, kind="bound")
+        if recs:
+            first_method = recs[0]["method"]
+            ref = sorted((r for r in recs if r["method"] == first_method), key=lambda r: r["seed"])
+            for name in BOUND_ROWS:
+                table.add(name, [r["bounds"][name] for r in ref], kind="bound")
+        tables[label] = table
+    return tables
+
+
+def write_results(
+    exp: ExperimentConfig,
+    sweep_dir: str | Path,
+    records: list[dict[str, Any]] | None = None,
+    *,
+    command: str | None = None,
+    extra_overrides: Sequence[str] = (),
+) -> Path:
+    """Aggregate the finished runs into results.json and results.md (write-then-rename)."""
+    sweep_dir = Path(sweep_dir)
+    records = collect_records(sweep_dir) if records is None else records
+    records = sorted((dict(r) for r in records), key=lambda r: r["run_id"])
+    for r in records:
+        r.pop("skipped", None)
+    tables = group_tables(exp, records)
+    expected = len(plan_runs(exp, extra_overrides))
+    data = {
+        "experiment": exp.name,
+        "description": exp.description,
+        "command": command,
+        "extra_overrides": list(extra_overrides),
+        "experiment_config": to_dict(exp),
+        "grid_keys": [a.key for a in exp.grid],
+        "runs_finished": len(records),
+        "runs_planned": expected,
+        "groups": [
+            {"label": label, "grid": point, "table": tables[label].to_dict()}
+            for point in exp.grid_points()
+            for label in [grid_label(point)]
+        ],
+        "runs": [
+            {k: r[k] for k in ("run_id", "method", "seed", "group", "grid", "metrics", "bounds")} for r in records
+        ],
+    }
+    path = write_json_atomic(sweep_dir / RESULTS_JSON, data)
+    md = [f"# {exp.name}", "", exp.description, ""]
+    if command:
+        md += ["Reproduce with:", "", f"    {command}", ""]
+    md += [f"{len(records)} of {expected} runs finished; mean ± std over seeds {list(exp.seeds)}.", ""]
+    for point in exp.grid_points():
+        md += [tables[grid_label(point)].to_markdown(), ""]
+    tmp = sweep_dir / (RESULTS_MD + ".tmp")
+    tmp.write_text("\n".join(md))
+    tmp.replace(sweep_dir / RESULTS_MD)
+    return path

@@ -1,0 +1,170 @@
+"""The sweep runner with an injected fast train function, the experiment schema, and the CLIs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from agents.base import ComposedTeam
+from agents.heuristics import (
+    GreedyEntropyRouter,
+    MaxFeasibleRatio,
+    RandomExperts,
+    RandomHeading,
+    ReferenceFollower,
+)
+from marl_uav.cli import main
+from marl_uav.experiments.config import ExperimentConfig, GridAxis, load_experiment
+from marl_uav.experiments.runner import RESULT, plan_runs, run_sweep
+from marl_uav.schema import ConfigError, dump_yaml
+
+FAST = (
+    "scenario.data.table=synthetic", "scenario.data.synthetic_samples=300", "scenario.gds.count=3",
+    "scenario.offload.max_offload=2", "eval.episodes=6",
+)  # fmt: skip
+
+
+def fake_train(cfg: Any, out_dir: Path, *, resume: bool = True, progress: bool = False) -> Path:
+    """Stands in for the trainer: saves the resolved config and counts its calls."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    dump_yaml(cfg, out / "config.yaml")
+    with (out / "calls.txt").open("a") as fh:
+        fh.write("x")
+    return out
+
+
+def fake_load(run_dir: Path) -> tuple[Any, Any]:
+    from marl_uav.training.config import load_run_config
+
+    cfg = load_run_config(Path(run_dir) / "config.yaml")
+    if cfg.train.method == "ft":
+        team = ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio())
+    else:  # "gi" etc.: a seeded random flight with GI's inference
+        team = ComposedTeam(RandomHeading(seed=cfg.train.seed), GreedyEntropyRouter(), RandomExperts())
+    return cfg, team
+
+
+def _exp(**kw: Any) -> ExperimentConfig:
+    base: dict[str, Any] = {
+        "name": "tiny",
+        "methods": ("ft", "gi"),
+        "seeds": (0, 1),
+        "overrides": FAST,
+        "grid": (GridAxis(key="scenario.reward.d_max_m", values=(20.0, 800.0)),),
+    }
+    base.update(kw)
+    return ExperimentConfig(**base)
+
+
+def test_sweep_runs_aggregates_and_resumes(tmp_path: Path) -> None:
+    exp = _exp()
+    out = tmp_path / "sweep"
+    path = run_sweep(
+        exp, out, train_fn=fake_train, load_fn=fake_load, command="marl-uav sweep --config x", progress=False
+    )
+    data = json.loads(path.read_text())
+    assert data["runs_finished"] == data["runs_planned"] == 8
+    assert [g["label"] for g in data["groups"]] == ["d_max_m=20.0", "d_max_m=800.0"]
+    tight, loose = (g["table"] for g in data["groups"])
+    names = [r["name"] for r in tight["rows"]]
+    assert names == ["ft", "genie_policy_path:ft", "gi", "genie_policy_path:gi", "local_only",
+                     "genie_reference_path", "genie", "ceiling"]  # fmt: skip
+    ft = tight["rows"][0]
+    assert ft["runs"] == 2 and ft["cells"]["accuracy"]["std"] == 0.0  # deterministic heuristic: seeds agree
+    gi = tight["rows"][2]
+    assert gi["cells"]["accuracy"]["n"] == 2
+    # d_max only changes the constraint share here: the follower (d_dev ~14 m) meets 20 m, random flights do not.
+    assert ft["cells"]["within_d_max"]["mean"] == 1.0
+    assert loose["rows"][2]["cells"]["within_d_max"]["mean"] == 1.0
+    assert tight["rows"][2]["cells"]["within_d_max"]["mean"] == 0.0
+    md = (out / "results.md").read_text()
+    assert "marl-uav sweep --config x" in md and md.count("| ft | 2 |") == 2
+    runs = sorted(p.parent.name for p in out.glob(f"runs/*/{RESULT}"))
+    assert runs == sorted(s.run_id for s in plan_runs(exp)) and len(runs) == 8
+    rec = json.loads((out / "runs" / runs[0] / RESULT).read_text())
+    assert rec["config"]["scenario"]["gds"]["count"] == 3 and "genie_policy_path" in rec["bounds"]
+    assert (out / "runs" / runs[0] / "trajectories.npz").is_file()
+    # Resumable: a finished run is not trained again; a missing one is.
+    victim = out / "runs" / runs[0]
+    (victim / RESULT).unlink()
+    again = run_sweep(
+        exp, out, train_fn=fake_train, load_fn=fake_load, command="marl-uav sweep --config x", progress=False
+    )
+    assert (victim / "train" / "calls.txt").read_text() == "xx"
+    assert (out / "runs" / runs[1] / "train" / "calls.txt").read_text() == "x"
+    assert json.loads(again.read_text())["groups"] == data["groups"]
+
+
+def test_sweep_on_a_process_pool_matches_in_process(tmp_path: Path) -> None:
+    exp = _exp(methods=("gi",), seeds=(3,), grid=())
+    a = run_sweep(exp, tmp_path / "a", train_fn=fake_train, load_fn=fake_load, progress=False)
+    exp2 = _exp(methods=("gi",), seeds=(3, 4), grid=())
+    b = run_sweep(exp2, tmp_path / "b", workers=2, train_fn=fake_train, load_fn=fake_load, progress=False)
+    ra = json.loads(a.read_text())["runs"][0]
+    rb = [r for r in json.loads(b.read_text())["runs"] if r["seed"] == 3][0]
+    assert ra["metrics"] == rb["metrics"]
+
+
+def test_ray_backend_without_ray_is_a_clear_error(tmp_path: Path) -> None:
+    try:
+        import ray  # noqa: F401
+
+        pytest.skip("ray is installed")
+    except ImportError:
+        pass
+    with pytest.raises(ConfigError, match="ray"):
+        run_sweep(_exp(), tmp_path, backend="ray", train_fn=fake_train, load_fn=fake_load, progress=False)
+
+
+def test_bad_experiments_are_named(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="methods"):
+        _exp(methods=("hdrl_moe", "nope"))
+    with pytest.raises(ConfigError, match="train.seed"):
+        _exp(overrides=("train.seed=3",))
+    with pytest.raises(ConfigError, match="seeds"):
+        _exp(seeds=(1, 1))
+    with pytest.raises(ConfigError, match="grid.values"):
+        GridAxis(key="scenario.reward.d_max_m", values=())
+    f = tmp_path / "e.yaml"
+    f.write_text(yaml.safe_dump({"name": "x", "methods": ["ft"], "seedz": [0]}))
+    with pytest.raises(ConfigError, match="seedz"):
+        load_experiment(f)
+    with pytest.raises(ConfigError, match="workers"):
+        run_sweep(_exp(), tmp_path / "w", workers=0, train_fn=fake_train, load_fn=fake_load)
+    # A bad run-config override fails before any training, naming the field.
+    with pytest.raises(ConfigError, match="scenario.gds.countt"):
+        run_sweep(_exp(overrides=(*FAST, "scenario.gds.countt=3")), tmp_path / "b", train_fn=fake_train,
+                  load_fn=fake_load, progress=False)  # fmt: skip
+    assert not list((tmp_path / "b").glob("runs/*"))
+
+
+@pytest.mark.parametrize("name", ["default_table", "dmax_sweep"])
+def test_shipped_experiment_files_load(name: str) -> None:
+    exp, _ = load_experiment(Path(__file__).parents[1] / "configs" / "experiments" / f"{name}.yaml")
+    assert set(exp.methods) >= {"hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi"} and exp.seeds == (0, 1, 2)
+    runs = plan_runs(exp)
+    assert len(runs) == len(exp.methods) * 3 * len(exp.grid_points())
+    if name == "dmax_sweep":
+        assert [p["scenario.reward.d_max_m"] for p in exp.grid_points()] == [400, 600, 800, 1000]
+    else:
+        assert "scenario.reward.d_max_m=800" in exp.overrides and "scenario.offload.max_offload=2" in exp.overrides
+
+
+def test_cli_dry_run_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "exp.yaml"
+    f.write_text(yaml.safe_dump({"name": "tiny", "methods": ["ft"], "seeds": [0, 1], "overrides": list(FAST),
+                                 "grid": [{"key": "scenario.reward.d_max_m", "values": [400, 800]}]}))  # fmt: skip
+    assert main(["sweep", "--config", str(f), "--dry-run", "--set", "train.episodes=3"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 4 and lines[0].startswith("ft__d_max_m_400__seed0") and "train.episodes=3" in lines[0]
+    exp, _ = load_experiment(f)
+    res = run_sweep(exp, tmp_path / "s", train_fn=fake_train, load_fn=fake_load, progress=False)
+    assert main(["plot", "--results", str(res), "--out", str(tmp_path / "fig")]) == 0
+    pngs = sorted(p.name for p in (tmp_path / "fig").glob("*.png"))
+    assert pngs == ["accuracy_vs_d_max_m.png", "success_per_gd_d_max_m800.png"]
+    assert main(["sweep", "--config", str(tmp_path / "missing.yaml")]) == 2
