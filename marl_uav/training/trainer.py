@@ -1,0 +1,358 @@
+"""The training loop (paper Algorithm 1): collect → store → update → soft-update, per episode.
+
+`train(cfg, out_dir, *, resume=False, progress=True) -> Path` writes a run directory:
+
+    config.yaml        the resolved RunConfig (values only; `load_run_config` reads it back)
+    log.csv            one row per episode (reward terms, accuracy, d_dev, λ, τ, σ², losses)
+    checkpoint.pt      the latest checkpoint (every `train.checkpoint_every` episodes and at the end)
+    policy.pt          the final actors (what `load_policy` loads)
+    metrics.json       training summary (wall time, episodes/s, last-100 means); `marl-uav
+                       evaluate` / `run` add the evaluation
+    training_curve.png reward / accuracy / d_dev / λ against the episode
+
+The loop reads top to bottom: seeds → world → learner → for each chunk of E episodes: anneal
+(τ_ξ, τ_ω, σ²) = κ^e·(…) → collect E episodes (batched sim, or the AEC env) → replay → E
+updates → λ dual step (Lagrangian mode) → log → checkpoint. `resume=True` continues from
+`checkpoint.pt` and ends bit-identical (CPU) to an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from agents.learned import ExplorationNoise
+from marl_uav.schema import ConfigError, dump_yaml, to_dict
+from marl_uav.sim.observe import ObsLayout
+from marl_uav.sim.rng import stream
+from marl_uav.sim.world import World
+from marl_uav.training.checkpoint import CHECKPOINT, CONFIG, FORMAT_VERSION, POLICY, load_checkpoint, save_atomic
+from marl_uav.training.collector import Actors, EpisodeStats, Exploration, collect_aec, collect_batched
+from marl_uav.training.config import RunConfig
+from marl_uav.training.learner import Learner
+from marl_uav.training.replay import EpisodeReplay
+
+LOG = "log.csv"
+METRICS = "metrics.json"
+LOG_FIELDS = (
+    "episode",
+    "reward",
+    "reward_inference",
+    "reward_deviation",
+    "accuracy",
+    "d_dev_m",
+    "offload_share",
+    "upload_ok_share",
+    "lambda",
+    "tau_xi",
+    "tau_omega",
+    "noise_var",
+    "critic_loss",
+    "actor_loss",
+    "q_mean",
+    "updates",
+    "wall_s",
+)
+
+
+def build_world(cfg: RunConfig, split: str | None = None) -> World:
+    """The world a method trains (or is evaluated) in: HDRL-UE's scenario hides the entropies."""
+    return World.build(cfg.effective_scenario, split=split or cfg.scenario.data.split)
+
+
+def build_learner(cfg: RunConfig, world: World | None = None) -> tuple[Learner, World]:
+    world = world or build_world(cfg)
+    layout = ObsLayout.of(world)
+    critic_dim = layout.state_dim if cfg.train.critic_input == "state" else layout.obs_dim
+    learner = Learner(
+        cfg.train,
+        schedule=world.schedule,
+        obs_dim=layout.obs_dim,
+        critic_obs_dim=critic_dim,
+        num_gds=world.num_gds,
+        num_ratios=len(world.ratios_W),
+    )
+    return learner, world
+
+
+def build_actors(cfg: RunConfig, learner: Learner) -> Actors:
+    from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
+
+    m = cfg.train.method
+    return Actors(
+        uav=learner.uav,
+        inference=learner.inference,
+        heading_part=ReferenceFollower() if m == "ft" else None,
+        router_part=GreedyEntropyRouter() if m == "gi" else None,
+        expert_part=MaxFeasibleRatio() if m == "gi" else None,
+    )
+
+
+def replay_shapes(cfg: RunConfig, world: World) -> dict[str, tuple[int, ...]]:
+    layout = ObsLayout.of(world)
+    n, p, k, w = world.num_slots, world.schedule.num_periods, world.num_gds, len(world.ratios_W)
+    shapes: dict[str, tuple[int, ...]] = {
+        "obs": (n, layout.obs_dim),
+        "uav_obs": (n, layout.uav_dim),
+        "theta": (n,),
+        "r_inf": (n,),
+        "dev_km2": (n,),
+        "zxi": (p, k),
+        "zom": (p, k, w),
+        "xi": (p, k),
+    }
+    if cfg.train.critic_input == "state":
+        shapes["critic_obs"] = (n, layout.state_dim)
+    return shapes
+
+
+def episode_seeds(cfg: RunConfig) -> np.ndarray:
+    """Episode seeds (the data stream of each training episode); prefix-stable in `episodes`."""
+    return stream(cfg.train.seed, "episodes").integers(0, 2**63 - 1, size=cfg.train.episodes)
+
+
+def _after_chunk(done: int) -> None:
+    """Hook run after each collected chunk (tests interrupt a run here to simulate a kill)."""
+
+
+class _Run:
+    """The mutable state of one training run (what a checkpoint holds)."""
+
+    def __init__(self, cfg: RunConfig) -> None:
+        t = cfg.train
+        self.cfg = cfg
+        self.learner, self.world = build_learner(cfg)
+        self.actors = build_actors(cfg, self.learner)
+        self.replay = EpisodeReplay(t.replay_episodes, replay_shapes(cfg, self.world))
+        self.explore_rng = stream(t.seed, "explore")
+        self.replay_rng = stream(t.seed, "replay")
+        self.noise = ExplorationNoise(self.explore_rng)
+        self.lam = float(cfg.scenario.reward.deviation_weight)
+        self.done = 0
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "format_version": FORMAT_VERSION,
+            "episode": self.done,
+            "lambda": self.lam,
+            "config": to_dict(self.cfg),
+            "learner": self.learner.state_dict(),
+            "replay": self.replay.state_dict(),
+            "rng": {"explore": self.explore_rng.bit_generator.state, "replay": self.replay_rng.bit_generator.state},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.done = int(state["episode"])
+        self.lam = float(state["lambda"])
+        self.learner.load_state_dict(state["learner"])
+        self.replay.load_state_dict(state["replay"])
+        self.explore_rng.bit_generator.state = state["rng"]["explore"]
+        self.replay_rng.bit_generator.state = state["rng"]["replay"]
+
+    def policy_state(self) -> dict[str, Any]:
+        return {
+            name: m.state_dict()
+            for name, m in (("uav", self.learner.uav), ("inference", self.learner.inference))
+            if m is not None
+        }
+
+
+def _check_resumable(saved: dict[str, Any], cfg: RunConfig, path: Path) -> None:
+    now = to_dict(cfg)
+    a, b = dict(saved), dict(now)
+    a["train"] = {k: v for k, v in a["train"].items() if k != "episodes"}
+    b["train"] = {k: v for k, v in b["train"].items() if k != "episodes"}
+    if a != b:
+        diff = [
+            f"{s}.{k}"
+            for s in b
+            for k in (b[s] if isinstance(b[s], dict) else {})
+            if isinstance(a.get(s), dict) and a[s].get(k) != b[s][k]
+        ]
+        raise ConfigError(
+            f"--resume: the config differs from the one {path} was trained with ({', '.join(diff) or 'sections'})"
+        )
+
+
+def _read_log(path: Path, upto: int) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as fh:
+        return [row for row in csv.DictReader(fh) if int(row["episode"]) < upto]
+
+
+def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True) -> Path:
+    """Train `cfg.train.method` on `cfg.scenario`; returns the run directory."""
+    t = cfg.train
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path = out / CHECKPOINT
+    if t.threads > 0:
+        torch.set_num_threads(t.threads)
+    run = _Run(cfg)
+    if ckpt_path.is_file():
+        if not resume:
+            raise ConfigError(
+                f"{out} already holds a training run; pass --resume to continue it or choose another --out"
+            )
+        state = load_checkpoint(ckpt_path)
+        _check_resumable(state["config"], cfg, ckpt_path)
+        run.load_state_dict(state)
+    dump_yaml(cfg, out / CONFIG)
+    rows = _read_log(out / LOG, run.done)
+    seeds = episode_seeds(cfg)
+    log_fh = (out / LOG).open("w", newline="")
+    writer = csv.DictWriter(log_fh, fieldnames=LOG_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    tb = _tensorboard(out) if t.tensorboard else None
+    bar = tqdm(
+        total=t.episodes,
+        initial=run.done,
+        disable=not progress,
+        desc=f"train {t.method}",
+        unit="ep",
+        dynamic_ncols=True,
+    )
+    t0 = time.perf_counter()
+    start_done = run.done
+    stats_u: dict[str, float] = {"critic_loss": float("nan"), "actor_loss": float("nan"), "q_mean": float("nan")}
+    recent_acc: list[float] = []
+    try:
+        while run.done < t.episodes:
+            e0 = run.done
+            count = min(t.episodes_per_collect, t.episodes - e0)
+            tau_xi, tau_om, var = t.temperatures(e0)
+            expl = Exploration(tau_xi, tau_om, var)
+            lam = run.lam
+            actors = run.actors.frozen()
+            if t.collector == "aec":
+                batch, st = collect_aec(
+                    run.world, actors, int(seeds[e0]), expl, run.noise, critic_state=t.critic_input == "state"
+                )
+            else:
+                batch, st = collect_batched(
+                    run.world,
+                    actors,
+                    [int(s) for s in seeds[e0 : e0 + count]],
+                    expl,
+                    run.noise,
+                    critic_state=t.critic_input == "state",
+                )
+            run.replay.add(batch)
+            for _ in range(count * t.updates_per_episode):
+                if len(run.replay) >= t.warmup_episodes:
+                    idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
+                    stats_u = run.learner.update(run.replay.get(idx), run.lam, expl).as_dict()
+            if t.constraint == "lagrangian":
+                d_max = cfg.scenario.reward.d_max_m
+                viol = (float(np.mean(st.d_dev_m_B)) - d_max) / d_max
+                run.lam = float(np.clip(run.lam + t.lagrange_lr * viol, 0.0, t.lagrange_max))
+            wall = time.perf_counter() - t0
+            for i in range(count):
+                e = e0 + i
+                if e % t.log_every == 0 or e == t.episodes - 1:
+                    row = _row(e, st, i, lam, expl, stats_u, run.learner.updates, wall)
+                    writer.writerow(row)
+                    if tb is not None:
+                        for key, v in row.items():
+                            if key != "episode":
+                                tb.add_scalar(key, v, e)
+                recent_acc.append(float(st.accuracy_B[i]))
+            run.done = e0 + count
+            bar.update(count)
+            if run.done % 50 < count:
+                bar.set_postfix(
+                    acc=f"{np.mean(recent_acc[-100:]):.3f}",
+                    d_dev=f"{float(np.mean(st.d_dev_m_B)):.0f}",
+                    lam=f"{run.lam:.3g}",
+                    refresh=False,
+                )
+            if (t.checkpoint_every and run.done % t.checkpoint_every < count) or run.done == t.episodes:
+                log_fh.flush()
+                save_atomic(run.state_dict(), ckpt_path)
+            _after_chunk(run.done)
+    finally:
+        bar.close()
+        log_fh.close()
+        if tb is not None:
+            tb.close()
+    wall = time.perf_counter() - t0
+    save_atomic(run.policy_state(), out / POLICY)
+    trained = run.done - start_done
+    summary = {
+        "method": t.method,
+        "episodes": t.episodes,
+        "episodes_this_session": trained,
+        "wall_s_this_session": wall,
+        "episodes_per_s": trained / wall if wall > 0 else float("nan"),
+        "final_lambda": run.lam,
+        "updates": run.learner.updates,
+        "parameter_hash": run.learner.parameter_hash(),
+    }
+    summary.update(_last_means(out / LOG))
+    _merge_metrics(out, {"training": summary})
+    try:
+        from marl_uav.training.plots import plot_training_curve
+
+        plot_training_curve(out / LOG, out / "training_curve.png", title=t.method)
+    except Exception as exc:  # a plot must never lose a finished run
+        print(f"warning: training curve not plotted: {exc}")
+    return out
+
+
+def _row(
+    e: int, st: EpisodeStats, i: int, lam: float, expl: Exploration, u: dict[str, float], updates: int, wall: float
+) -> dict[str, Any]:
+    r_dev = -lam * float(st.dev_km2_B[i])
+    return {
+        "episode": e,
+        "reward": float(st.r_inf_B[i]) + r_dev,
+        "reward_inference": float(st.r_inf_B[i]),
+        "reward_deviation": r_dev,
+        "accuracy": float(st.accuracy_B[i]),
+        "d_dev_m": float(st.d_dev_m_B[i]),
+        "offload_share": float(st.offload_share_B[i]),
+        "upload_ok_share": float(st.upload_ok_share_B[i]),
+        "lambda": lam,
+        "tau_xi": expl.tau_xi,
+        "tau_omega": expl.tau_omega,
+        "noise_var": expl.noise_var,
+        "critic_loss": u["critic_loss"],
+        "actor_loss": u["actor_loss"],
+        "q_mean": u["q_mean"],
+        "updates": updates,
+        "wall_s": round(wall, 3),
+    }
+
+
+def _last_means(log_path: Path, last: int = 100) -> dict[str, float]:
+    rows = _read_log(log_path, 1 << 62)[-last:]
+    if not rows:
+        return {}
+    keys = ("reward", "accuracy", "d_dev_m", "offload_share", "upload_ok_share")
+    return {f"last{last}_{k}": float(np.mean([float(r[k]) for r in rows])) for k in keys}
+
+
+def _merge_metrics(out: Path, update: dict[str, Any]) -> None:
+    path = out / METRICS
+    data = json.loads(path.read_text()) if path.is_file() else {}
+    data.update(update)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=float))
+    tmp.replace(path)
+
+
+def _tensorboard(out: Path) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except Exception:  # tensorboard not installed: the CSV log is the record
+        return None
+    return SummaryWriter(str(out / "tensorboard"))
