@@ -202,3 +202,54 @@ def test_trajectory_capacity_matches_the_sims_delivered_bits() -> None:
             advance(world, st, team.heading(world, st, explore=False))
     cap = trajectory_capacity(world, st.traj_BN2)
     np.testing.assert_allclose(cap, np.stack(delivered, axis=1), rtol=1e-12)
+
+
+# -- AEC adapters -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["gi_random_flight", "reference_greedy", "genie"])
+def test_aec_env_driven_by_parts_matches_the_batched_sim(kind: str) -> None:
+    import marl_uav
+    from agents.aec import run_aec_episode, team_agents
+    from marl_uav.evaluation.rollout import rollout
+
+    cfg = load_scenario(None, SMALL)
+    env = marl_uav.env(scenario=cfg, split="test")
+    world = env.unwrapped.world
+
+    def make() -> object:
+        if kind == "gi_random_flight":
+            return ComposedTeam(RandomHeading(), GreedyEntropyRouter(), MaxFeasibleRatio())
+        if kind == "reference_greedy":
+            return ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio())
+        return GenieTeam()
+
+    for seed in (11, 12):
+        aec_team = make()
+        ep = run_aec_episode(env, team_agents(env, aec_team), seed)  # type: ignore[arg-type]
+        batched = make()
+        batched.reset(seed)  # type: ignore[attr-defined]
+        ro = rollout(world, batched, [seed])  # type: ignore[arg-type]
+        assert len(ep.slots) == world.num_slots
+        np.testing.assert_array_equal(ep.trajectory_N2, ro.traj_BN2[0])
+        np.testing.assert_array_equal(ep.rewards_N, ro.reward_BN[0])
+        assert ep.total_reward == pytest.approx(ro.reward_BN[0].sum())
+        ends = [s for s in ep.slots if world.schedule.is_period_end_N[s["slot"]]]
+        np.testing.assert_array_equal(np.stack([s["correct"] for s in ends]), ro.correct_BPK[0])
+        np.testing.assert_array_equal(np.stack([s["upload_ok"] for s in ends]), ro.upload_ok_BPK[0])
+        np.testing.assert_array_equal(np.stack([s["offloaded"] for s in ends]), ro.offloaded_BPK[0])
+        if kind != "reference_greedy":
+            assert ro.offloaded_BPK.any()
+
+
+def test_run_aec_episode_names_missing_agents() -> None:
+    import marl_uav
+    from agents.aec import PartAgent, run_aec_episode
+
+    env = marl_uav.env(scenario=load_scenario(None, SMALL))
+    with pytest.raises(ValueError, match="expert_0"):
+        run_aec_episode(env, {"uav": PartAgent(env, "uav", ReferenceFollower())}, 0)
+    with pytest.raises(ValueError, match="agent_id"):
+        PartAgent(env, "pilot", ReferenceFollower())
+    with pytest.raises(ValueError, match="scores"):
+        PartAgent(env, "router", ReferenceFollower())
