@@ -33,6 +33,7 @@ from marl_uav.sim.world import World
 
 __all__ = [
     "FixedRatio",
+    "FlyTo",
     "GenieTeam",
     "GreedyEntropyRouter",
     "LocalOnly",
@@ -161,6 +162,23 @@ class TrajectoryReplay:
         short = np.linalg.norm(target - st.q_B2, axis=1) < step * (1.0 - 1e-9)
         away = 2.0 * st.q_B2 - world.end_2[None, :]  # a point beyond q, on the line from the end
         return _heading_to(st.q_B2, np.where(short[:, None], away, target))
+
+
+@dataclass
+class FlyTo:
+    """Heads straight for a fixed point (x, y) and, once within one move of it, circles over it
+    (heading advancing by `circle_turn` rad a slot); the return rule brings the UAV home. A
+    probe flight: how much path deviation serving one GD costs."""
+
+    target: tuple[float, float]
+    circle_turn: float = 2.0
+
+    def heading(self, world: World, st: BatchState, *, explore: bool) -> np.ndarray:
+        d = np.asarray(self.target, dtype=np.float64)[None, :] - st.q_B2
+        near = np.linalg.norm(d, axis=1) <= world.cfg.flight.step_m
+        toward = np.arctan2(d[:, 1], d[:, 0])
+        circling = np.angle(np.exp(1j * (toward + np.pi / 2 + self.circle_turn * st.slot)))
+        return np.where(near, circling, toward)
 
 
 @dataclass

@@ -122,3 +122,16 @@ def test_compare_teams_table(world: World) -> None:
     row = d["rows"][0]
     assert row["cells"]["headroom"]["mean"] == pytest.approx(0.0)
     assert d["rows"][4]["cells"]["headroom"]["mean"] == pytest.approx(1.0)
+
+
+def test_service_deviations_probe_flights() -> None:
+    from marl_uav.evaluation import service_deviations
+
+    positions = "gds.positions=[[0.0, 300.0], [450.0, 20.0], [-480.0, 990.0]]"
+    overrides = ["data.table=synthetic", "data.synthetic_samples=100", "gds.count=3", "offload.max_offload=1"]
+    cfg = load_scenario(None, [*overrides, positions])
+    rows = service_deviations(World.build(cfg, split="test"))
+    assert [r["gd"] for r in rows] == [0, 1, 2]
+    assert rows[0]["closest_m"] < 40 and rows[1]["closest_m"] < 40  # reachable GDs are overflown
+    assert rows[2]["closest_m"] > 150  # 1.1 km away: out of reach of a 60 s out-and-back flight
+    assert all(0 < r["d_dev_m"] < 800 for r in rows)

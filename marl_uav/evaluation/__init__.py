@@ -9,7 +9,14 @@
 Metric definitions: `marl_uav.evaluation.metrics` and `docs/evaluation.md`.
 """
 
-from marl_uav.evaluation.bounds import BOUNDS, headroom, reference_points, relaxed_world, with_headroom
+from marl_uav.evaluation.bounds import (
+    BOUNDS,
+    headroom,
+    reference_points,
+    relaxed_world,
+    service_deviations,
+    with_headroom,
+)
 from marl_uav.evaluation.compare import Comparison, compare_teams, heuristic_teams
 from marl_uav.evaluation.config import EvalConfig
 from marl_uav.evaluation.metrics import (
@@ -26,5 +33,6 @@ from marl_uav.evaluation.table import ComparisonTable, aggregate_metrics
 __all__ = [
     "BOUNDS", "REQUIRED_METRICS", "Comparison", "ComparisonTable", "EvalConfig", "EvalResult", "Rollout",
     "aggregate_metrics", "compare_teams", "compute_metrics", "episode_seeds", "evaluate_team", "evaluation_world",
-    "headroom", "heuristic_teams", "reference_points", "relaxed_world", "rollout", "with_headroom",
+    "headroom", "heuristic_teams", "reference_points", "relaxed_world", "rollout", "service_deviations",
+    "with_headroom",
 ]  # fmt: skip

@@ -34,6 +34,7 @@ import numpy as np
 from agents.base import ComposedTeam, TeamPolicy
 from agents.heuristics import (
     FixedRatio,
+    FlyTo,
     GenieTeam,
     GreedyEntropyRouter,
     LocalOnly,
@@ -45,6 +46,7 @@ from marl_uav.evaluation.config import EvalConfig
 from marl_uav.evaluation.metrics import EvalResult, episode_seeds
 from marl_uav.evaluation.rollout import rollout
 from marl_uav.sim import World
+from marl_uav.sim.geometry import path_deviation
 
 NEGLIGIBLE_PAYLOAD_BITS = 1e-3
 """D of the relaxed world: any window (rate ≥ ~1 Mbit/s anywhere in reach) carries it."""
@@ -137,4 +139,18 @@ def with_headroom(metrics: dict[str, Any], bounds: dict[str, EvalResult]) -> dic
     out["headroom"] = headroom(
         metrics["accuracy"], bounds["local_only"].metrics["accuracy"], bounds["genie"].metrics["accuracy"]
     )
+    return out
+
+
+def service_deviations(world: World) -> list[dict[str, float]]:
+    """Per GD: d_dev of a probe flight that flies straight to the GD, circles over it and comes
+    home (the return rule), and its closest horizontal approach (m). If every GD can be served
+    with d_dev well below d_max, the requirement never binds (DESIGN §2 asks to report this)."""
+    out = []
+    for k, xy in enumerate(world.gd_xy_K2):
+        team = ComposedTeam(FlyTo((float(xy[0]), float(xy[1]))), GreedyEntropyRouter(), LocalOnly())
+        ro = rollout(world, team, [0])
+        d_dev = float(path_deviation(ro.traj_BN2, world.ref_xy_N2)[0])
+        closest = float(np.min(np.linalg.norm(ro.traj_BN2[0] - xy, axis=1)))
+        out.append({"gd": k, "x_m": float(xy[0]), "y_m": float(xy[1]), "d_dev_m": d_dev, "closest_m": closest})
     return out

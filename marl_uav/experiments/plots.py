@@ -53,7 +53,7 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
                 continue
             c = row["cells"]["accuracy"]
             series.setdefault(name, []).append((float(x), c["mean"], c["std"]))
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(7.5, 4))
     for name, pts in series.items():
         pts = [p for p in pts if p[1] is not None]
         if not pts:
@@ -66,7 +66,7 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
     ax.set_ylabel("classification accuracy (%)")
     ax.set_title(f"{data['experiment']}: accuracy vs {short}")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     path = out / f"accuracy_vs_{short}.png"
     fig.savefig(path, dpi=120)
@@ -86,17 +86,21 @@ def success_per_gd(data: dict[str, Any], out: Path, group: str | None = None) ->
     plt = _pyplot()
     methods = [(n, r) for n, r in _rows(groups[group]).items() if r["kind"] == "method"]
     k = max((len(r["aggregate"].get("offload_success_ratio_per_gd", [])) for _, r in methods), default=0)
-    fig, ax = plt.subplots(figsize=(max(6, 1.2 * k + 3), 4))
+    fig, ax = plt.subplots(figsize=(max(7.5, 1.2 * k + 4.5), 4))
     width = 0.8 / max(len(methods), 1)
     for i, (name, row) in enumerate(methods):
         per = row["aggregate"].get("offload_success_ratio_per_gd", [])
-        means = [100 * (c["mean"] if c["mean"] is not None else 0.0) for c in per]
+        # A GD that never attempted has no ratio: no bar (NaN), not a misleading 0.
+        means = [100 * c["mean"] if c["mean"] is not None else float("nan") for c in per]
         stds = [100 * (c["std"] or 0.0) for c in per]
-        ax.bar([j + i * width for j in range(len(per))], means, width, yerr=stds, capsize=2, label=name)
+        lo = [min(s, m) if m == m else 0.0 for s, m in zip(stds, means)]  # keep the bars inside [0, 100]
+        hi = [min(s, 100 - m) if m == m else 0.0 for s, m in zip(stds, means)]
+        ax.bar([j + i * width for j in range(len(per))], means, width, yerr=[lo, hi], capsize=2, label=name)
     ax.set_xticks([j + 0.4 - width / 2 for j in range(k)], [f"GD {j + 1}" for j in range(k)])
     ax.set_ylabel("successful offloading ratio (%)")
-    ax.set_title(f"{data['experiment']} ({group}): per-GD offloading success")
-    ax.legend(fontsize=8)
+    ax.set_title(f"{data['experiment']} ({group}): per-GD offloading success (no bar: never attempted)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     path = out / f"success_per_gd_{group.replace('=', '').replace(',', '_')}.png"
