@@ -1,0 +1,111 @@
+"""Logit-table validation messages, the `marl-uav table` command, and the shipped table's
+quality: it is the environment's default, UAV accuracy rises with ω, beats local by ≥ 5 points
+at ω = 0.55, and local entropy flags local errors (AUROC ≥ 0.8)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from marl_uav.cli import main
+from marl_uav.config import OffloadConfig
+from marl_uav.inference.build import auroc, table_metrics
+from marl_uav.inference.synthetic import synthetic_table
+from marl_uav.inference.table import (
+    TABLE_VERSION,
+    LogitSplit,
+    LogitTable,
+    TableError,
+    resolve_table,
+    shipped_table_path,
+)
+
+
+def _small() -> LogitTable:
+    return synthetic_table(samples_per_split=50, seed=1)
+
+
+def test_validation_rejects_wrong_shapes() -> None:
+    t = _small()
+    s = t.splits["test"]
+    bad = replace(t, splits={**t.splits, "test": LogitSplit(s.labels_S, s.p_local_SC, s.p_uav_SRC[:, :2])})
+    with pytest.raises(TableError, match="p_uav has 2 ratios, the table lists 3"):
+        bad.validate()
+    bad = replace(t, splits={**t.splits, "test": LogitSplit(s.labels_S[:-1], s.p_local_SC, s.p_uav_SRC)})
+    with pytest.raises(TableError, match="sample counts differ"):
+        bad.validate()
+    bad = replace(t, splits={**t.splits, "test": LogitSplit(s.labels_S, s.p_local_SC[:, None], s.p_uav_SRC)})
+    with pytest.raises(TableError, match=r"expected labels \(S,\), p_local \(S, C\)"):
+        bad.validate()
+
+
+def test_validation_rejects_rows_not_summing_to_one() -> None:
+    t = _small()
+    s = t.splits["val"]
+    p = s.p_local_SC.copy()
+    p[3] *= 0.5
+    bad = replace(t, splits={**t.splits, "val": LogitSplit(s.labels_S, p, s.p_uav_SRC)})
+    with pytest.raises(TableError, match="p_local rows must sum to 1.*1 do not"):
+        bad.validate()
+
+
+def test_validation_rejects_version_mismatch(tmp_path: Path) -> None:
+    t = _small()
+    path = replace(t, provenance={**t.provenance, "table_version": TABLE_VERSION}).save(tmp_path / "t.npz")
+    assert LogitTable.load(path).provenance["table_version"] == TABLE_VERSION
+    old = replace(t, provenance={**t.provenance, "table_version": TABLE_VERSION + 1})
+    with pytest.raises(TableError, match=f"table version {TABLE_VERSION + 1}.*rebuild it"):
+        old.validate()
+
+
+def test_auroc_matches_pairwise_definition() -> None:
+    rng = np.random.default_rng(0)
+    s = rng.integers(0, 5, size=60).astype(float)  # many ties
+    pos = rng.random(60) < 0.3
+    pairs = [(a > b) + 0.5 * (a == b) for a in s[pos] for b in s[~pos]]
+    assert auroc(s, pos) == pytest.approx(float(np.mean(pairs)))
+    assert auroc(np.arange(4.0), np.array([False, False, True, True])) == 1.0
+    assert np.isnan(auroc(np.arange(3.0), np.zeros(3, bool)))
+
+
+def test_table_cli_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = _small().save(tmp_path / "t.npz")
+    assert main(["table", str(path), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["ratios"] == [0.2, 0.4, 0.55]
+    assert set(report["provenance"]["metrics"]) == {"drl_train", "val", "test"}
+    assert main(["table", str(tmp_path / "absent.npz")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+SHIPPED = shipped_table_path()
+needs_shipped = pytest.mark.skipif(not SHIPPED.is_file(), reason="shipped table not built yet")
+
+
+@needs_shipped
+def test_shipped_table_is_the_default_and_matches_the_scenario_ratios() -> None:
+    ratios = OffloadConfig().nonzero_ratios
+    t = resolve_table("shipped", ratios=ratios)
+    assert t.ratios == ratios
+    prov = t.provenance
+    assert prov["dataset"] == "fashion-mnist" and prov["table_version"] == TABLE_VERSION
+    assert prov["feature_dim"] == int(np.prod(prov["feature_shape"]))
+    assert len(prov["model_hash"]) == 64 and prov["train_seconds"] > 0
+    assert {k: t.split(k).size for k in t.splits} == {"drl_train": 5000, "val": 1000, "test": 1000}
+    assert SHIPPED.stat().st_size < 5_000_000
+
+
+@needs_shipped
+def test_shipped_table_quality_on_test_split() -> None:
+    t = LogitTable.load(SHIPPED)
+    m = table_metrics(t)["test"]
+    uav = list(m["uav_accuracy"].values())
+    assert all(b > a for a, b in zip(uav, uav[1:])), f"UAV accuracy must rise with ω: {uav}"
+    assert uav[-1] - m["local_accuracy"] >= 0.05, m
+    assert m["local_entropy_auroc"] >= 0.8, m
+    # provenance's recorded accuracies are those of the stored values
+    assert t.provenance["metrics"]["test"]["local_accuracy"] == pytest.approx(m["local_accuracy"])
