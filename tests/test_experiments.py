@@ -170,3 +170,23 @@ def test_cli_dry_run_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     pngs = sorted(p.name for p in (tmp_path / "fig").glob("*.png"))
     assert pngs == ["accuracy_vs_d_max_m.png", "success_per_gd_d_max_m800.png"]
     assert main(["sweep", "--config", str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_analysis_notebook_runs_on_a_sweep(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    nb = json.loads((Path(__file__).parents[1] / "analysis" / "results.ipynb").read_text())
+    assert nb["nbformat"] == 4 and all(c["cell_type"] in ("markdown", "code") for c in nb["cells"])
+    assert all(c.get("outputs", []) == [] for c in nb["cells"] if c["cell_type"] == "code")
+    exp = _exp(methods=("ft",), seeds=(0, 1))
+    res = run_sweep(exp, tmp_path / "s", train_fn=fake_train, load_fn=fake_load, progress=False)
+    monkeypatch.setenv("MARL_UAV_RESULTS", str(res))
+    scope: dict[str, Any] = {}
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code":
+            exec("".join(cell["source"]), scope)  # noqa: S102 - our own notebook
+    assert scope["label"] == "d_max_m=800.0" and scope["names"] == ["ft"]
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
