@@ -98,6 +98,9 @@ def test_sweep_runs_aggregates_and_resumes(tmp_path: Path) -> None:
     assert (victim / "train" / "calls.txt").read_text() == "xx"
     assert (out / "runs" / runs[1] / "train" / "calls.txt").read_text() == "x"
     assert json.loads(again.read_text())["groups"] == data["groups"]
+    # Finished runs are reused only for the same settings: other --set values are an error, not a silent mix.
+    with pytest.raises(ConfigError, match="other settings"):
+        run_sweep(exp, out, extra_overrides=["eval.episodes=7"], train_fn=fake_train, load_fn=fake_load, progress=False)
 
 
 def test_sweep_on_a_process_pool_matches_in_process(tmp_path: Path) -> None:

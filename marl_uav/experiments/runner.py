@@ -129,7 +129,14 @@ def run_one(
     run_dir = Path(sweep_dir) / "runs" / spec.run_id
     done = run_dir / RESULT
     if done.is_file():
-        return dict(json.loads(done.read_text()), skipped=True)
+        record = json.loads(done.read_text())
+        if record.get("overrides") != list(spec.overrides) or record.get("base") != spec.base:
+            raise ConfigError(
+                f"{done}: this run was finished with other settings (overrides {record.get('overrides')}, base "
+                f"{record.get('base')}); now asked for {list(spec.overrides)}, base {spec.base}. Use another --out "
+                "or delete the run directory to redo it"
+            )
+        return dict(record, skipped=True)
     train_fn = train_fn or default_train
     load_fn = load_fn or default_load
     config_fn = config_fn or default_config
@@ -150,6 +157,7 @@ def run_one(
         "group": spec.group,
         "grid": spec.point,
         "overrides": list(spec.overrides),
+        "base": spec.base,
         "train_dir": str(trained),
         "metrics": with_headroom(res.metrics, bounds),
         "bounds": {name: with_headroom(b.metrics, bounds) for name, b in bounds.items()},
