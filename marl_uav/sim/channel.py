@@ -25,3 +25,15 @@ def rate_from_distance(dist: np.ndarray, channel: ChannelConfig) -> np.ndarray:
 def rates(q_B2: np.ndarray, gd_K2: np.ndarray, altitude_m: float, channel: ChannelConfig) -> np.ndarray:
     """(B, K) uplink rates (bit/s) with the UAV at q."""
     return rate_from_distance(slant_distance(q_B2, gd_K2, altitude_m), channel)
+
+
+def rates_fast(
+    q_B2: np.ndarray, gd_K2: np.ndarray, altitude_sq: float, snr_at_1m: float, bandwidth_hz: float
+) -> np.ndarray:
+    """`rates` with the constants resolved (the per-slot hot path): the same operations in the
+    same order, so the same bits, without the config property lookups."""
+    dx = q_B2[:, None, 0] - gd_K2[None, :, 0]
+    dy = q_B2[:, None, 1] - gd_K2[None, :, 1]
+    # dx² + dy²: the bits np.sum(d * d, -1) gives, without a reduction over a length-2 axis
+    dist = np.sqrt((dx * dx + dy * dy) + altitude_sq)
+    return bandwidth_hz * np.log2(1.0 + snr_at_1m / (dist * dist))

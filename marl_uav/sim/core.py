@@ -17,10 +17,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from marl_uav.sim.channel import rates
+from marl_uav.sim.channel import rates_fast
 from marl_uav.sim.data import draw_samples
 from marl_uav.sim.geometry import deviation_sq
 from marl_uav.sim.mobility import step_positions
@@ -50,6 +51,14 @@ class SlotResult:
     returned_B: np.ndarray
     """The return rule overrode the heading of this slot's move."""
     done: bool
+
+    @classmethod
+    def _fast(cls, **fields: Any) -> SlotResult:
+        """Build without the frozen dataclass's per-field `object.__setattr__` (hot path);
+        the caller passes every field."""
+        obj = cls.__new__(cls)
+        obj.__dict__.update(fields)
+        return obj
 
 
 def reset(world: World, seeds: Sequence[int]) -> BatchState:
@@ -95,27 +104,31 @@ def decide(world: World, st: BatchState, selected_BK: np.ndarray, ratio_idx_BK: 
 
 def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
     """Run slot `st.slot` with headings θ (rad) and move to the next slot."""
+    # Hot path (called every slot, often with B = 1): constants come from `world.hot`, so the
+    # cost is the numpy operations themselves; the operations and their order are those of
+    # `channel.rates`, `geometry.deviation_sq` and `mobility.step_positions`.
     n = st.slot
-    cfg = world.cfg
-    if n >= world.num_slots:
+    c = world.hot
+    if n >= c.num_slots:
         raise ValueError("the mission is over: reset before advancing")
     theta = np.asarray(theta_B, dtype=np.float64)
-    if theta.shape != (st.batch,):
-        raise ValueError(f"advance: expected headings of shape ({st.batch},), got {theta.shape}")
-    if not np.all(np.isfinite(theta)):
+    b = st.q_B2.shape[0]
+    if theta.shape != (b,):
+        raise ValueError(f"advance: expected headings of shape ({b},), got {theta.shape}")
+    if not np.isfinite(theta).all():
         raise ValueError("advance: headings must be finite")
-    sch = world.schedule
-    r = rates(st.q_B2, world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel)
-    if sch.in_window_N[n]:
-        st.delivered_BK = st.delivered_BK + r * cfg.flight.slot_s
-    dev = deviation_sq(st.q_B2, world.ref_xy_N2[n])
-    r_dev = -cfg.reward.deviation_weight * dev / M2_PER_KM2
-    b, k = st.batch, world.num_gds
-    end = bool(sch.is_period_end_N[n])
+    q = st.q_B2
+    r = rates_fast(q, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz)
+    if c.in_window[n]:
+        st.delivered_BK = st.delivered_BK + r * c.slot_s
+    dev = deviation_sq(q, world.ref_xy_N2[n])
+    r_dev = -c.deviation_weight * dev / M2_PER_KM2
+    k = c.num_gds
+    end = c.period_end[n]
     if end:
-        needed = upload_bits(world.ratios_W[st.ratio_idx_BK], cfg.offload.payload_bits)
+        needed = upload_bits(world.ratios_W[st.ratio_idx_BK], c.payload_bits)
         option, offloaded, ok = outcome_option(st.selected_BK, st.ratio_idx_BK, st.delivered_BK, needed)
-        samples = st.samples_BPK[:, sch.period_of(n), :]
+        samples = st.samples_BPK[:, c.period_of[n], :]
         ce = world.outcomes.ce_SO[samples, option]
         correct = world.outcomes.correct_SO[samples, option]
         r_inf = -ce.sum(axis=1)
@@ -123,10 +136,8 @@ def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
         offloaded = ok = correct = np.zeros((b, k), dtype=bool)
         ce = np.zeros((b, k))
         r_inf = np.zeros(b)
-    if n < world.num_slots - 1:
-        q_next, returned = step_positions(
-            st.q_B2, theta, n, num_slots=world.num_slots, step_m=cfg.flight.step_m, end_2=world.end_2
-        )
+    if n < c.num_slots - 1:
+        q_next, returned = step_positions(q, theta, n, num_slots=c.num_slots, step_m=c.step_m, end_2=c.end_2)
         st.traj_BN2[:, n + 1] = q_next
         st.q_B2 = q_next
     else:
@@ -136,7 +147,7 @@ def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
         st.ratio_idx_BK = np.zeros((b, k), dtype=np.int64)
         st.delivered_BK = np.zeros((b, k))
     st.slot = n + 1
-    return SlotResult(
+    return SlotResult._fast(
         slot=n,
         rate_BK=r,
         deviation_sq_B=dev,
@@ -149,5 +160,5 @@ def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
         correct_BK=correct,
         ce_BK=ce,
         returned_B=returned,
-        done=st.slot >= world.num_slots,
+        done=st.slot >= c.num_slots,
     )

@@ -63,10 +63,19 @@ def gd_positions(cfg: ScenarioConfig) -> np.ndarray:
     return np.stack([x, y], axis=1)
 
 
+def sq_norm2(d_X2: np.ndarray) -> np.ndarray:
+    """x² + y² over the last axis (length 2). The same bits as `np.sum(d * d, -1)` and
+    `einsum("bi,bi->b", d, d)` (two rounded products, one rounded sum, in that order), but a
+    reduction over a length-2 axis pays per-row overhead (~60 ns a row at B = 1024); this is
+    three elementwise operations."""
+    x = d_X2[..., 0]
+    y = d_X2[..., 1]
+    return x * x + y * y
+
+
 def deviation_sq(q_B2: np.ndarray, ref_2: np.ndarray) -> np.ndarray:
     """‖q − q_ref‖² per episode (m²)."""
-    d = q_B2 - ref_2
-    return np.einsum("bi,bi->b", d, d)
+    return sq_norm2(q_B2 - ref_2)
 
 
 def path_deviation(traj_BN2: np.ndarray, ref_N2: np.ndarray) -> np.ndarray:

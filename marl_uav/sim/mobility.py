@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from marl_uav.sim.geometry import sq_norm2
+
 _SNAP = 1e-9  # relative slack: a remaining distance within vΔt(1+1e-9) lands exactly on q_end
 
 
@@ -24,15 +26,20 @@ def step_positions(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Move from slot `slot` (0-based) to `slot + 1`. Returns (q_next_B2, returned_B), where
     `returned_B` marks episodes the return rule overrode."""
-    cand = q_B2 + step_m * np.stack([np.cos(theta_B), np.sin(theta_B)], axis=-1)
+    # (cos, sin) written into one buffer: the same values np.stack would give, fewer calls.
+    cos = np.cos(theta_B)
+    unit = np.empty((*cos.shape, 2), dtype=cos.dtype)
+    unit[..., 0] = cos
+    unit[..., 1] = np.sin(theta_B)
+    cand = q_B2 + step_m * unit
     remaining = num_slots - 2 - slot  # moves left after this one (= N − n − 1, 1-based n)
     to_end_c = end_2 - cand
-    t_min = np.ceil(np.sqrt(np.einsum("bi,bi->b", to_end_c, to_end_c)) / step_m)
+    t_min = np.ceil(np.sqrt(sq_norm2(to_end_c)) / step_m)
     straight = remaining <= t_min
-    if not np.any(straight):
+    if not straight.any():
         return cand, straight
     to_end = end_2 - q_B2
-    dist = np.sqrt(np.einsum("bi,bi->b", to_end, to_end))
+    dist = np.sqrt(sq_norm2(to_end))
     arrive = dist <= step_m * (1.0 + _SNAP)
     scale = np.divide(step_m, dist, out=np.zeros_like(dist), where=dist > 0)
     moved = q_B2 + to_end * scale[:, None]

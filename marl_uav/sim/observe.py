@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marl_uav.sim.channel import rates
+from marl_uav.sim.channel import rates_fast
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 
@@ -77,35 +77,50 @@ class ObsLayout:
 
 def observation(world: World, st: BatchState) -> np.ndarray:
     """(B, obs_dim) float32 global observation o[n]."""
-    cfg = world.cfg
-    b = st.q_B2.shape[0]
-    slot = min(st.slot, world.num_slots - 1) if st.slot < world.num_slots else world.num_slots
-    period = world.schedule.period_of(min(st.slot, world.num_slots - 1))
-    c = np.asarray(cfg.area.center)
-    h = np.asarray(cfg.area.half_extent)
-    parts = [np.full((b, 1), slot / world.num_slots), (st.q_B2 - c) / h]
-    if cfg.observation.observe_entropy:
-        ent = world.outcomes.entropy_S[st.samples_BPK[:, period, :]] / np.log(world.outcomes.num_classes)
-        parts.append(np.clip(ent, 0.0, 1.0))  # float16 table rounding can exceed log C by 1e-4
+    # Hot path: each part is computed in float64 as before and cast once, on assignment, into
+    # one float32 buffer (the same values concatenate + astype would give, fewer calls).
+    c = world.hot
+    q = st.q_B2
+    b = q.shape[0]
+    k = c.num_gds
+    slot = st.slot
+    period = c.period_of[min(slot, c.num_slots - 1)]
+    out = np.empty((b, 3 + (4 * k if c.extra_features else k)), dtype=np.float32)
+    out[:, 0] = slot / c.num_slots
+    out[:, 1:3] = (q - c.center_2) / c.half_2
+    if c.observe_entropy:
+        ent = world.outcomes.entropy_S[st.samples_BPK[:, period, :]] / c.log_classes
+        # float16 table rounding can exceed log C by 1e-4: clip to [0, 1]
+        out[:, 3 : 3 + k] = np.minimum(np.maximum(ent, 0.0), 1.0)
     else:
-        parts.append(np.zeros((b, world.num_gds)))
-    if cfg.observation.extra_features:
-        parts.append(rates(st.q_B2, world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel) / world.max_rate)
-        parts.append(((world.gd_xy_K2[None] - st.q_B2[:, None, :]) / h).reshape(b, -1))
-    return np.concatenate(parts, axis=1).astype(np.float32)
+        out[:, 3 : 3 + k] = 0.0
+    if c.extra_features:
+        r = rates_fast(q, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz)
+        out[:, 3 + k : 3 + 2 * k] = r / c.max_rate
+        out[:, 3 + 2 * k :] = ((world.gd_xy_K2[None] - q[:, None, :]) / c.half_2).reshape(b, -1)
+    return out
 
 
 def uav_observation(world: World, st: BatchState, obs_BD: np.ndarray | None = None) -> np.ndarray:
     """(B, uav_dim): o[n] ⊕ ξ ⊕ ω of the current period."""
     o = observation(world, st) if obs_BD is None else obs_BD
-    omega = world.ratios_W[st.ratio_idx_BK] * st.selected_BK
-    return np.concatenate([o, st.selected_BK, omega], axis=1).astype(np.float32)
+    b, d = o.shape
+    k = world.hot.num_gds
+    out = np.empty((b, d + 2 * k), dtype=np.float32)
+    out[:, :d] = o
+    out[:, d : d + k] = st.selected_BK
+    out[:, d + k :] = world.ratios_W[st.ratio_idx_BK] * st.selected_BK
+    return out
 
 
 def global_state(world: World, st: BatchState) -> np.ndarray:
     """(B, state_dim): UAV observation ⊕ rates / r_max ⊕ delivered bits / D."""
-    cfg = world.cfg
-    r = rates(st.q_B2, world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel) / world.max_rate
-    return np.concatenate(
-        [uav_observation(world, st), r, st.delivered_BK / cfg.offload.payload_bits], axis=1
-    ).astype(np.float32)
+    c = world.hot
+    u = uav_observation(world, st)
+    b, d = u.shape
+    k = c.num_gds
+    out = np.empty((b, d + 2 * k), dtype=np.float32)
+    out[:, :d] = u
+    out[:, d : d + k] = rates_fast(st.q_B2, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz) / c.max_rate
+    out[:, d + k :] = st.delivered_BK / c.payload_bits
+    return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -80,3 +81,61 @@ class World:
     @property
     def max_window_slots(self) -> int:
         return self.cfg.timing.n_sync - self.cfg.timing.n_local
+
+    @cached_property
+    def hot(self) -> HotConstants:
+        """Constants of the per-slot functions, resolved once (speed at small B: no config
+        property chains or tuple→array conversions inside `advance`/`observation`)."""
+        return HotConstants.of(self)
+
+
+@dataclass(frozen=True, eq=False)
+class HotConstants:
+    """The same values the config properties give, precomputed for the per-slot hot path."""
+
+    num_slots: int
+    num_gds: int
+    altitude_sq: float
+    snr_at_1m: float
+    bandwidth_hz: float
+    slot_s: float
+    step_m: float
+    deviation_weight: float
+    payload_bits: float
+    end_2: np.ndarray
+    center_2: np.ndarray
+    half_2: np.ndarray
+    log_classes: float
+    max_rate: float
+    observe_entropy: bool
+    extra_features: bool
+    in_window: tuple[bool, ...]
+    period_end: tuple[bool, ...]
+    period_of: tuple[int, ...]
+
+    @classmethod
+    def of(cls, world: World) -> HotConstants:
+        cfg = world.cfg
+        sch = world.schedule
+        n = world.num_slots
+        return cls(
+            num_slots=n,
+            num_gds=world.num_gds,
+            altitude_sq=cfg.flight.altitude_m**2,
+            snr_at_1m=cfg.channel.snr_at_1m,
+            bandwidth_hz=cfg.channel.bandwidth_hz,
+            slot_s=cfg.flight.slot_s,
+            step_m=cfg.flight.step_m,
+            deviation_weight=cfg.reward.deviation_weight,
+            payload_bits=cfg.offload.payload_bits,
+            end_2=world.end_2,
+            center_2=np.asarray(cfg.area.center),
+            half_2=np.asarray(cfg.area.half_extent),
+            log_classes=float(np.log(world.outcomes.num_classes)),
+            max_rate=world.max_rate,
+            observe_entropy=cfg.observation.observe_entropy,
+            extra_features=cfg.observation.extra_features,
+            in_window=tuple(bool(x) for x in sch.in_window_N),
+            period_end=tuple(bool(x) for x in sch.is_period_end_N),
+            period_of=tuple(sch.period_of(s) for s in range(n)),
+        )
