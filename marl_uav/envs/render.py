@@ -66,11 +66,12 @@ def draw_scenario(
     labels = list(trajectory_labels) if trajectory_labels is not None else ["flown"] * len(trajs)
     for t, lab in zip(trajs, labels):
         ax.plot(t[:, 0], t[:, 1], lw=1.8, marker="o", ms=2.5, label=lab)
-    colours: Any = "tab:orange"
+    style: dict[str, Any] = {"s": 70, "marker": "s", "edgecolors": "k", "zorder": 3, "label": "GDs"}
     if entropy is not None:
-        colours = np.clip(np.asarray(entropy, dtype=float), 0.0, 1.0)
-    sc = ax.scatter(gd[:, 0], gd[:, 1], c=colours, cmap="viridis", vmin=0.0, vmax=1.0, s=70, marker="s",
-                    edgecolors="k", zorder=3, label="GDs")
+        ent = np.clip(np.asarray(entropy, dtype=float), 0.0, 1.0)
+        sc = ax.scatter(gd[:, 0], gd[:, 1], c=ent, cmap="viridis", vmin=0.0, vmax=1.0, **style)
+    else:
+        sc = ax.scatter(gd[:, 0], gd[:, 1], color="tab:orange", **style)
     if entropy is not None:
         ax.figure.colorbar(sc, ax=ax, fraction=0.04, pad=0.02, label="local entropy / log C")
     off = np.zeros(len(gd), dtype=bool) if offloading is None else np.asarray(offloading, dtype=bool)

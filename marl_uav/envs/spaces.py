@@ -41,8 +41,31 @@ def expert_bin(value: float, num_ratios: int) -> int:
     return min(int(value * num_ratios), num_ratios - 1)
 
 
+class BoundedBox(spaces.Box):
+    """A float Box with finite bounds whose `sample()` skips Gymnasium's generic per-interval
+    masking: it draws `np_random.uniform(low, high)` exactly as `Box.sample` does for bounded
+    coordinates (same generator calls, so the same values for the same seed — a test pins it),
+    several times faster. Everything else is `gymnasium.spaces.Box`."""
+
+    def __init__(self, low: np.ndarray, high: np.ndarray) -> None:
+        super().__init__(np.asarray(low, dtype=F32), np.asarray(high, dtype=F32), dtype=F32)
+        if not (np.all(np.isfinite(self.low)) and np.all(np.isfinite(self.high))):
+            raise ValueError(f"BoundedBox needs finite bounds, got {self.low}..{self.high}")
+        lo, hi = self.low.astype(np.float64), self.high.astype(np.float64)
+        # Generator.uniform with array bounds is slow (~16 us); with equal bounds on every
+        # coordinate the scalar form draws the same values (low + (high - low) * next_double).
+        same = bool(np.all(lo == lo.flat[0]) and np.all(hi == hi.flat[0]))
+        self._bounds: tuple[Any, Any] = (float(lo.flat[0]), float(hi.flat[0])) if same else (lo, hi)
+
+    def sample(self, mask: None = None, probability: None = None) -> np.ndarray:
+        if mask is not None or probability is not None:
+            return super().sample(mask, probability)  # Gymnasium raises its own error
+        lo, hi = self._bounds
+        return self.np_random.uniform(low=lo, high=hi, size=self.shape).astype(F32)
+
+
 def _box(low: np.ndarray, high: np.ndarray) -> spaces.Box:
-    return spaces.Box(np.asarray(low, dtype=F32), np.asarray(high, dtype=F32), dtype=F32)
+    return BoundedBox(low, high)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,245 @@
+"""`marl-uav bench`: throughput of the envs and the batched simulator, against tic-tac-toe.
+
+A bench is a list of *sections*; each section is a function `(BenchOptions) -> list[Row]`
+registered with `register_section(name, fn)`. `marl-uav bench` runs every registered section
+(or those named by `--section`); another module (e.g. training) adds its rows by registering a
+section — `SECTION_MODULES` lists modules imported (if present) so their sections register
+themselves. Every figure is the median over `repeats` timed runs, each of `budget_s` seconds
+(or a fixed amount of work in `quick` mode).
+
+The `env` section measures, in one process:
+* AEC agent-turns/s at K = 4 with random actions through `marl_uav.env()` (PettingZoo's standard
+  wrapper), looping `for a in env.agent_iter(): obs, ... = env.last();
+  env.step(None if done else env.action_space(a).sample())`;
+* the same loop on `pettingzoo.classic.tictactoe_v3` (sampling with the action mask);
+* parallel-env slots/s (actions pre-sampled from the agents' spaces, cycled, so the figure is the
+  env's cost, not Gymnasium's sampling);
+* batched-core episode-slots/s for B ∈ {1, 64, 1024}: sim `decide` at decision slots, `advance`
+  and the observation vectors (`observation`, `uav_observation`) every slot, with random
+  headings/scores/ratios drawn in advance;
+and prints the ratios AEC / tic-tac-toe and batched(B=1024) / AEC slots/s.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import import_module
+from typing import Any
+
+import numpy as np
+
+DEFAULT_OVERRIDES = ("data.table=synthetic",)
+"""The bench never needs the real logit table: the data do not change the cost per slot."""
+SECTION_MODULES = ("marl_uav.training.bench",)
+"""Modules that register more sections when imported (skipped if not built yet)."""
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    repeats: int = 5
+    """Timed runs per figure; the median is reported."""
+    budget_s: float = 1.0
+    """Seconds per timed run."""
+    quick: bool = False
+    """Tiny fixed budget (smoke tests): figures are indicative only."""
+    overrides: tuple[str, ...] = DEFAULT_OVERRIDES
+    """`--set` overrides applied to the scenario of every measurement."""
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Row:
+    section: str
+    name: str
+    value: float
+    unit: str
+    runs: tuple[float, ...] = field(default=())
+    """Every timed run's value (the row's value is their median)."""
+
+
+Section = Callable[[BenchOptions], list[Row]]
+SECTIONS: dict[str, Section] = {}
+
+
+def register_section(name: str, fn: Section) -> None:
+    """Add a bench section (a later registration under the same name replaces the earlier)."""
+    SECTIONS[name] = fn
+
+
+def load_sections() -> dict[str, Section]:
+    for mod in SECTION_MODULES:
+        try:
+            import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+    return SECTIONS
+
+
+def run(options: BenchOptions, sections: list[str] | None = None) -> list[Row]:
+    available = load_sections()
+    names = list(available) if not sections else sections
+    unknown = [s for s in names if s not in available]
+    if unknown:
+        raise ValueError(f"bench: unknown section(s) {unknown}; available: {list(available)}")
+    rows: list[Row] = []
+    for s in names:
+        rows += available[s](options)
+    return rows
+
+
+def format_rows(rows: list[Row]) -> str:
+    w = max([len(r.name) for r in rows] + [10])
+    lines = [f"{'section':<8} {'measure':<{w}} {'median':>14}  unit   (runs)"]
+    for r in rows:
+        runs = ", ".join(f"{x:.4g}" for x in r.runs)
+        lines.append(f"{r.section:<8} {r.name:<{w}} {r.value:>14.4g}  {r.unit}   ({runs})")
+    return "\n".join(lines)
+
+
+# -- timing helpers ---------------------------------------------------------------------------
+
+
+Work = Callable[[float], tuple[int, float]]
+"""`work(budget_s)` runs for about budget_s seconds and returns (count, seconds)."""
+
+
+def measure(works: dict[str, Work], options: BenchOptions) -> dict[str, tuple[float, tuple[float, ...]]]:
+    """Median count/second of each work over `repeats` runs. The runs are interleaved (one run of
+    every work per round), so a background job slowing the machine hits all figures alike and
+    the ratios stay fair."""
+    budget = 0.05 if options.quick else options.budget_s
+    repeats = 1 if options.quick else options.repeats
+    for w in works.values():
+        w(min(budget, 0.2))  # warm-up: caches, lazy imports, allocator
+    runs: dict[str, list[float]] = {name: [] for name in works}
+    for _ in range(repeats):
+        for name, w in works.items():
+            count, secs = w(budget)
+            runs[name].append(count / secs)
+    return {name: (statistics.median(v), tuple(v)) for name, v in runs.items()}
+
+
+def aec_turns(make_env: Callable[[], Any], seed: int, masked: bool) -> Callable[[float], tuple[int, float]]:
+    """Random-action agent turns through `env.agent_iter()` for about `budget` seconds."""
+    env = make_env()
+    env.reset(seed=seed)
+    for i, a in enumerate(env.possible_agents):
+        env.action_space(a).seed(seed + i)
+
+    def work(budget: float) -> tuple[int, float]:
+        count = 0
+        t0 = time.perf_counter()
+        deadline = t0 + budget
+        while True:
+            env.reset()
+            for a in env.agent_iter():
+                obs, _, term, trunc, _ = env.last()
+                if term or trunc:
+                    action = None
+                elif masked:
+                    action = env.action_space(a).sample(obs["action_mask"])
+                else:
+                    action = env.action_space(a).sample()
+                env.step(action)
+                count += 1
+            if time.perf_counter() >= deadline:
+                return count, time.perf_counter() - t0
+
+    return work
+
+
+def parallel_slots(make_env: Callable[[], Any], seed: int) -> Callable[[float], tuple[int, float]]:
+    env = make_env()
+    env.reset(seed=seed)
+    pool = {a: [env.action_space(a).sample() for _ in range(64)] for a in env.possible_agents}
+
+    def work(budget: float) -> tuple[int, float]:
+        count = 0
+        t0 = time.perf_counter()
+        deadline = t0 + budget
+        while True:
+            env.reset()
+            i = 0
+            while env.agents:
+                j = i & 63
+                env.step({a: pool[a][j] for a in env.agents})
+                i += 1
+            count += i
+            if time.perf_counter() >= deadline:
+                return count, time.perf_counter() - t0
+
+    return work
+
+
+def batched_slots(world: Any, batch: int, seed: int) -> Callable[[float], tuple[int, float]]:
+    from marl_uav.sim import advance, decide, observation, reset, uav_observation
+    from marl_uav.sim.offload import top_u
+
+    n, k = world.num_slots, world.num_gds
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(-np.pi, np.pi, size=(n, batch))
+    sel = np.stack([top_u(rng.random((batch, k)), world.cfg.offload.max_offload) for _ in range(n)])
+    idx = rng.integers(0, len(world.ratios_W), size=(n, batch, k))
+    seeds = list(range(batch))
+
+    def work(budget: float) -> tuple[int, float]:
+        count = 0
+        t0 = time.perf_counter()
+        deadline = t0 + budget
+        while True:
+            st = reset(world, seeds)
+            for s in range(n):
+                if world.schedule.is_decision(s):
+                    decide(world, st, sel[s], idx[s])
+                advance(world, st, theta[s])
+                uav_observation(world, st, observation(world, st))
+            count += n * batch
+            if time.perf_counter() >= deadline:
+                return count, time.perf_counter() - t0
+
+    return work
+
+
+def env_section(options: BenchOptions) -> list[Row]:
+    import marl_uav
+    from marl_uav.config import load_scenario
+    from marl_uav.sim import World
+
+    warnings.filterwarnings("ignore", module="pettingzoo")
+    from pettingzoo.classic import tictactoe_v3
+
+    ov = [*options.overrides, "gds.count=4"]
+    cfg = load_scenario(None, ov)
+    world = World.build(cfg)
+    seed = options.seed
+    works: dict[str, Work] = {
+        "aec_turns_per_s (K=4, marl_uav.env())": aec_turns(lambda: marl_uav.env(scenario=cfg), seed, False),
+        "tictactoe_v3_turns_per_s": aec_turns(tictactoe_v3.env, seed, True),
+        "parallel_slots_per_s (K=4)": parallel_slots(lambda: marl_uav.parallel_env(scenario=cfg), seed),
+    }
+    units = {"aec_turns_per_s (K=4, marl_uav.env())": "turns/s", "tictactoe_v3_turns_per_s": "turns/s",
+             "parallel_slots_per_s (K=4)": "slots/s"}
+    for b in (1, 64, 1024):
+        works[f"batched_core_slots_per_s (B={b})"] = batched_slots(world, b, seed)
+        units[f"batched_core_slots_per_s (B={b})"] = "episode-slots/s"
+    res = measure(works, options)
+    rows = [Row("env", name, med, units[name], runs) for name, (med, runs) in res.items()]
+    aec = res["aec_turns_per_s (K=4, marl_uav.env())"][0]
+    ttt = res["tictactoe_v3_turns_per_s"][0]
+    # AEC slots/s from the same figure: turns per episode are fixed by the schedule (N uav turns,
+    # and per decision slot one router turn and U expert turns).
+    turns_per_episode = world.num_slots + int(world.schedule.is_decision_N.sum()) * (1 + cfg.offload.max_offload)
+    aec_slots = aec * world.num_slots / turns_per_episode
+    rows.append(Row("env", "aec_slots_per_s (derived)", aec_slots, "slots/s"))
+    rows.append(Row("env", "ratio aec / tictactoe (turns/s)", aec / ttt, "x"))
+    b1024 = res["batched_core_slots_per_s (B=1024)"][0]
+    rows.append(Row("env", "ratio batched B=1024 / aec (slots/s)", b1024 / aec_slots, "x"))
+    return rows
+
+
+register_section("env", env_section)
