@@ -62,6 +62,7 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
             np.concatenate([[math.pi], np.ones(2 * k)]).astype(F32),
             dtype=F32,
         )
+        self._space_text = f"Box([-pi, {k} x 0, {k} x 0], [pi, {k} x 1, {k} x 1], ({1 + 2 * k},), float32)"
         self._low = self.action_space.low.astype(np.float64)
         self._high = self.action_space.high.astype(np.float64)
         self.render_mode = render_mode
@@ -92,7 +93,7 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
         if a is None or a.shape != (1 + 2 * k,):
             shape = None if a is None else a.shape
             raise ValueError(
-                f"joint action: expected an action in {self.action_space} ([heading, {k} router scores, "
+                f"joint action: expected an action in {self._space_text} ([heading, {k} router scores, "
                 f"{k} expert values]), got shape {shape}: {action!r}"
             )
         bad = ~((a >= self._low) & (a <= self._high))  # True for NaN too
@@ -100,7 +101,7 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
             i = int(np.flatnonzero(bad)[0])
             part = "heading" if i == 0 else (f"router score {i - 1}" if i <= k else f"expert value {i - 1 - k}")
             raise ValueError(
-                f"joint action: expected an action in {self.action_space}; entry {i} ({part}) = {a[i]!r} is NaN, "
+                f"joint action: expected an action in {self._space_text}; entry {i} ({part}) = {float(a[i])!r} is NaN, "
                 f"infinite or outside [{self._low[i]:.7g}, {self._high[i]:.7g}]"
             )
         if ep.is_decision():

@@ -1,0 +1,132 @@
+"""Rendering (rgb frames, headless human mode, the reusable trajectory figure), the scenario
+report, and smoke tests of `marl-uav scenario` and `marl-uav bench --quick`."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+import marl_uav
+from marl_uav.cli import main
+from marl_uav.config import load_scenario
+
+OV = ["data.table=synthetic", "data.synthetic_samples=200", "gds.count=3", "offload.max_offload=2"]
+
+
+def test_rgb_array_frame() -> None:
+    env = marl_uav.raw_env(overrides=OV, render_mode="rgb_array")
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(10):
+        a = env.agent_selection
+        env.step(env.action_space(a).sample())
+    frame = env.render()
+    assert isinstance(frame, np.ndarray) and frame.dtype == np.uint8
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.shape[:2] == first.shape[:2]
+    assert not np.array_equal(first, frame)  # the trajectory grew
+    env.close()
+
+
+def test_human_mode_headless_does_not_crash(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("SDL_VIDEODRIVER", "offscreen-does-not-exist")
+    env = marl_uav.raw_env(overrides=OV, render_mode="human")
+    env.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert env.render() is None
+        assert env.render() is None
+    env.close()
+
+
+def test_render_without_mode_returns_none() -> None:
+    env = marl_uav.raw_env(overrides=OV)
+    env.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert env.render() is None
+
+
+def test_draw_scenario_for_paper_figures() -> None:
+    from matplotlib.figure import Figure
+
+    from marl_uav.envs.render import draw_scenario, figure_to_rgb
+
+    env = marl_uav.raw_env(overrides=OV)
+    env.reset(seed=0)
+    fig = Figure(figsize=(4, 4), dpi=50)
+    ax = fig.add_subplot(1, 1, 1)
+    t1 = env.reference_xy + 20.0
+    draw_scenario(ax, env.gd_xy, env.reference_xy, [t1, t1 * 0.5], trajectory_labels=["a", "b"],
+                  area=(-500, 500, 0, 1000), entropy=np.array([0.1, 0.5, 0.9]), offloading=np.array([1, 0, 1]),
+                  uav_xy=t1[5])
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert {"reference path", "a", "b", "GDs", "offloading", "UAV"} <= set(labels)
+    assert figure_to_rgb(fig).shape == (200, 200, 3)
+
+
+def test_scenario_report_construction() -> None:
+    from marl_uav.envs.scenario_report import fly_toward, geometry_world, max_deviation, serve_reports
+    from marl_uav.sim.feasibility import period_capacity
+    from marl_uav.sim.geometry import path_deviation
+
+    world = geometry_world(load_scenario(None, OV))
+    reps = serve_reports(world)
+    assert [r.gd for r in reps] == [0, 1, 2]
+    need = world.ratios_W[-1] * world.cfg.offload.payload_bits
+    n = world.num_slots
+    follow = np.vstack([world.ref_xy_N2[1:], world.ref_xy_N2[-1:]])
+    for r in reps:
+        assert r.rms_m is not None and r.leave_slot is not None and r.detour_slots is not None
+        # re-fly the reported detour: it serves the GD and has the reported deviation
+        slots = np.arange(n)
+        on = (slots >= r.leave_slot) & (slots < r.leave_slot + r.detour_slots)
+        targets = np.where(on[:, None], world.gd_xy_K2[r.gd], follow)[None]
+        traj = fly_toward(world, targets)
+        assert (period_capacity(world, traj)[0, :, r.gd] >= need).any()
+        assert path_deviation(traj, world.ref_xy_N2)[0] == pytest.approx(r.rms_m)
+    straight, bound = max_deviation(world)
+    assert max(r.rms_m for r in reps if r.rms_m is not None) <= straight <= bound
+
+
+def test_cli_scenario(tmp_path, capsys) -> None:
+    out = tmp_path / "pic" / "s.png"
+    assert main(["scenario", "--set", "gds.count=3", "--set", "offload.max_offload=2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "GD2:" in text and "GD3:" not in text
+    assert "feasibility along the reference path" in text and "ω=0.55" in text
+    assert "d_max = 0.4 km" in text and "d_max = 1.0 km" in text
+    assert not list(tmp_path.glob("pic/.*"))  # no temp file left behind
+
+
+def test_cli_scenario_bad_override(capsys) -> None:
+    assert main(["scenario", "--set", "offload.max_offload=9"]) == 2
+    assert "offload.max_offload" in capsys.readouterr().err
+
+
+def test_cli_bench_quick(tmp_path, capsys) -> None:
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--section", "env", "--json", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "tictactoe_v3_turns_per_s" in text and "ratio aec / tictactoe" in text
+    rows = json.loads(path.read_text())["rows"]
+    names = {r["name"] for r in rows}
+    assert {"batched_core_slots_per_s (B=1)", "batched_core_slots_per_s (B=1024)"} <= names
+    assert "parallel_slots_per_s (K=4)" in names
+    assert all(r["value"] > 0 for r in rows)
+
+
+def test_bench_sections_registry() -> None:
+    from marl_uav.envs import bench
+
+    bench.register_section("dummy", lambda opt: [bench.Row("dummy", "x", 1.0, "u")])
+    try:
+        rows = bench.run(bench.BenchOptions(quick=True), ["dummy"])
+        assert rows == [bench.Row("dummy", "x", 1.0, "u")]
+        with pytest.raises(ValueError, match="unknown section"):
+            bench.run(bench.BenchOptions(quick=True), ["nope"])
+    finally:
+        bench.SECTIONS.pop("dummy")
