@@ -94,9 +94,9 @@ def decide(world: World, st: BatchState, selected_BK: np.ndarray, ratio_idx_BK: 
     if sel.shape != shape or idx.shape != shape:
         raise ValueError(f"decide: expected selected and ratio_idx of shape {shape}, got {sel.shape}, {idx.shape}")
     u = world.cfg.offload.max_offload
-    if np.any(sel.sum(axis=1) > u):
+    if (sel.sum(axis=1) > u).any():
         raise ValueError(f"decide: at most U = {u} GDs may be selected, got {sel.sum(axis=1).max()}")
-    if np.any((idx < 0) | (idx >= len(world.ratios_W))):
+    if ((idx < 0) | (idx >= len(world.ratios_W))).any():
         raise ValueError(f"decide: ratio indices must lie in [0, {len(world.ratios_W)}), got {idx.min()}..{idx.max()}")
     st.selected_BK = sel.copy()
     st.ratio_idx_BK = np.where(sel, idx, 0)

@@ -14,7 +14,7 @@ def top_u(scores_BK: np.ndarray, u: int) -> np.ndarray:
     scores_BK = np.asarray(scores_BK, dtype=np.float64)
     order = np.argsort(-scores_BK, axis=1, kind="stable")[:, :u]
     sel = np.zeros(scores_BK.shape, dtype=bool)
-    np.put_along_axis(sel, order, True, axis=1)
+    sel[np.arange(len(sel))[:, None], order] = True  # = put_along_axis, without its Python layers
     return sel
 
 
