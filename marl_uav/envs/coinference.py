@@ -263,11 +263,53 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
 raw_env = CoInferenceEnv
 
 
+class _ForwardingOrderEnforcing(OrderEnforcingWrapper[str, np.ndarray, Any]):
+    """PettingZoo's `OrderEnforcingWrapper` with the same checks, but the attributes every turn
+    reads (`agents`, `agent_selection`, `rewards`, …) and `last()` are forwarded to the env in one
+    hop instead of through two `__getattr__` layers each (about a quarter of an agent-turn)."""
+
+    def _env(self, name: str) -> AECEnv[str, np.ndarray, Any]:
+        if not self._has_reset:
+            raise AttributeError(f"{name} cannot be accessed before reset")
+        return self.env
+
+    @property
+    def agents(self) -> list[str]:
+        return self._env("agents").agents
+
+    @property
+    def agent_selection(self) -> str:
+        return self._env("agent_selection").agent_selection
+
+    @property
+    def rewards(self) -> dict[str, float]:
+        return self._env("rewards").rewards
+
+    @property
+    def terminations(self) -> dict[str, bool]:
+        return self._env("terminations").terminations
+
+    @property
+    def truncations(self) -> dict[str, bool]:
+        return self._env("truncations").truncations
+
+    @property
+    def infos(self) -> dict[str, dict[str, Any]]:
+        return self._env("infos").infos
+
+    def last(self, observe: bool = True) -> tuple[np.ndarray | None, float, bool, bool, dict[str, Any]]:
+        return self._env("agent_selection").last(observe)
+
+    def __str__(self) -> str:
+        return str(self.env)
+
+
 def env(**kwargs: Any) -> AECEnv[str, np.ndarray, Any]:
-    """The AEC env with PettingZoo's standard wrapper (`OrderEnforcingWrapper`; the action
-    spaces are mixed, so neither the Box-only clip nor the Discrete-only assert wrapper applies
-    — the raw env checks every action itself). Arguments: see `raw_env`."""
-    return OrderEnforcingWrapper(CoInferenceEnv(**kwargs))
+    """The AEC env with PettingZoo's standard wrapper, `OrderEnforcingWrapper` (a subclass that
+    forwards the per-turn reads in one hop; same checks). The action spaces are mixed, so neither
+    the Box-only clip nor the Discrete-only assert wrapper applies — the raw env checks every
+    action itself. Arguments: see `raw_env`."""
+    return _ForwardingOrderEnforcing(CoInferenceEnv(**kwargs))
 
 
 def parallel_env(**kwargs: Any) -> Any:
