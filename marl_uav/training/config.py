@@ -70,6 +70,13 @@ class TrainConfig:
     grad_clip: float = 0.0
     """Global grad-norm clip per optimiser; 0 = off (paper: none)."""
 
+    gating_gradient: Literal["relaxed", "straight_through"] = "relaxed"
+    """How the gating network learns. `relaxed` (paper): only through ẑ_ξ in ã; the mask ξ of
+    ξ ⊙ ẑ_ω is the stored hard ξ and carries no gradient. `straight_through` **(ours)**: the mask's
+    forward value is still the stored hard ξ (experts stay exactly masked), but its gradient
+    flows to the gating as if it were ẑ_ξ, so the gating also learns from what the critic says
+    about activating each GD's expert block."""
+
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
     """τ_ξ[0], Gumbel-softmax temperature of the offload (gating) relaxation."""

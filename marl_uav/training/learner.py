@@ -182,17 +182,22 @@ class Learner:
             self.critics.requires_grad_(False)
             try:
                 th = self.uav(uav_obs.reshape(bn, -1)) if self.uav is not None else theta.reshape(bn)
+                mask_N = xi_N
                 if self.inference is not None:
                     zx, zo = self.inference(dec_obs)
                     zx = gumbel_softmax(zx, expl.tau_xi, self._gumbel(tuple(zx.shape))).view(b, p, k)
                     zo = gumbel_softmax(zo, expl.tau_omega, self._gumbel(tuple(zo.shape))).view(b, p, k, w)
+                    if self.masked and cfg.gating_gradient == "straight_through":
+                        # Forward value = the stored hard ξ (experts stay masked); backward also
+                        # reaches the gating through the mask: ∂Q/∂ξ_k = Σ_j ∂Q/∂(ξẑ_ω)_kj · ẑ_ω,kj.
+                        mask_N = ix.spread(batch["xi"] + zx - zx.detach())
                 else:
                     zx, zo = batch["zxi"], batch["zom"]
                 a_live = assemble_action(
                     th,
                     ix.spread(zx).reshape(bn, k),
                     ix.spread(zo).reshape(bn, k, w),
-                    xi_N.reshape(bn, k),
+                    mask_N.reshape(bn, k),
                     masked=self.masked,
                 )
                 actor_loss = -self.critics(cobs_flat, a_live).mean(dim=1).sum()

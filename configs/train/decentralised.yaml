@@ -1,0 +1,4 @@
+# Ablation of the unified critic: each agent group (uav, router, experts) learns from its own
+# critic that sees only its own part of the joint action.
+train:
+  method: decentralised

@@ -1,0 +1,3 @@
+# FT: the UAV follows the reference path; the MoE inference actors are learned.
+train:
+  method: ft

@@ -1,0 +1,4 @@
+# HDRL baseline: one monolithic inference network (all K offload logits and K·|Ω| ratio logits
+# from shared layers), no gating, no masking.
+train:
+  method: hdrl
