@@ -158,8 +158,8 @@ class Critics(nn.Module):
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """φ' ← τ φ + (1 − τ) φ' (in place)."""
     with torch.no_grad():
-        t = list(target.parameters())
-        s = list(source.parameters())
+        t: list[torch.Tensor] = list(target.parameters())
+        s: list[torch.Tensor] = list(source.parameters())
         torch._foreach_mul_(t, 1.0 - tau)
         torch._foreach_add_(t, s, alpha=tau)
 
