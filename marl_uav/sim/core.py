@@ -15,14 +15,14 @@ Order inside slot n: (at a decision slot) `decide` sets ξ, ω; then `advance(θ
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from marl_uav.sim.channel import rates_fast
-from marl_uav.sim.data import draw_samples
+from marl_uav.sim.data import fill_samples
 from marl_uav.sim.geometry import deviation_sq
 from marl_uav.sim.mobility import step_positions
 from marl_uav.sim.offload import outcome_option, upload_bits
@@ -53,11 +53,30 @@ class SlotResult:
     done: bool
 
     @classmethod
-    def _fast(cls, **fields: Any) -> SlotResult:
-        """Build without the frozen dataclass's per-field `object.__setattr__` (hot path);
-        the caller passes every field."""
+    def _fast(
+        cls,
+        slot: int,
+        rate_BK: np.ndarray,
+        deviation_sq_B: np.ndarray,
+        reward_inference_B: np.ndarray,
+        reward_deviation_B: np.ndarray,
+        reward_B: np.ndarray,
+        period_end: bool,
+        offloaded_BK: np.ndarray,
+        upload_ok_BK: np.ndarray,
+        correct_BK: np.ndarray,
+        ce_BK: np.ndarray,
+        returned_B: np.ndarray,
+        done: bool,
+    ) -> SlotResult:
+        """Build without the frozen dataclass's per-field `object.__setattr__` (hot path)."""
         obj = cls.__new__(cls)
-        obj.__dict__.update(fields)
+        obj.__dict__.update(
+            slot=slot, rate_BK=rate_BK, deviation_sq_B=deviation_sq_B, reward_inference_B=reward_inference_B,
+            reward_deviation_B=reward_deviation_B, reward_B=reward_B, period_end=period_end,
+            offloaded_BK=offloaded_BK, upload_ok_BK=upload_ok_BK, correct_BK=correct_BK, ce_BK=ce_BK,
+            returned_B=returned_B, done=done,
+        )
         return obj
 
 
@@ -67,7 +86,10 @@ def reset(world: World, seeds: Sequence[int]) -> BatchState:
     b, k, n = len(seeds), world.num_gds, world.num_slots
     if b < 1:
         raise ValueError("reset needs at least one episode seed")
-    samples = np.stack([draw_samples(world.pools, world.schedule.num_periods, s) for s in seeds])
+    p = world.schedule.num_periods
+    samples = np.empty((b, p, k), dtype=np.result_type(*world.pools))
+    for i, s in enumerate(seeds):
+        fill_samples(world.pools, p, s, samples[i])
     traj = np.zeros((b, n, 2))
     traj[:, 0] = world.start_2
     return BatchState(
@@ -115,14 +137,22 @@ def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
     b = st.q_B2.shape[0]
     if theta.shape != (b,):
         raise ValueError(f"advance: expected headings of shape ({b},), got {theta.shape}")
-    if not np.isfinite(theta).all():
+    if not (math.isfinite(theta[0]) if b == 1 else np.isfinite(theta).all()):
         raise ValueError("advance: headings must be finite")
     q = st.q_B2
     r = rates_fast(q, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz)
     if c.in_window[n]:
         st.delivered_BK = st.delivered_BK + r * c.slot_s
-    dev = deviation_sq(q, world.ref_xy_N2[n])
-    r_dev = -c.deviation_weight * dev / M2_PER_KM2
+    if b == 1:  # the same IEEE operations on Python floats (see geometry.deviation_sq)
+        qx, qy = q[0].tolist()
+        rx, ry = c.ref_xy[n]
+        dx, dy = qx - rx, qy - ry
+        d = dx * dx + dy * dy
+        dev = np.array([d])
+        r_dev = np.array([-c.deviation_weight * d / M2_PER_KM2])
+    else:
+        dev = deviation_sq(q, world.ref_xy_N2[n])
+        r_dev = -c.deviation_weight * dev / M2_PER_KM2
     k = c.num_gds
     end = c.period_end[n]
     if end:
@@ -148,17 +178,5 @@ def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
         st.delivered_BK = np.zeros((b, k))
     st.slot = n + 1
     return SlotResult._fast(
-        slot=n,
-        rate_BK=r,
-        deviation_sq_B=dev,
-        reward_inference_B=r_inf,
-        reward_deviation_B=r_dev,
-        reward_B=r_inf + r_dev,
-        period_end=end,
-        offloaded_BK=offloaded,
-        upload_ok_BK=ok,
-        correct_BK=correct,
-        ce_BK=ce,
-        returned_B=returned,
-        done=st.slot >= c.num_slots,
+        n, r, dev, r_inf, r_dev, r_inf + r_dev, end, offloaded, ok, correct, ce, returned, st.slot >= c.num_slots
     )

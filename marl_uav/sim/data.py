@@ -59,5 +59,14 @@ def gd_pools(entropy_S: np.ndarray, num_gds: int, mode: str, seed: int) -> list[
 def draw_samples(pools: list[np.ndarray], num_periods: int, episode_seed: int) -> np.ndarray:
     """(P, K) sample indices for one episode: each GD draws uniformly (with replacement) from its
     pool, from the episode's `data` stream."""
+    out = np.empty((num_periods, len(pools)), dtype=np.result_type(*pools))
+    fill_samples(pools, num_periods, episode_seed, out)
+    return out
+
+
+def fill_samples(pools: list[np.ndarray], num_periods: int, episode_seed: int, out_PK: np.ndarray) -> None:
+    """`draw_samples` written into `out_PK` (reset fills the whole (B, P, K) block this way
+    instead of stacking B·K small arrays): the same generator calls in the same order."""
     rng = stream(episode_seed, "data")
-    return np.stack([pool[rng.integers(0, len(pool), size=num_periods)] for pool in pools], axis=1)
+    for k, pool in enumerate(pools):
+        out_PK[:, k] = pool[rng.integers(0, len(pool), size=num_periods)]

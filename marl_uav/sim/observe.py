@@ -89,9 +89,9 @@ def observation(world: World, st: BatchState) -> np.ndarray:
     out[:, 0] = slot / c.num_slots
     out[:, 1:3] = (q - c.center_2) / c.half_2
     if c.observe_entropy:
-        ent = world.outcomes.entropy_S[st.samples_BPK[:, period, :]] / c.log_classes
-        # float16 table rounding can exceed log C by 1e-4: clip to [0, 1]
-        out[:, 3 : 3 + k] = np.minimum(np.maximum(ent, 0.0), 1.0)
+        # t / log C, clipped to [0, 1] (float16 table rounding can exceed log C by 1e-4);
+        # precomputed per sample in `world.hot`
+        out[:, 3 : 3 + k] = c.entropy_obs_S[st.samples_BPK[:, period, :]]
     else:
         out[:, 3 : 3 + k] = 0.0
     if c.extra_features:

@@ -105,13 +105,17 @@ class HotConstants:
     end_2: np.ndarray
     center_2: np.ndarray
     half_2: np.ndarray
-    log_classes: float
     max_rate: float
     observe_entropy: bool
     extra_features: bool
     in_window: tuple[bool, ...]
     period_end: tuple[bool, ...]
     period_of: tuple[int, ...]
+    ref_xy: tuple[tuple[float, float], ...]
+    """q_ref[n] as Python floats (the B = 1 path)."""
+    entropy_obs_S: np.ndarray
+    """Every sample's observed entropy t / log C clipped to [0, 1], computed once: the same
+    elementwise operations `observation` applied to the gathered samples."""
 
     @classmethod
     def of(cls, world: World) -> HotConstants:
@@ -131,11 +135,13 @@ class HotConstants:
             end_2=world.end_2,
             center_2=np.asarray(cfg.area.center),
             half_2=np.asarray(cfg.area.half_extent),
-            log_classes=float(np.log(world.outcomes.num_classes)),
             max_rate=world.max_rate,
             observe_entropy=cfg.observation.observe_entropy,
             extra_features=cfg.observation.extra_features,
             in_window=tuple(bool(x) for x in sch.in_window_N),
             period_end=tuple(bool(x) for x in sch.is_period_end_N),
             period_of=tuple(sch.period_of(s) for s in range(n)),
+            ref_xy=tuple((float(x), float(y)) for x, y in world.ref_xy_N2),
+            entropy_obs_S=np.minimum(np.maximum(world.outcomes.entropy_S / float(np.log(world.outcomes.num_classes)),
+                                                0.0), 1.0),
         )
