@@ -123,3 +123,19 @@ def test_all_views_agree_bit_for_bit(cfg) -> None:
     ok_any = np.stack([r.upload_ok_BK for r in per_slot])
     off_any = np.stack([r.offloaded_BK for r in per_slot])
     assert ok_any.any() and (off_any & ~ok_any).any()
+
+
+@pytest.mark.parametrize(("sizes", "periods"), [((500, 500, 500, 500), 12), ((7, 3, 1000, 2**20), 13), ((5,), 9),
+                                                 ((1, 4), 3)])
+def test_batched_reset_draws_what_each_episode_stream_draws(sizes, periods) -> None:
+    """The batched core's reset replays Generator.integers on raw draws (speed at large B); the
+    numbers must be those of each episode's own `data` stream."""
+    from marl_uav.sim.data import draw_samples, fill_samples_batch
+
+    rng = np.random.default_rng(0)
+    pools = [rng.permutation(2**21)[:n] for n in sizes]
+    seeds = list(range(2000)) + [2**40 + 7, 123456789]
+    out = np.empty((len(seeds), periods, len(pools)), dtype=np.int64)
+    fill_samples_batch(pools, periods, seeds, out)
+    ref = np.stack([draw_samples(pools, periods, s) for s in seeds])
+    assert np.array_equal(out, ref)
