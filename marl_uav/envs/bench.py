@@ -16,7 +16,9 @@ The `env` section measures, in one process:
   env's cost, not Gymnasium's sampling);
 * batched-core episode-slots/s for B ∈ {1, 64, 1024}: sim `decide` at decision slots, `advance`
   and the observation vectors (`observation`, `uav_observation`) every slot, with random
-  headings/scores/ratios drawn in advance;
+  headings/scores/ratios drawn in advance, each episode's `reset` included; and at B = 1024 the
+  same with the resets not timed (drawing B named data streams per episode dominates there);
+* for transparency, the AEC figure under PettingZoo's unmodified `OrderEnforcingWrapper`;
 and prints the ratios AEC / tic-tac-toe and batched(B=1024) / AEC slots/s.
 """
 
@@ -176,7 +178,10 @@ def parallel_slots(make_env: Callable[[], Any], seed: int) -> Callable[[float], 
     return work
 
 
-def batched_slots(world: Any, batch: int, seed: int) -> Callable[[float], tuple[int, float]]:
+def batched_slots(world: Any, batch: int, seed: int, *, include_reset: bool = True) -> Work:
+    """Episode-slots/s of the batched core: per slot `decide` (at decision slots), `advance` and
+    the observation vectors. With include_reset=False the timer stops around each episode's
+    `reset` (B named data streams drawn per episode: most of the cost at large B)."""
     from marl_uav.sim import advance, decide, observation, reset, uav_observation
     from marl_uav.sim.offload import top_u
 
@@ -186,21 +191,24 @@ def batched_slots(world: Any, batch: int, seed: int) -> Callable[[float], tuple[
     sel = np.stack([top_u(rng.random((batch, k)), world.cfg.offload.max_offload) for _ in range(n)])
     idx = rng.integers(0, len(world.ratios_W), size=(n, batch, k))
     seeds = list(range(batch))
+    decision = [world.schedule.is_decision(s) for s in range(n)]
 
     def work(budget: float) -> tuple[int, float]:
         count = 0
-        t0 = time.perf_counter()
-        deadline = t0 + budget
+        spent = 0.0
         while True:
+            t0 = time.perf_counter()
             st = reset(world, seeds)
+            t1 = time.perf_counter()
             for s in range(n):
-                if world.schedule.is_decision(s):
+                if decision[s]:
                     decide(world, st, sel[s], idx[s])
                 advance(world, st, theta[s])
                 uav_observation(world, st, observation(world, st))
+            spent += time.perf_counter() - (t0 if include_reset else t1)
             count += n * batch
-            if time.perf_counter() >= deadline:
-                return count, time.perf_counter() - t0
+            if spent >= budget:
+                return count, spent
 
     return work
 
@@ -208,37 +216,46 @@ def batched_slots(world: Any, batch: int, seed: int) -> Callable[[float], tuple[
 def env_section(options: BenchOptions) -> list[Row]:
     import marl_uav
     from marl_uav.config import load_scenario
+    from marl_uav.envs.coinference import CoInferenceEnv
     from marl_uav.sim import World
 
     warnings.filterwarnings("ignore", module="pettingzoo")
     from pettingzoo.classic import tictactoe_v3
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
     ov = [*options.overrides, "gds.count=4"]
     cfg = load_scenario(None, ov)
     world = World.build(cfg)
     seed = options.seed
+    aec_name = "aec_turns_per_s (K=4, marl_uav.env())"
+    plain_name = "aec_turns_per_s (K=4, plain OrderEnforcingWrapper)"
+    step_name = "batched_core_step_slots_per_s (B=1024, resets not timed)"
     works: dict[str, Work] = {
-        "aec_turns_per_s (K=4, marl_uav.env())": aec_turns(lambda: marl_uav.env(scenario=cfg), seed, False),
+        aec_name: aec_turns(lambda: marl_uav.env(scenario=cfg), seed, False),
+        # the same env under PettingZoo's unmodified wrapper (env() forwards the per-turn reads in one hop)
+        plain_name: aec_turns(lambda: OrderEnforcingWrapper(CoInferenceEnv(cfg)), seed, False),
         "tictactoe_v3_turns_per_s": aec_turns(tictactoe_v3.env, seed, True),
         "parallel_slots_per_s (K=4)": parallel_slots(lambda: marl_uav.parallel_env(scenario=cfg), seed),
     }
-    units = {"aec_turns_per_s (K=4, marl_uav.env())": "turns/s", "tictactoe_v3_turns_per_s": "turns/s",
-             "parallel_slots_per_s (K=4)": "slots/s"}
+    units = dict.fromkeys(works, "turns/s")
+    units["parallel_slots_per_s (K=4)"] = "slots/s"
     for b in (1, 64, 1024):
         works[f"batched_core_slots_per_s (B={b})"] = batched_slots(world, b, seed)
-        units[f"batched_core_slots_per_s (B={b})"] = "episode-slots/s"
+    works[step_name] = batched_slots(world, 1024, seed, include_reset=False)
     res = measure(works, options)
-    rows = [Row("env", name, med, units[name], runs) for name, (med, runs) in res.items()]
-    aec = res["aec_turns_per_s (K=4, marl_uav.env())"][0]
+    rows = [Row("env", name, med, units.get(name, "episode-slots/s"), runs) for name, (med, runs) in res.items()]
+    aec = res[aec_name][0]
     ttt = res["tictactoe_v3_turns_per_s"][0]
     # AEC slots/s from the same figure: turns per episode are fixed by the schedule (N uav turns,
     # and per decision slot one router turn and U expert turns).
     turns_per_episode = world.num_slots + int(world.schedule.is_decision_N.sum()) * (1 + cfg.offload.max_offload)
     aec_slots = aec * world.num_slots / turns_per_episode
+    b1024 = res["batched_core_slots_per_s (B=1024)"][0]
     rows.append(Row("env", "aec_slots_per_s (derived)", aec_slots, "slots/s"))
     rows.append(Row("env", "ratio aec / tictactoe (turns/s)", aec / ttt, "x"))
-    b1024 = res["batched_core_slots_per_s (B=1024)"][0]
+    rows.append(Row("env", "ratio plain-wrapper aec / tictactoe (turns/s)", res[plain_name][0] / ttt, "x"))
     rows.append(Row("env", "ratio batched B=1024 / aec (slots/s)", b1024 / aec_slots, "x"))
+    rows.append(Row("env", "ratio batched B=1024 steps only / aec (slots/s)", res[step_name][0] / aec_slots, "x"))
     return rows
 
 
