@@ -70,6 +70,16 @@ box_actions=False, render_mode=None)`:
 - `render_mode`: `"rgb_array"` (an (H, W, 3) uint8 frame) or `"human"` (a pygame window;
   headless, it warns once and draws nothing).
 
+`marl_uav.env(**kw)` = `raw_env(**kw)` inside PettingZoo's `OrderEnforcingWrapper` (a subclass
+that forwards the per-turn reads in one hop; same checks). The Box spaces are `BoundedBox`, a
+`gymnasium.spaces.Box` whose `sample()` draws the same values as Gymnasium's from the same
+generator, ~6× faster.
+
+SuperSuit: with `box_actions=True`, `pad_action_space_v0` makes every agent's action space the
+union Box [−π, π]^d; the env still checks each agent's action against its own space, so a
+shared policy must emit each agent's range — or add `supersuit.clip_actions_v0` before padding
+to clip explicitly (both chains are tested).
+
 `reset(seed=s)` rebuilds the episode from the sim's `reset(world, [s])` (the seed drives the
 data stream; the GD placement is the scenario seed's) and seeds every action space (s + i for the
 i-th agent); `reset()` continues the seed sequence of the last seeded reset.
