@@ -70,7 +70,7 @@ def _scenario(args: argparse.Namespace) -> int:
 
     from marl_uav.config import load_scenario
     from marl_uav.envs.render import draw_scenario
-    from marl_uav.envs.scenario_report import geometry_world, report_text
+    from marl_uav.envs.scenario_report import detour_trajectory, geometry_world, report_text, serve_reports
 
     cfg = load_scenario(args.config, args.overrides)
     world = geometry_world(cfg)
@@ -79,7 +79,11 @@ def _scenario(args: argparse.Namespace) -> int:
     fig = Figure(figsize=(6, 6), dpi=120)
     ax = fig.add_subplot(1, 1, 1)
     a = cfg.area
-    draw_scenario(ax, world.gd_xy_K2, world.ref_xy_N2, area=(a.x_min, a.x_max, a.y_min, a.y_max),
+    far = max(serve_reports(world), key=lambda r: r.distance_to_path_m)
+    detour = detour_trajectory(world, far)
+    draw_scenario(ax, world.gd_xy_K2, world.ref_xy_N2, [] if detour is None else [detour],
+                  trajectory_labels=[f"detour serving GD{far.gd} (d_dev {far.rms_m or 0:.0f} m)"],
+                  area=(a.x_min, a.x_max, a.y_min, a.y_max),
                   title=f"K = {cfg.num_gds}, seed {cfg.seed}, {cfg.path.kind} reference path")
     fig.tight_layout()
     _atomic_write(out, lambda tmp: fig.savefig(tmp, format="png"))

@@ -115,6 +115,17 @@ def max_deviation(world: World) -> tuple[float, float]:
     return float(path_deviation(traj, ref).max()), float(np.sqrt(np.mean(ub**2)))
 
 
+def detour_trajectory(world: World, report: ServeReport) -> np.ndarray | None:
+    """(N, 2) the detour flight a `ServeReport` describes (None if the GD is not servable)."""
+    if report.leave_slot is None or report.detour_slots is None:
+        return None
+    n = world.num_slots
+    follow = np.vstack([world.ref_xy_N2[1:], world.ref_xy_N2[-1:]])
+    slots = np.arange(n)
+    on = (slots >= report.leave_slot) & (slots < report.leave_slot + report.detour_slots)
+    return fly_toward(world, np.where(on[:, None], world.gd_xy_K2[report.gd], follow)[None])[0]
+
+
 def per_gd_feasibility(world: World) -> np.ndarray:
     """(K, |Ω|) share of periods in which each ratio is feasible for each GD, UAV on the path."""
     cap = period_capacity(world, world.ref_xy_N2[None])[0]
