@@ -28,7 +28,11 @@ def action_dim(num_gds: int, num_ratios: int) -> int:
 def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
     """Two hidden ReLU layers."""
     return nn.Sequential(
-        nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out)
+        nn.Linear(inp, hidden),
+        nn.ReLU(inplace=True),
+        nn.Linear(hidden, hidden),
+        nn.ReLU(inplace=True),
+        nn.Linear(hidden, out),
     )
 
 
