@@ -198,14 +198,21 @@ def test_uav_sees_the_periods_decision_in_its_own_turn() -> None:
     assert np.allclose(o[d + k :], [0, raw.scenario.offload.ratios[3], 0, 0, 0])
 
 
-def test_observe_entropy_false_zeroes_entropies() -> None:
+@pytest.mark.parametrize("how", ["config", "option"])
+def test_observe_entropy_false_zeroes_entropies(how: str) -> None:
     on = marl_uav.raw_env(overrides=overrides("K3_U2"))
-    off = marl_uav.raw_env(overrides=[*overrides("K3_U2"), "observation.observe_entropy=false"])
+    if how == "config":
+        off = marl_uav.raw_env(overrides=[*overrides("K3_U2"), "observation.observe_entropy=false"])
+    else:
+        off = marl_uav.raw_env(overrides=overrides("K3_U2"), observe_entropy=False)
+    assert off.scenario.observation.observe_entropy is False
     on.reset(seed=0)
     off.reset(seed=0)
     assert np.any(on.observe("router")[3:6] > 0)
     assert np.all(off.observe("router")[3:6] == 0)
     assert np.array_equal(on.observe("router")[:3], off.observe("router")[:3])
+    assert np.all(marl_uav.parallel_env(overrides=overrides("K3_U2"), observe_entropy=False)
+                  .reset(seed=0)[0]["router"][3:6] == 0)
 
 
 def test_introspection() -> None:

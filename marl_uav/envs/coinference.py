@@ -30,7 +30,7 @@ period's ξ and ω; `advance` runs when `uav` acts.
 o[n] = (n/N, q[n] normalised by the area, t_1..t_K / log C) — the paper's o[n]
 (`observation.extra_features` appends per-GD rates / r_max and GD positions relative to the
 UAV). `uav` sees o[n] ⊕ ξ (K) ⊕ ω (K) of the current period (zeros before its decision).
-HDRL-UE: `observation.observe_entropy=False` (or `--set observation.observe_entropy=false`)
+HDRL-UE: `raw_env(observe_entropy=False)` (or the config's `observation.observe_entropy=false`)
 zeroes the entropies. Bounds come from `ObsLayout` (config only). `observe(agent)` is valid for
 every agent at every step, also after the end (then n/N = 1); each call returns a fresh array.
 
@@ -58,7 +58,7 @@ the last slot the world advanced (they are refreshed when it advances):
 
 ## Arguments
 `raw_env(scenario=None, *, config_path=None, overrides=None, split=None, table=None,
-box_actions=False, render_mode=None)`:
+box_actions=False, render_mode=None, observe_entropy=None)`:
 - `scenario`: a resolved `ScenarioConfig`; or `config_path` (YAML, values only) and/or
   `overrides` (`["offload.max_offload=1", ...]`, `--set` syntax); none = the paper's defaults.
   Bad values raise `ConfigError` naming the field.
@@ -69,6 +69,8 @@ box_actions=False, render_mode=None)`:
   libraries that need homogeneous spaces).
 - `render_mode`: `"rgb_array"` (an (H, W, 3) uint8 frame) or `"human"` (a pygame window;
   headless, it warns once and draws nothing).
+- `observe_entropy`: if given, replaces `observation.observe_entropy` (False = HDRL-UE: the
+  entropies in o[n] are zeros); `env.unwrapped.scenario` shows the value in force.
 
 `marl_uav.env(**kw)` = `raw_env(**kw)` inside PettingZoo's `OrderEnforcingWrapper` (a subclass
 that forwards the per-turn reads in one hop; same checks). The Box spaces are `BoundedBox`, a
@@ -141,11 +143,12 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         table: LogitTable | None = None,
         box_actions: bool = False,
         render_mode: str | None = None,
+        observe_entropy: bool | None = None,
     ) -> None:
         super().__init__()
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
-        cfg = resolve_scenario(scenario, config_path, overrides)
+        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
         self._ep = Episode(cfg, table=table, split=split)
         self._spaces = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=bool(box_actions))
         self.box_actions = bool(box_actions)

@@ -8,6 +8,7 @@ the info record of the last slot. It holds no physics: every transition is `marl
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -29,16 +30,26 @@ INFO_KEYS = (
 
 
 def resolve_scenario(
-    scenario: ScenarioConfig | None, config_path: str | None, overrides: list[str] | None
+    scenario: ScenarioConfig | None,
+    config_path: str | None,
+    overrides: list[str] | None,
+    observe_entropy: bool | None = None,
 ) -> ScenarioConfig:
-    """A ScenarioConfig, or one loaded from `config_path` (None = the paper defaults) + overrides."""
+    """A ScenarioConfig, or one loaded from `config_path` (None = the paper defaults) + overrides;
+    `observe_entropy` (if given) replaces `observation.observe_entropy` (False = HDRL-UE)."""
     if scenario is not None:
         if config_path is not None or overrides:
             raise ValueError("pass either scenario or config_path/overrides, not both")
         if not isinstance(scenario, ScenarioConfig):
             raise ValueError(f"scenario: expected a ScenarioConfig, got {type(scenario).__name__}")
-        return scenario
-    return load_scenario(config_path, list(overrides or []))
+        cfg = scenario
+    else:
+        cfg = load_scenario(config_path, list(overrides or []))
+    if observe_entropy is not None and bool(observe_entropy) != cfg.observation.observe_entropy:
+        cfg = dataclasses.replace(
+            cfg, observation=dataclasses.replace(cfg.observation, observe_entropy=bool(observe_entropy))
+        )
+    return cfg
 
 
 class Episode:

@@ -47,10 +47,11 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
         split: str | None = None,
         table: LogitTable | None = None,
         render_mode: str | None = None,
+        observe_entropy: bool | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
-        cfg = resolve_scenario(scenario, config_path, overrides)
+        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
         self._ep = Episode(cfg, table=table, split=split)
         sp = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=True)
         k = cfg.num_gds

@@ -56,10 +56,11 @@ class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
         table: LogitTable | None = None,
         box_actions: bool = False,
         render_mode: str | None = None,
+        observe_entropy: bool | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
-        cfg = resolve_scenario(scenario, config_path, overrides)
+        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
         self._ep = Episode(cfg, table=table, split=split)
         self._spaces = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=bool(box_actions), due_flag=True)
         self.box_actions = bool(box_actions)
