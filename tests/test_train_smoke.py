@@ -96,9 +96,11 @@ def test_bad_config_names_the_field(override: str, field: str) -> None:
         load_run_config(None, [override])
 
 
-def test_aec_collector_needs_one_episode_per_collect() -> None:
+def test_aec_collector_limits() -> None:
     with pytest.raises(ConfigError, match="episodes_per_collect"):
         load_run_config(None, ["train.collector=aec", "train.episodes_per_collect=4"])
+    with pytest.raises(ConfigError, match="heuristic parts"):
+        load_run_config(None, ["train.collector=aec", "train.method=gi"])
 
 
 def test_shipped_run_configs_load() -> None:
@@ -139,3 +141,5 @@ def test_run_command_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     metrics = json.loads((out / "metrics.json").read_text())
     assert {"hdrl_moe", "ft", "gi"} <= set(metrics["methods"])
     assert {"local_only", "genie", "ceiling"} <= set(metrics["bounds"])
+    assert main(["evaluate", str(out)]) == 2  # the run's top directory holds no policy: a clean error
+    assert "subdirectories" in capsys.readouterr().err

@@ -57,6 +57,11 @@ def load_policy(run_dir: str | Path) -> tuple[RunConfig, TeamPolicy]:
 
     run_dir = Path(run_dir)
     cfg = load_run_dir_config(run_dir)
+    if not (run_dir / POLICY).is_file() and not (run_dir / CHECKPOINT).is_file():
+        raise ConfigError(
+            f"{run_dir} holds no trained policy ({POLICY} or {CHECKPOINT}); for a `marl-uav run` directory "
+            "evaluate one of its method subdirectories"
+        )
     learner, _ = build_learner(cfg)
     policy_path = run_dir / POLICY
     if policy_path.is_file():

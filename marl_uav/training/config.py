@@ -182,6 +182,10 @@ class TrainConfig:
             raise ConfigError(
                 f"train.batch_episodes: {self.batch_episodes} exceeds train.replay_episodes {self.replay_episodes}"
             )
+        if self.collector == "aec" and self.method in ("ft", "gi"):
+            raise ConfigError(
+                f"train.collector: aec drives learned agents only; {self.method} uses heuristic parts (use batched)"
+            )
         if self.collector == "aec" and self.episodes_per_collect != 1:
             raise ConfigError("train.collector: aec collects one episode at a time; set train.episodes_per_collect=1")
 
