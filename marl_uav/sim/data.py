@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from marl_uav.inference.table import LogitSplit
-from marl_uav.sim.rng import seed_sequence, stream
+from marl_uav.sim.rng import raw_draws, stream
 
 
 @dataclass(frozen=True)
@@ -84,10 +84,10 @@ def fill_samples_batch(pools: list[np.ndarray], num_periods: int, seeds: Sequenc
     32-bit outputs — for PCG64 the low then the high half of each 64-bit draw, continuing across
     calls: value = (u32·n) >> 32, redrawn while (u32·n) mod 2³² < (2³² − n) mod n. Its per-call
     overhead (~4 µs) dominated `reset` at large B, so this replays the method on each episode's
-    raw draws, vectorised over episodes and GDs. Episodes where a redraw would occur (probability
-    < K·P·n / 2³², ~1e-5 here) and pools this replay cannot serve (a pool of one sample), or a
-    numpy whose `integers` does not match the replay (checked once per pool layout), take
-    `fill_samples`."""
+    raw draws (`rng.raw_draws`, vectorised too), vectorised over episodes and GDs. Episodes where
+    a redraw would occur (probability < K·P·n / 2³², ~1e-5 here), pools this replay cannot serve
+    (a pool of one sample), and any numpy whose `integers` does not match the replay (checked once
+    per pool layout) take `fill_samples`."""
     sizes = tuple(len(p) for p in pools)
     key = (sizes, num_periods)
     if key not in _REPLAY_OK:
@@ -106,9 +106,7 @@ def _replay(pools: list[np.ndarray], num_periods: int, seeds: Sequence[int], out
     b, k, p = len(seeds), len(pools), num_periods
     need = k * p
     m64 = (need + 1) // 2
-    raw = np.empty((b, m64), dtype=np.uint64)
-    for i, s in enumerate(seeds):
-        raw[i] = np.random.PCG64(seed_sequence(int(s), "data")).random_raw(m64)
+    raw = raw_draws([int(s) for s in seeds], "data", m64)
     u32 = np.empty((b, 2 * m64), dtype=np.uint64)
     u32[:, 0::2] = raw & _MASK32
     u32[:, 1::2] = raw >> np.uint64(32)
