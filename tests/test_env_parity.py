@@ -139,3 +139,15 @@ def test_batched_reset_draws_what_each_episode_stream_draws(sizes, periods) -> N
     fill_samples_batch(pools, periods, seeds, out)
     ref = np.stack([draw_samples(pools, periods, s) for s in seeds])
     assert np.array_equal(out, ref)
+
+
+def test_vectorised_stream_seeding_matches_numpy() -> None:
+    """rng.raw_draws seeds all episodes' PCG64 streams at once; same raw outputs as numpy's own."""
+    from marl_uav.sim.rng import raw_draws, seed_sequence
+
+    seeds = list(range(500)) + [2**32 - 1, 2**32, 2**40 + 7, 2**63, 2**64 - 1, 2**64 + 5]
+    got = raw_draws(seeds, "data", 9)
+    ref = np.stack([np.random.PCG64(seed_sequence(s, "data")).random_raw(9) for s in seeds])
+    assert got.dtype == np.uint64 and np.array_equal(got, ref)
+    with pytest.raises(ValueError, match="non-negative integer"):
+        raw_draws([3, -1], "data", 2)
