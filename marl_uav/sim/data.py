@@ -88,6 +88,10 @@ def fill_samples_batch(pools: list[np.ndarray], num_periods: int, seeds: Sequenc
     a redraw would occur (probability < K·P·n / 2³², ~1e-5 here), pools this replay cannot serve
     (a pool of one sample), and any numpy whose `integers` does not match the replay (checked once
     per pool layout) take `fill_samples`."""
+    if len(seeds) < 8:  # a handful of episodes: the plain per-episode draws are as fast
+        for i, s in enumerate(seeds):
+            fill_samples(pools, num_periods, s, out_BPK[i])
+        return
     sizes = tuple(len(p) for p in pools)
     key = (sizes, num_periods)
     if key not in _REPLAY_OK:

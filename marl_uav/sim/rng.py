@@ -126,11 +126,12 @@ def raw_draws(seeds: list[int], name: str, count: int) -> np.ndarray:
     for s in seeds:
         if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0:
             seed_sequence(s, name)  # raises the usual error naming the seed
-    if _VECTOR_OK is None:
+    if _VECTOR_OK is None and len(seeds) >= 32:
         probe = [0, 1, 7, 2**32 + 5, 2**63 + 11, 2**64 - 1]
         ref = np.stack([np.random.PCG64(seed_sequence(s, "probe")).random_raw(3) for s in probe])
         got = _raw_draws_vector(np.array(probe, dtype=np.uint64), stream_key("probe"), 3)
         _VECTOR_OK = bool(np.array_equal(ref, got))
-    if not _VECTOR_OK or any(s >= 2**64 for s in seeds):
+    # below ~32 seeds the ~400 vectorised numpy calls cost more than seeding each generator
+    if len(seeds) < 32 or not _VECTOR_OK or any(s >= 2**64 for s in seeds):
         return np.stack([np.random.PCG64(seed_sequence(s, name)).random_raw(count) for s in seeds])
     return _raw_draws_vector(np.array(seeds, dtype=np.uint64), stream_key(name), count)
