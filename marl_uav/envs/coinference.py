@@ -120,7 +120,6 @@ from marl_uav.sim.schedule import ROUTER, UAV
 
 ENV_ID = "marl_uav/CoInference-v0"
 RENDER_MODES = ("human", "rgb_array")
-RenderMode = Literal["human", "rgb_array"]
 
 
 class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
