@@ -143,3 +143,29 @@ def test_run_command_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert {"local_only", "genie", "ceiling"} <= set(metrics["bounds"])
     assert main(["evaluate", str(out)]) == 2  # the run's top directory holds no policy: a clean error
     assert "subdirectories" in capsys.readouterr().err
+
+
+def test_learned_agents_drive_the_aec_env_and_mix_with_heuristics(tmp_path: Path) -> None:
+    from agents.aec import part_agents, run_aec_episode
+    from agents.base import ComposedTeam
+    from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio
+    from agents.learned import LearnedHeading, learned_agents, learned_team
+    from marl_uav.envs.coinference import raw_env
+    from marl_uav.evaluation import rollout
+    from marl_uav.training.trainer import build_learner
+
+    cfg = load_run_config(None, TINY)
+    learner, world = build_learner(cfg)
+    assert learner.uav is not None and learner.inference is not None
+    k, u = world.num_gds, world.cfg.offload.max_offload
+    env = raw_env(scenario=world.cfg, table=world.table, split=world.split)
+    # All learned: the AEC episode flies exactly the batched team's path.
+    agents, _ = learned_agents(learner.uav, learner.inference, num_gds=k, max_offload=u)
+    ep = run_aec_episode(env, agents, seed=11)
+    batched = rollout(world, learned_team("hdrl_moe", learner.uav, learner.inference), [11])
+    np.testing.assert_array_equal(ep.trajectory_N2, batched.traj_BN2[0])
+    # Swap the inference agents for GI's heuristics: learned uav + greedy router + max ratio.
+    mixed = part_agents(env, LearnedHeading(learner.uav), GreedyEntropyRouter(), MaxFeasibleRatio())
+    ep2 = run_aec_episode(env, mixed, seed=11)
+    team = ComposedTeam(LearnedHeading(learner.uav), GreedyEntropyRouter(), MaxFeasibleRatio())
+    np.testing.assert_array_equal(ep2.trajectory_N2, rollout(world, team, [11]).traj_BN2[0])
