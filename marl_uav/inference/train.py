@@ -298,6 +298,8 @@ def train_model(
                 stage=nxt_stage, epoch=nxt_epoch, elapsed=elapsed, model=model.state_dict(),
                 optimizer=opt.state_dict() if nxt_stage == si else {},
             )
+            if nxt_stage != si:  # a snapshot of the model after each stage, for inspection
+                _atomic_save({"spec": spec.to_json(), "state": model.state_dict()}, work_dir / f"after_{stage}.pt")
             if on_epoch is not None:
                 on_epoch(stage, epoch + 1)
         opt_state = None
