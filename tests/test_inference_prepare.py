@@ -91,6 +91,7 @@ def test_prepare_missing_data_dir_is_a_clear_error(tmp_path: Path, capsys: pytes
     assert main(["prepare", "--data-dir", str(missing), "--out", str(tmp_path / "t.npz")]) == 2
     err = capsys.readouterr().err
     assert str(missing) in err and "apt-get install dataset-fashion-mnist" in err
+    assert not (tmp_path / "t_work").exists()  # nothing written before the data is found
 
 
 class _Stop(Exception):

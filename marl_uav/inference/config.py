@@ -59,7 +59,7 @@ class PrepareConfig:
     """Activation ending the 4th residual block, i.e. of z: `relu` (standard ResNet), `linear`
     (the signed pre-activation) or `tanh` (bounded). **(ours)** tanh: with ReLU (or linear)
     features the top ~15 % of entries carry all the information and UAV accuracy is flat for
-    ω ≥ 0.2 (measured, docs/inference.md); a bounded z spreads it so accuracy rises with ω."""
+    ω ≥ 0.2; a bounded z moves that saturation to ω ≈ 0.3–0.4 (measured, docs/inference.md)."""
     epochs_full: int = 24
     """Stage 1: epochs training the whole network end to end (uncompressed)."""
     epochs_uav: int = 10

@@ -32,7 +32,7 @@ from marl_uav.inference.compression import compress
 from marl_uav.inference.config import PrepareConfig
 from marl_uav.inference.datasets import ImageDataset, read_dataset, split_dataset
 from marl_uav.inference.model import ModelSpec, SplitResNet, state_hash
-from marl_uav.schema import ConfigError, to_dict
+from marl_uav.schema import ConfigError, dump_yaml, to_dict
 
 STAGES = ("full", "uav", "local")
 CHECKPOINT = "checkpoint.pt"
@@ -327,17 +327,15 @@ def prepare(
     t_start = time.perf_counter()
     load_start = os.getloadavg()[0]
     out = Path(out)
+    ds = dataset if dataset is not None else read_dataset(cfg.dataset, cfg.data_dir)
+    parts = split_dataset(ds, cfg.split_sizes, cfg.split_seed)
+    device = resolve_device(cfg.device)
     wd = Path(work_dir) if work_dir is not None else out.with_name(out.stem + "_work")
     wd.mkdir(parents=True, exist_ok=True)
     if restart:
         for name in (CHECKPOINT, MODEL):
             (wd / name).unlink(missing_ok=True)
-    from marl_uav.schema import dump_yaml
-
     dump_yaml(cfg, wd / "prepare_config.yaml")
-    ds = dataset if dataset is not None else read_dataset(cfg.dataset, cfg.data_dir)
-    parts = split_dataset(ds, cfg.split_sizes, cfg.split_seed)
-    device = resolve_device(cfg.device)
     threads_before = torch.get_num_threads()
     if cfg.threads and device.type == "cpu":
         torch.set_num_threads(cfg.threads)
