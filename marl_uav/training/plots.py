@@ -55,7 +55,12 @@ def plot_training_curve(
         if not data:
             continue
         for ax, (key, name) in zip(axes.ravel(), panels):
-            ax.plot(data["episode"], rolling(data[key], window), label=label, lw=1.2)
+            # λ is a state, not a noisy per-episode sample: plot it raw (a rolling mean of a
+            # constant shows float noise as structure).
+            y = data[key] if key == "lambda" else rolling(data[key], window)
+            ax.plot(data["episode"], y, label=label, lw=1.2)
+            if key == "lambda":
+                ax.ticklabel_format(axis="y", useOffset=False)
             ax.set_title(name)
             ax.set_xlabel("episode")
             ax.grid(alpha=0.3)
