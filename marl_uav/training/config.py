@@ -75,7 +75,8 @@ class TrainConfig:
     ξ ⊙ ẑ_ω is the stored hard ξ and carries no gradient. `straight_through` **(ours)**: the mask's
     forward value is still the stored hard ξ (experts stay exactly masked), but its gradient
     flows to the gating as if it were ẑ_ξ, so the gating also learns from what the critic says
-    about activating each GD's expert block."""
+    about activating each GD's expert block (FT, 2000 episodes: 95.5 % test accuracy vs 92.7 %
+    with `relaxed`; one seed; docs/training.md)."""
 
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
