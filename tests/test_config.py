@@ -75,6 +75,12 @@ def test_shipped_scenario_files_load() -> None:
         assert cfg.offload.max_offload <= cfg.num_gds
 
 
+def test_exponent_without_a_dot_is_a_number_and_words_are_not() -> None:
+    assert load_scenario(overrides=["offload.payload_bits=4e7"]).offload.payload_bits == 4e7
+    with pytest.raises(ConfigError, match="offload.payload_bits: expected a number, got 'lots'"):
+        load_scenario(overrides=["offload.payload_bits=lots"])
+
+
 def test_paper_defaults() -> None:
     cfg = ScenarioConfig()
     assert (cfg.num_gds, cfg.offload.max_offload, cfg.flight.num_slots, cfg.timing.n_sync) == (4, 2, 48, 4)
