@@ -20,6 +20,7 @@ capacities from `marl_uav.sim.offload`, outcomes from `world.outcomes`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -182,9 +183,10 @@ class FlyTo:
 
 
 @dataclass
-class RandomHeading:
-    """Uniform headings in [−π, π] from the named stream `random_heading` of `reset(seed)`."""
+class _Seeded:
+    """A random part: its generator is the named stream `stream_name` of `reset(seed)`."""
 
+    stream_name: ClassVar[str]
     seed: int = 0
     _rng: np.random.Generator = field(init=False, repr=False)
 
@@ -193,7 +195,14 @@ class RandomHeading:
 
     def reset(self, seed: int) -> None:
         self.seed = int(seed)
-        self._rng = stream(self.seed, "random_heading")
+        self._rng = stream(self.seed, self.stream_name)
+
+
+@dataclass
+class RandomHeading(_Seeded):
+    """Uniform headings in [−π, π] from the named stream `random_heading` of `reset(seed)`."""
+
+    stream_name: ClassVar[str] = "random_heading"
 
     def heading(self, world: World, st: BatchState, *, explore: bool) -> np.ndarray:
         return self._rng.uniform(-np.pi, np.pi, size=st.batch)
@@ -211,18 +220,10 @@ class GreedyEntropyRouter:
 
 
 @dataclass
-class RandomRouter:
+class RandomRouter(_Seeded):
     """Uniform random scores (a random U-subset) from the stream `random_router` of `reset(seed)`."""
 
-    seed: int = 0
-    _rng: np.random.Generator = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        self.reset(self.seed)
-
-    def reset(self, seed: int) -> None:
-        self.seed = int(seed)
-        self._rng = stream(self.seed, "random_router")
+    stream_name: ClassVar[str] = "random_router"
 
     def scores(self, world: World, st: BatchState, *, explore: bool) -> np.ndarray:
         return self._rng.uniform(0.0, 1.0, size=(st.batch, world.num_gds))
@@ -269,18 +270,10 @@ class LocalOnly:
 
 
 @dataclass
-class RandomExperts:
+class RandomExperts(_Seeded):
     """Uniform ratio indices in [0, |Ω|) from the stream `random_experts` of `reset(seed)`."""
 
-    seed: int = 0
-    _rng: np.random.Generator = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        self.reset(self.seed)
-
-    def reset(self, seed: int) -> None:
-        self.seed = int(seed)
-        self._rng = stream(self.seed, "random_experts")
+    stream_name: ClassVar[str] = "random_experts"
 
     def ratio_indices(self, world: World, st: BatchState, selected_BK: np.ndarray, *, explore: bool) -> np.ndarray:
         return self._rng.integers(0, len(world.ratios_W), size=(st.batch, world.num_gds), dtype=np.int64)
