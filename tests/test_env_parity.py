@@ -123,3 +123,31 @@ def test_all_views_agree_bit_for_bit(cfg) -> None:
     ok_any = np.stack([r.upload_ok_BK for r in per_slot])
     off_any = np.stack([r.offloaded_BK for r in per_slot])
     assert ok_any.any() and (off_any & ~ok_any).any()
+
+
+@pytest.mark.parametrize(("sizes", "periods"), [((500, 500, 500, 500), 12), ((7, 3, 1000, 2**20), 13), ((5,), 9),
+                                                 ((1, 4), 3)])
+def test_batched_reset_draws_what_each_episode_stream_draws(sizes, periods) -> None:
+    """The batched core's reset replays Generator.integers on raw draws (speed at large B); the
+    numbers must be those of each episode's own `data` stream."""
+    from marl_uav.sim.data import draw_samples, fill_samples_batch
+
+    rng = np.random.default_rng(0)
+    pools = [rng.permutation(2**21)[:n] for n in sizes]
+    seeds = list(range(2000)) + [2**40 + 7, 123456789]
+    out = np.empty((len(seeds), periods, len(pools)), dtype=np.int64)
+    fill_samples_batch(pools, periods, seeds, out)
+    ref = np.stack([draw_samples(pools, periods, s) for s in seeds])
+    assert np.array_equal(out, ref)
+
+
+def test_vectorised_stream_seeding_matches_numpy() -> None:
+    """rng.raw_draws seeds all episodes' PCG64 streams at once; same raw outputs as numpy's own."""
+    from marl_uav.sim.rng import raw_draws, seed_sequence
+
+    seeds = list(range(500)) + [2**32 - 1, 2**32, 2**40 + 7, 2**63, 2**64 - 1, 2**64 + 5]
+    got = raw_draws(seeds, "data", 9)
+    ref = np.stack([np.random.PCG64(seed_sequence(s, "data")).random_raw(9) for s in seeds])
+    assert got.dtype == np.uint64 and np.array_equal(got, ref)
+    with pytest.raises(ValueError, match="non-negative integer"):
+        raw_draws([3, -1], "data", 2)

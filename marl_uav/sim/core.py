@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from marl_uav.sim.channel import rates_fast
-from marl_uav.sim.data import fill_samples
+from marl_uav.sim.data import fill_samples_batch
 from marl_uav.sim.geometry import deviation_sq
 from marl_uav.sim.mobility import step_positions
 from marl_uav.sim.offload import outcome_option, upload_bits
@@ -88,8 +88,7 @@ def reset(world: World, seeds: Sequence[int]) -> BatchState:
         raise ValueError("reset needs at least one episode seed")
     p = world.schedule.num_periods
     samples = np.empty((b, p, k), dtype=np.result_type(*world.pools))
-    for i, s in enumerate(seeds):
-        fill_samples(world.pools, p, s, samples[i])
+    fill_samples_batch(world.pools, p, seeds, samples)
     traj = np.zeros((b, n, 2))
     traj[:, 0] = world.start_2
     return BatchState(

@@ -9,12 +9,13 @@ is two array lookups.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from marl_uav.inference.table import LogitSplit
-from marl_uav.sim.rng import stream
+from marl_uav.sim.rng import raw_draws, stream
 
 
 @dataclass(frozen=True)
@@ -71,3 +72,63 @@ def fill_samples(pools: list[np.ndarray], num_periods: int, episode_seed: int, o
     for k, pool in enumerate(pools):
         out_PK[:, k] = pool[rng.integers(0, len(pool), size=num_periods)]
 
+
+_MASK32 = np.uint64(0xFFFFFFFF)
+_REPLAY_OK: dict[tuple[tuple[int, ...], int], bool] = {}
+
+
+def fill_samples_batch(pools: list[np.ndarray], num_periods: int, seeds: Sequence[int], out_BPK: np.ndarray) -> None:
+    """`fill_samples` for B episodes at once, the same numbers.
+
+    `Generator.integers(0, n, size)` (n ≤ 2³²) is Lemire's method on the bit generator's
+    32-bit outputs — for PCG64 the low then the high half of each 64-bit draw, continuing across
+    calls: value = (u32·n) >> 32, redrawn while (u32·n) mod 2³² < (2³² − n) mod n. Its per-call
+    overhead (~4 µs) dominated `reset` at large B, so this replays the method on each episode's
+    raw draws (`rng.raw_draws`, vectorised too), vectorised over episodes and GDs. Episodes where
+    a redraw would occur (probability < K·P·n / 2³², ~1e-5 here), pools this replay cannot serve
+    (a pool of one sample), and any numpy whose `integers` does not match the replay (checked once
+    per pool layout) take `fill_samples`."""
+    if len(seeds) < 8:  # a handful of episodes: the plain per-episode draws are as fast
+        for i, s in enumerate(seeds):
+            fill_samples(pools, num_periods, s, out_BPK[i])
+        return
+    sizes = tuple(len(p) for p in pools)
+    key = (sizes, num_periods)
+    if key not in _REPLAY_OK:
+        _REPLAY_OK[key] = min(sizes) > 1 and max(sizes) < 2**32 and _replay_matches(pools, num_periods)
+    if not _REPLAY_OK[key]:
+        for i, s in enumerate(seeds):
+            fill_samples(pools, num_periods, s, out_BPK[i])
+        return
+    redo = _replay(pools, num_periods, seeds, out_BPK)
+    for j in np.flatnonzero(redo).tolist():
+        fill_samples(pools, num_periods, seeds[j], out_BPK[j])
+
+
+def _replay(pools: list[np.ndarray], num_periods: int, seeds: Sequence[int], out_BPK: np.ndarray) -> np.ndarray:
+    """Fill out_BPK by replaying `integers`; returns the episodes that need a redraw (not filled)."""
+    b, k, p = len(seeds), len(pools), num_periods
+    need = k * p
+    m64 = (need + 1) // 2
+    raw = raw_draws([int(s) for s in seeds], "data", m64)
+    u32 = np.empty((b, 2 * m64), dtype=np.uint64)
+    u32[:, 0::2] = raw & _MASK32
+    u32[:, 1::2] = raw >> np.uint64(32)
+    n = np.array([len(pool) for pool in pools], dtype=np.uint64)[None, :, None]
+    m = u32[:, :need].reshape(b, k, p) * n
+    threshold = (np.uint64(2**32) - n) % n
+    redo: np.ndarray = np.asarray(((m & _MASK32) < threshold).any(axis=(1, 2)))
+    idx = (m >> np.uint64(32)).astype(np.int64)
+    for j, pool in enumerate(pools):
+        out_BPK[:, :, j] = pool[idx[:, j, :]]
+    return redo
+
+
+def _replay_matches(pools: list[np.ndarray], num_periods: int) -> bool:
+    seeds = list(range(16))
+    dtype = np.result_type(*pools)
+    fast = np.empty((len(seeds), num_periods, len(pools)), dtype=dtype)
+    redo = _replay(pools, num_periods, seeds, fast)
+    ref = np.stack([draw_samples(pools, num_periods, s) for s in seeds])
+    keep = ~redo
+    return bool(np.array_equal(fast[keep], ref[keep]))
