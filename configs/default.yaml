@@ -4,7 +4,7 @@
 # documented on its dataclass (marl_uav/config.py, marl_uav/training/config.py,
 # marl_uav/evaluation/config.py). Shrink a run with --set train.episodes=50.
 scenario:
-  seed: 0
+  seed: 3               # GD placement with the paper's feasibility regime (docs/choices.md)
   data:
     table: shipped        # the packaged Fashion-MNIST logit table (use `synthetic` for quick checks)
 train:

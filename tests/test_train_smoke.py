@@ -107,6 +107,7 @@ def test_shipped_run_configs_load() -> None:
     default = load_run_config(REPO / "configs" / "default.yaml")
     assert default.train.method == "hdrl_moe" and default.train.episodes == 5000
     assert default.train == TrainConfig()  # the main job runs the documented defaults
+    assert default == load_run_config(None)  # `marl-uav run` with or without --config: one scenario
     for path in sorted((REPO / "configs" / "train").glob("*.yaml")):
         load_run_config(path)
 
