@@ -26,6 +26,7 @@ import numpy as np
 
 from agents.base import HeadingPart
 from marl_uav.sim.channel import rates
+from marl_uav.sim.feasibility import period_capacity
 from marl_uav.sim.mobility import step_positions
 from marl_uav.sim.offload import max_feasible_ratio_index, window_capacity
 from marl_uav.sim.rng import stream
@@ -63,21 +64,13 @@ def current_entropies(world: World, st: BatchState) -> np.ndarray:
 def trajectory_capacity(world: World, traj_BN2: np.ndarray) -> np.ndarray:
     """(B, P, K) bits each GD's window could carry with the UAV flying `traj_BN2` (B, N, 2).
 
-    Periods without a decision slot (cut short by the mission end) get capacity 0."""
+    Periods without a decision slot (cut short by the mission end) get capacity 0. The sim's
+    `period_capacity`, which accumulates exactly as the simulator delivers."""
     traj = np.asarray(traj_BN2, dtype=np.float64)
     n = world.num_slots
     if traj.ndim != 3 or traj.shape[1:] != (n, 2):
         raise ValueError(f"trajectories: expected shape (B, {n}, 2), got {traj.shape}")
-    cfg = world.cfg
-    b = traj.shape[0]
-    rate_BNK = rates(traj.reshape(-1, 2), world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel).reshape(b, n, -1)
-    sch = world.schedule
-    cap = np.zeros((b, sch.num_periods, world.num_gds))
-    for p in range(sch.num_periods):
-        mask = np.zeros(n, dtype=bool)
-        mask[list(sch.window_slots(p))] = True
-        cap[:, p] = window_capacity(rate_BNK, mask, cfg.flight.slot_s)
-    return cap
+    return period_capacity(world, traj)
 
 
 # -- headings -------------------------------------------------------------------------------
