@@ -9,6 +9,17 @@ import pytest
 
 from marl_uav.config import DataConfig, ScenarioConfig
 
+TINY_RUN_SCENARIO = [
+    "scenario.data.table=synthetic",
+    "scenario.data.synthetic_samples=200",
+    "scenario.gds.count=3",
+    "scenario.offload.max_offload=2",
+    "scenario.flight.num_slots=13",
+    "scenario.flight.mission_s=16.25",
+]
+"""`--set` overrides of a tiny run (K = 3, U = 2, N = 13 with N_sync = 4) shared by the trainer
+tests; each file appends its own train.* budget."""
+
 
 def small_scenario(**sections: object) -> ScenarioConfig:
     """The default scenario with the synthetic table, plus section replacements."""

@@ -25,14 +25,9 @@ from marl_uav.sim.observe import ObsLayout
 from marl_uav.training.config import load_run_config
 from marl_uav.training.trainer import build_learner
 
-TINY = [
-    "scenario.data.table=synthetic",
-    "scenario.data.synthetic_samples=200",
-    "scenario.gds.count=5",
-    "scenario.offload.max_offload=2",
-    "scenario.flight.num_slots=13",
-    "scenario.flight.mission_s=16.25",
-]
+from .conftest import TINY_RUN_SCENARIO
+
+TINY = [*TINY_RUN_SCENARIO, "scenario.gds.count=5"]  # K = 5 here: later --set wins
 
 
 @pytest.mark.parametrize("k,w", [(3, 4), (5, 2), (64, 4)])

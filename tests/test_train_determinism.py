@@ -21,13 +21,10 @@ from marl_uav.training.collector import Exploration, collect_aec, collect_batche
 from marl_uav.training.config import load_run_config
 from marl_uav.training.trainer import _Run, train
 
+from .conftest import TINY_RUN_SCENARIO
+
 TINY = [
-    "scenario.data.table=synthetic",
-    "scenario.data.synthetic_samples=200",
-    "scenario.gds.count=3",
-    "scenario.offload.max_offload=2",
-    "scenario.flight.num_slots=13",
-    "scenario.flight.mission_s=16.25",
+    *TINY_RUN_SCENARIO,
     "train.episodes=8",
     "train.warmup_episodes=2",
     "train.batch_episodes=2",

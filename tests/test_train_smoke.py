@@ -18,14 +18,11 @@ from marl_uav.training.checkpoint import load_policy
 from marl_uav.training.config import METHODS, TrainConfig, load_run_config
 from marl_uav.training.trainer import train
 
+from .conftest import TINY_RUN_SCENARIO
+
 REPO = Path(__file__).resolve().parents[1]
 TINY = [
-    "scenario.data.table=synthetic",
-    "scenario.data.synthetic_samples=200",
-    "scenario.gds.count=3",
-    "scenario.offload.max_offload=2",
-    "scenario.flight.num_slots=13",
-    "scenario.flight.mission_s=16.25",
+    *TINY_RUN_SCENARIO,
     "train.episodes=6",
     "train.warmup_episodes=2",
     "train.batch_episodes=2",
