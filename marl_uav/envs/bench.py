@@ -126,6 +126,17 @@ def measure(works: dict[str, Work], options: BenchOptions) -> dict[str, tuple[fl
     return {name: (statistics.median(v), tuple(v)) for name, v in runs.items()}
 
 
+def _whole_episodes(budget: float, episode: Callable[[], int]) -> tuple[int, float]:
+    """Run whole episodes until `budget` seconds have passed: (units counted, seconds)."""
+    count = 0
+    t0 = time.perf_counter()
+    while True:
+        count += episode()
+        elapsed = time.perf_counter() - t0
+        if elapsed >= budget:
+            return count, elapsed
+
+
 def aec_turns(make_env: Callable[[], Any], seed: int, masked: bool) -> Callable[[float], tuple[int, float]]:
     """Random-action agent turns through `env.agent_iter()` for about `budget` seconds."""
     env = make_env()
@@ -133,26 +144,22 @@ def aec_turns(make_env: Callable[[], Any], seed: int, masked: bool) -> Callable[
     for i, a in enumerate(env.possible_agents):
         env.action_space(a).seed(seed + i)
 
-    def work(budget: float) -> tuple[int, float]:
-        count = 0
-        t0 = time.perf_counter()
-        deadline = t0 + budget
-        while True:
-            env.reset()
-            for a in env.agent_iter():
-                obs, _, term, trunc, _ = env.last()
-                if term or trunc:
-                    action = None
-                elif masked:
-                    action = env.action_space(a).sample(obs["action_mask"])
-                else:
-                    action = env.action_space(a).sample()
-                env.step(action)
-                count += 1
-            if time.perf_counter() >= deadline:
-                return count, time.perf_counter() - t0
+    def episode() -> int:
+        turns = 0
+        env.reset()
+        for a in env.agent_iter():
+            obs, _, term, trunc, _ = env.last()
+            if term or trunc:
+                action = None
+            elif masked:
+                action = env.action_space(a).sample(obs["action_mask"])
+            else:
+                action = env.action_space(a).sample()
+            env.step(action)
+            turns += 1
+        return turns
 
-    return work
+    return lambda budget: _whole_episodes(budget, episode)
 
 
 def parallel_slots(make_env: Callable[[], Any], seed: int) -> Callable[[float], tuple[int, float]]:
@@ -160,22 +167,16 @@ def parallel_slots(make_env: Callable[[], Any], seed: int) -> Callable[[float], 
     env.reset(seed=seed)
     pool = {a: [env.action_space(a).sample() for _ in range(64)] for a in env.possible_agents}
 
-    def work(budget: float) -> tuple[int, float]:
-        count = 0
-        t0 = time.perf_counter()
-        deadline = t0 + budget
-        while True:
-            env.reset()
-            i = 0
-            while env.agents:
-                j = i & 63
-                env.step({a: pool[a][j] for a in env.agents})
-                i += 1
-            count += i
-            if time.perf_counter() >= deadline:
-                return count, time.perf_counter() - t0
+    def episode() -> int:
+        env.reset()
+        i = 0
+        while env.agents:
+            j = i & 63
+            env.step({a: pool[a][j] for a in env.agents})
+            i += 1
+        return i
 
-    return work
+    return lambda budget: _whole_episodes(budget, episode)
 
 
 def batched_slots(world: Any, batch: int, seed: int, *, include_reset: bool = True) -> Work:
