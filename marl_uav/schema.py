@@ -8,6 +8,7 @@ nothing about the scenario: `marl_uav.config` and the trainer's config use it.
 from __future__ import annotations
 
 import dataclasses
+import json
 import types
 import typing
 from collections.abc import Mapping
@@ -182,3 +183,13 @@ def dump_yaml(obj: Any, path: str | Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(yaml.safe_dump(to_dict(obj), sort_keys=False))
     tmp.replace(path)
+
+
+def write_json_atomic(path: str | Path, data: Any) -> Path:
+    """Write `data` as JSON (no NaN), then rename into place: a crash never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
+    tmp.replace(path)
+    return path

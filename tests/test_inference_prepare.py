@@ -40,6 +40,17 @@ def _blobs(n: int, side: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return np.clip(x, 0, 255).astype(np.uint8), y.astype(np.uint8)
 
 
+def write_toy_fashion_mnist(data: Path) -> Path:
+    """260 toy 28×28 images as Fashion-MNIST's four IDX files (200 train, 60 test) in `data`."""
+    data.mkdir(parents=True)
+    x, y = _blobs(260, 28)
+    write_idx(data / "train-images-idx3-ubyte.gz", x[:200])
+    write_idx(data / "train-labels-idx1-ubyte.gz", y[:200])
+    write_idx(data / "t10k-images-idx3-ubyte.gz", x[200:])
+    write_idx(data / "t10k-labels-idx1-ubyte.gz", y[200:])
+    return data
+
+
 def _tiny_cfg() -> PrepareConfig:
     return load_prepare_config(None, TINY)
 
@@ -51,13 +62,7 @@ def _toy(n: int = 200, side: int = 12) -> ImageDataset:
 
 
 def test_prepare_cli_end_to_end_and_parity(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    data = tmp_path / "fm"
-    data.mkdir()
-    x, y = _blobs(260, 28)
-    write_idx(data / "train-images-idx3-ubyte.gz", x[:200])
-    write_idx(data / "train-labels-idx1-ubyte.gz", y[:200])
-    write_idx(data / "t10k-images-idx3-ubyte.gz", x[200:])
-    write_idx(data / "t10k-labels-idx1-ubyte.gz", y[200:])
+    data = write_toy_fashion_mnist(tmp_path / "fm")
     out = tmp_path / "table.npz"
     args = ["prepare", "--dataset", "fashion-mnist", "--data-dir", str(data), "--out", str(out), "--no-progress"]
     for s in TINY:

@@ -79,6 +79,11 @@ def test_table_cli_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     report = json.loads(capsys.readouterr().out)
     assert report["ratios"] == [0.2, 0.4, 0.55]
     assert set(report["provenance"]["metrics"]) == {"drl_train", "val", "test"}
+    steps = report["provenance"]["metrics"]["test"]["uav_ratio_steps"]
+    assert [(s["from"], s["to"]) for s in steps] == [(0.2, 0.4), (0.4, 0.55)]
+    assert all(0.0 <= s["sign_test_p"] <= 1.0 and s["gained"] >= 0 and s["lost"] >= 0 for s in steps)
+    assert main(["table", str(path)]) == 0
+    assert "0.2→0.4 +" in capsys.readouterr().out
     assert main(["table", str(tmp_path / "absent.npz")]) == 2
     assert "does not exist" in capsys.readouterr().err
 

@@ -12,7 +12,6 @@ numbers left is None. std is the sample standard deviation (ddof = 1) over runs,
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeGuard
 
 from marl_uav.evaluation.bounds import headroom
+from marl_uav.schema import write_json_atomic
 
 RowKind = Literal["method", "bound"]
 
@@ -68,15 +68,6 @@ def aggregate_metrics(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         elif all(v is None or _is_num(v) for v in vals):
             out[key] = _stats([float(v) for v in vals if _is_num(v)])
     return out
-
-
-def write_json_atomic(path: Path, data: Any) -> Path:
-    """Write `data` as JSON (no NaN), then rename into place: a crash never leaves half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
-    tmp.replace(path)
-    return path
 
 
 @dataclass

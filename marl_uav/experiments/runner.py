@@ -33,9 +33,9 @@ import numpy as np
 
 from marl_uav.evaluation.bounds import reference_points, with_headroom
 from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
-from marl_uav.evaluation.table import ComparisonTable, write_json_atomic
+from marl_uav.evaluation.table import ComparisonTable
 from marl_uav.experiments.config import ExperimentConfig
-from marl_uav.schema import ConfigError, dump_yaml, to_dict
+from marl_uav.schema import ConfigError, dump_yaml, to_dict, write_json_atomic
 
 RESULT = "result.json"
 RESULTS_JSON = "results.json"

@@ -9,6 +9,8 @@ stays cheap.
 from __future__ import annotations
 
 from datetime import datetime, timezone
+from fractions import Fraction
+from math import comb
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -40,20 +42,52 @@ def auroc(scores: np.ndarray, positives: np.ndarray) -> float:
     return float((ranks[pos].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
 
 
+def sign_test_p(gained: int, lost: int) -> float:
+    """Exact two-sided sign test (McNemar's exact test) on the discordant pairs of two
+    classifiers scored on the same samples: P(a split at least this uneven | no difference)."""
+    if gained < 0 or lost < 0:
+        raise ValueError(f"counts must be >= 0, got gained={gained}, lost={lost}")
+    n = gained + lost
+    if n == 0:
+        return 1.0
+    tail = sum(comb(n, i) for i in range(min(gained, lost) + 1))
+    return min(1.0, float(Fraction(2 * tail, 2**n)))
+
+
+def paired_change(correct_a: np.ndarray, correct_b: np.ndarray) -> dict[str, Any]:
+    """How going from classifier a to b changes per-sample correctness: samples gained (b right,
+    a wrong), lost (a right, b wrong) and the sign test's p-value for "no difference"."""
+    a = np.asarray(correct_a, dtype=bool)
+    b = np.asarray(correct_b, dtype=bool)
+    if a.shape != b.shape:
+        raise ValueError(f"need per-sample results of the same samples: shapes {a.shape} and {b.shape}")
+    gained, lost = int((~a & b).sum()), int((a & ~b).sum())
+    return {"gained": gained, "lost": lost, "sign_test_p": sign_test_p(gained, lost)}
+
+
 def table_metrics(table: LogitTable) -> dict[str, Any]:
     """Per split: samples, local accuracy, UAV accuracy per ω, UAV gain at the largest ω over
-    local, whether UAV accuracy rises with ω, and the AUROC of local entropy for local errors."""
+    local, whether UAV accuracy rises with ω, the paired change between consecutive ratios
+    (`uav_ratio_steps`: samples gained / lost and the sign test's p-value, which says whether a
+    rise or fall is more than the split's sampling noise) and the AUROC of local entropy for
+    local errors."""
     out: dict[str, Any] = {}
     for name, s in table.splits.items():
         uav = s.uav_accuracy()
         local = s.local_accuracy()
         errors = s.p_local_SC.argmax(1) != s.labels_S
+        correct = s.p_uav_SRC.argmax(2) == s.labels_S[:, None]  # (S, R)
+        steps = [
+            {"from": a, "to": b, **paired_change(correct[:, j], correct[:, j + 1])}
+            for j, (a, b) in enumerate(zip(table.ratios, table.ratios[1:]))
+        ]
         out[name] = {
             "samples": s.size,
             "local_accuracy": local,
             "uav_accuracy": {f"{r:g}": a for r, a in zip(table.ratios, uav)},
             "uav_gain_at_max_ratio": (uav[-1] - local) if uav else float("nan"),
             "uav_rises_with_ratio": bool(all(b > a for a, b in zip(uav, uav[1:]))),
+            "uav_ratio_steps": steps,
             "local_entropy_auroc": auroc(s.local_entropy(), errors),
         }
     return out

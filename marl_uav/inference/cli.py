@@ -1,5 +1,6 @@
-"""`marl-uav prepare` (train the split model, build a logit table) and `marl-uav table` (show a
-table's provenance and accuracies). Registering the subcommands imports neither torch nor the
+"""`marl-uav prepare` (train the split model, build a logit table), `marl-uav table` (show a
+table's provenance and accuracies) and `marl-uav probe-ratios` (UAV accuracy over a grid of ω,
+with retrained UAV parts, for a prepared model). Registering the subcommands imports neither torch nor the
 training code; `prepare` imports them when it runs.
 """
 
@@ -14,10 +15,11 @@ from typing import Any
 
 from marl_uav.inference.config import default_config_path, load_prepare_config
 from marl_uav.inference.datasets import DATASETS, DatasetError
+from marl_uav.schema import ConfigError
 
 
 def register(subparsers: Any) -> None:
-    """Add `prepare` and `table` to the `marl-uav` subcommands."""
+    """Add `prepare`, `table` and `probe-ratios` to the `marl-uav` subcommands."""
     p = subparsers.add_parser(
         "prepare",
         help="train the split ResNet-18 and build a logit table (resumable)",
@@ -53,6 +55,27 @@ def register(subparsers: Any) -> None:
                    help="table .npz, `shipped` (default) or `synthetic`")
     t.add_argument("--json", action="store_true", help="print JSON")
     t.set_defaults(func=_table)
+
+    q = subparsers.add_parser(
+        "probe-ratios",
+        help="UAV accuracy over a grid of ω for a prepared model, with retrained UAV parts",
+        description=(
+            "Score the model a `prepare` work directory holds at every ratio of a grid on the "
+            "DRL-train, validation and test splits, with the paired change (samples gained / lost, "
+            "exact sign test) between the ratios it was trained on; --retrain Ω' retrains the UAV "
+            "part from the full-network snapshot with prepare's own robust stage on Ω' (one ratio "
+            "= a model dedicated to it) and scores it the same way."
+        ),
+    )
+    q.add_argument("work_dir",
+                   help="the work directory `marl-uav prepare` wrote (model.pt, after_full.pt, prepare_config.yaml)")
+    q.add_argument("--grid", default=None, metavar="LIST",
+                   help="comma-separated ratios in (0, 1] (default 0.05,0.1,0.2,0.3,0.4,0.55,0.7,1)")
+    q.add_argument("--retrain", action="append", default=[], metavar="LIST",
+                   help="comma-separated ratio set to retrain the UAV part on (repeatable)")
+    q.add_argument("--json", action="store_true", help="print JSON")
+    q.add_argument("--out", default=None, help="also write the JSON report here (write-then-rename)")
+    q.set_defaults(func=_probe)
 
 
 def _prepare(args: argparse.Namespace) -> int:
@@ -98,6 +121,12 @@ def _print_summary(prov: dict[str, Any], source: str) -> None:
             f"  {name} ({m['samples']} samples): local {_fmt(m['local_accuracy'])}; UAV {uav}; "
             f"entropy AUROC for local errors {m['local_entropy_auroc']:.3f}"
         )
+        steps = m.get("uav_ratio_steps", [])
+        if steps:
+            print("    UAV ω steps (samples gained / lost, sign-test p): " + "; ".join(
+                f"{st['from']:g}→{st['to']:g} +{st['gained']}/−{st['lost']} (p={st['sign_test_p']:.2g})"
+                for st in steps
+            ))
 
 
 def _table(args: argparse.Namespace) -> int:
@@ -121,4 +150,28 @@ def _table(args: argparse.Namespace) -> int:
     else:
         print(f"ratios Ω∖{{0}}: {list(table.ratios)}")
         _print_summary(prov, table.source)
+    return 0
+
+
+def _ratio_list(text: str, what: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{what}: expected comma-separated numbers like 0.2,0.4, got {text!r}") from None
+
+
+def _probe(args: argparse.Namespace) -> int:
+    from marl_uav.inference.probe import DEFAULT_GRID, format_report, probe_ratios
+    from marl_uav.schema import write_json_atomic
+
+    grid = _ratio_list(args.grid, "--grid") if args.grid else list(DEFAULT_GRID)
+    retrain = [_ratio_list(r, "--retrain") for r in args.retrain]
+    try:
+        report = probe_ratios(args.work_dir, grid, retrain, log=lambda m: print(m, file=sys.stderr))
+    except DatasetError as exc:
+        print(f"marl-uav probe-ratios: error: {exc}", file=sys.stderr)
+        return 2
+    if args.out:
+        write_json_atomic(Path(args.out), report)
+    print(json.dumps(report, indent=2) if args.json else format_report(report))
     return 0

@@ -18,7 +18,8 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,18 @@ def resolve_device(spec: str) -> torch.device:
     if spec == "cuda" and not torch.cuda.is_available():
         raise ConfigError("device: cuda was asked for but torch sees no CUDA device; use auto or cpu")
     return torch.device(spec)
+
+
+@contextmanager
+def torch_threads(cfg: PrepareConfig, device: torch.device) -> Iterator[None]:
+    """Use `cfg.threads` torch threads on the CPU (0 = torch's default), restored afterwards."""
+    before = torch.get_num_threads()
+    if cfg.threads and device.type == "cpu":
+        torch.set_num_threads(cfg.threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def _gen(seed: int, stage: int, epoch: int) -> torch.Generator:
@@ -336,13 +349,8 @@ def prepare(
         for name in (CHECKPOINT, MODEL):
             (wd / name).unlink(missing_ok=True)
     dump_yaml(cfg, wd / "prepare_config.yaml")
-    threads_before = torch.get_num_threads()
-    if cfg.threads and device.type == "cpu":
-        torch.set_num_threads(cfg.threads)
-    try:
+    with torch_threads(cfg, device):
         res = _prepare(cfg, out, wd, ds, parts, device, dataset is None, progress, on_epoch, log)
-    finally:
-        torch.set_num_threads(threads_before)
     log(
         f"prepare took {time.perf_counter() - t_start:.0f} s wall (load average "
         f"{load_start:.2f} at start, {os.getloadavg()[0]:.2f} at end)"

@@ -128,7 +128,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     baselines and the bounds on the same fixed test episodes, write the table and the plots."""
     from marl_uav.evaluation import ComparisonTable, evaluate_team, evaluation_world, reference_points, with_headroom
     from marl_uav.evaluation.compare import heuristic_teams
-    from marl_uav.evaluation.table import write_json_atomic
+    from marl_uav.schema import write_json_atomic
     from marl_uav.training.checkpoint import load_policy
     from marl_uav.training.plots import plot_training_curve, plot_trajectories
     from marl_uav.training.trainer import train
