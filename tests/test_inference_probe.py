@@ -18,6 +18,7 @@ from marl_uav.cli import main
 from marl_uav.inference.build import infer_split, paired_change, sign_test_p
 from marl_uav.inference.config import load_prepare_config
 from marl_uav.inference.datasets import read_dataset, split_dataset
+from marl_uav.inference.model import state_hash
 from marl_uav.inference.probe import probe_ratios, retrain_uav
 from marl_uav.inference.train import load_model, resolve_device, torch_threads
 from marl_uav.schema import ConfigError
@@ -62,6 +63,7 @@ def test_probe_grid_matches_live_inference(work_dir: Path) -> None:
     report = probe_ratios(work_dir, grid, log=lambda m: None)
     json.dumps(report, allow_nan=False)
     (row,) = report["rows"]
+    assert report["model_hash"] == state_hash(load_model(work_dir / "model.pt"))
     assert row["model"] == "model.pt" and row["trained_on"] == [0.2, 0.4, 0.55]
     parts = split_dataset(read_dataset("fashion-mnist", cfg.data_dir), cfg.split_sizes, cfg.split_seed)
     model = load_model(work_dir / "model.pt")

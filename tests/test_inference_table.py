@@ -121,8 +121,9 @@ def test_shipped_table_quality_on_test_split() -> None:
 @needs_shipped
 @pytest.mark.xfail(
     strict=True,
-    reason="known gap (docs/inference.md): on Fashion-MNIST the UAV accuracy saturates by "
-    "ω ≈ 0.4; test split 89.4 / 89.9 / 89.0 % at ω = 0.2 / 0.4 / 0.55",
+    reason="known gap (docs/inference.md): on Fashion-MNIST UAV parts dedicated to one ratio reach "
+    "the same accuracy at ω = 0.2 / 0.4 / 0.55 (`marl-uav probe-ratios`), so the test split's "
+    "89.4 / 89.9 / 89.0 % is noise around a flat ceiling",
 )
 def test_shipped_table_uav_accuracy_rises_with_every_ratio() -> None:
     m = table_metrics(LogitTable.load(SHIPPED))["test"]

@@ -24,3 +24,15 @@ def test_ci_runs_the_readme_test_command() -> None:
     assert main_job.endswith("marl-uav run") and tests.endswith("pytest")
     ci = (ROOT / ".ci" / "run").read_text()
     assert ".venv/bin/pip install -q -e \".[dev]\"" in ci and "\n.venv/bin/pytest\n" in ci
+
+
+def test_readme_command_table_lists_real_subcommands() -> None:
+    import argparse
+
+    from marl_uav.cli import build_parser
+
+    listed = set(re.findall(r"^\| `marl-uav ([a-z-]+)", README, flags=re.M))
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert listed, "the README should list the commands"
+    assert listed <= set(sub.choices), listed - set(sub.choices)
+    assert "probe-ratios" in listed

@@ -32,7 +32,7 @@ from marl_uav.inference.build import paired_change
 from marl_uav.inference.compression import compress
 from marl_uav.inference.config import PrepareConfig, load_prepare_config
 from marl_uav.inference.datasets import ImageDataset, read_dataset, split_dataset
-from marl_uav.inference.model import SplitResNet
+from marl_uav.inference.model import SplitResNet, state_hash
 from marl_uav.inference.train import (
     EVAL_BATCH,
     MODEL,
@@ -120,6 +120,7 @@ def probe_ratios(
     parts = split_dataset(ds, cfg.split_sizes, cfg.split_seed)
     with torch_threads(cfg, device):
         model = load_model(wd / MODEL, device)
+        model_hash = state_hash(model)
         feats = {
             k: (device_features(model, parts[k].images, device), torch.from_numpy(parts[k].labels).to(device))
             for k in SPLITS
@@ -137,6 +138,7 @@ def probe_ratios(
     return {
         "work_dir": str(wd),
         "dataset": cfg.dataset,
+        "model_hash": model_hash,
         "split_sizes": dict(zip(("classifier_train", "drl_train", "val", "test"), cfg.split_sizes)),
         "grid": list(grid_t),
         "rows": rows,
@@ -165,7 +167,7 @@ def retrain_uav(
 def format_report(report: dict[str, Any]) -> str:
     """The probe as text: one accuracy table per split, then the steps between trained ratios."""
     grid = report["grid"]
-    lines = [f"UAV accuracy (%) over ω, {report['dataset']} ({report['work_dir']})"]
+    lines = [f"UAV accuracy (%) over ω, {report['dataset']} ({report['work_dir']}, model {report['model_hash'][:8]}…)"]
     for split in SPLITS:
         n = report["split_sizes"][split]
         lines.append(f"\n{split} ({n} samples)")
