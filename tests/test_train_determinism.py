@@ -122,3 +122,18 @@ def test_replay_reward_terms_rebuild_the_sim_reward() -> None:
         res = advance(run.world, st, batch.theta[:, n].astype(np.float64))
         rebuilt = batch.r_inf[:, n].astype(np.float64) - lam * batch.dev_km2[:, n].astype(np.float64)
         np.testing.assert_allclose(rebuilt, res.reward_B, rtol=1e-5, atol=1e-6)
+
+
+def test_training_flushes_subnormals_inside_and_restores_after(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Subnormals (which slowed long runs ~40 %) are flushed while training and only then."""
+    sub = torch.tensor([1e-40], dtype=torch.float32)
+    if not torch.set_flush_denormal(True):
+        pytest.skip("this CPU cannot flush subnormals")
+    torch.set_flush_denormal(False)
+    seen: list[float] = []
+    monkeypatch.setattr(trainer_mod, "_after_chunk", lambda done: seen.append(float(sub * 1.0)))
+    train(load_run_config(None, TINY), tmp_path / "run", progress=False)
+    assert seen and all(v == 0.0 for v in seen)  # flushed during the loop
+    assert float(sub * 1.0) > 0.0  # torch's default again afterwards

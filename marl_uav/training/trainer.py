@@ -14,6 +14,12 @@ The loop reads top to bottom: seeds → world → learner → for each chunk of 
 (τ_ξ, τ_ω, σ²) = κ^e·(…) → collect E episodes (batched sim, or the AEC env) → replay → E
 updates → λ dual step (Lagrangian mode) → log → checkpoint. `resume=True` continues from
 `checkpoint.pt` and ends bit-identical (CPU) to an uninterrupted run.
+
+The loop runs with subnormal floats flushed to zero (`torch.set_flush_denormal`, x86 FTZ/DAZ):
+the replay holds Gumbel-softmax relaxations and Adam moments that decay below 1.2e-38, and
+subnormal arithmetic made a 5,000-episode HDRL-MoE run slow down as it went (48 → 32
+episodes/s; 146.5 s in all vs 104.9 s flushed). On that run the trained parameters and every
+logged value are bit-identical either way (docs/training.md).
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from __future__ import annotations
 import csv
 import json
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -188,6 +196,16 @@ def _read_log(path: Path, upto: int) -> list[dict[str, str]]:
         return [row for row in csv.DictReader(fh) if int(row["episode"]) < upto]
 
 
+@contextmanager
+def flush_denormals() -> Iterator[None]:
+    """Flush subnormal floats to zero on the CPU inside the block (torch's default, off, after)."""
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
 def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True) -> Path:
     """Train `cfg.train.method` on `cfg.scenario`; returns the run directory."""
     t = cfg.train
@@ -225,65 +243,66 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
     start_done = run.done
     stats_u: dict[str, float] = {"critic_loss": float("nan"), "actor_loss": float("nan"), "q_mean": float("nan")}
     recent_acc: list[float] = []
-    try:
-        while run.done < t.episodes:
-            e0 = run.done
-            count = min(t.episodes_per_collect, t.episodes - e0)
-            tau_xi, tau_om, var = t.temperatures(e0)
-            expl = Exploration(tau_xi, tau_om, var)
-            lam = run.lam
-            actors = run.actors.frozen()
-            if t.collector == "aec":
-                batch, st = collect_aec(
-                    run.world, actors, int(seeds[e0]), expl, run.noise, critic_state=t.critic_input == "state"
-                )
-            else:
-                batch, st = collect_batched(
-                    run.world,
-                    actors,
-                    [int(s) for s in seeds[e0 : e0 + count]],
-                    expl,
-                    run.noise,
-                    critic_state=t.critic_input == "state",
-                )
-            run.replay.add(batch)
-            for _ in range(count * t.updates_per_episode):
-                if len(run.replay) >= t.warmup_episodes:
-                    idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
-                    stats_u = run.learner.update(run.replay.get(idx), run.lam, expl).as_dict()
-            if t.constraint == "lagrangian":
-                d_max = cfg.scenario.reward.d_max_m
-                viol = (float(np.mean(st.d_dev_m_B)) - d_max) / d_max
-                run.lam = float(np.clip(run.lam + t.lagrange_lr * viol, 0.0, t.lagrange_max))
-            wall = time.perf_counter() - t0
-            for i in range(count):
-                e = e0 + i
-                if e % t.log_every == 0 or e == t.episodes - 1:
-                    row = _row(e, st, i, lam, expl, stats_u, run.learner.updates, wall)
-                    writer.writerow(row)
-                    if tb is not None:
-                        for key, v in row.items():
-                            if key != "episode":
-                                tb.add_scalar(key, v, e)
-                recent_acc.append(float(st.accuracy_B[i]))
-            run.done = e0 + count
-            bar.update(count)
-            if run.done % 50 < count:
-                bar.set_postfix(
-                    acc=f"{np.mean(recent_acc[-100:]):.3f}",
-                    d_dev=f"{float(np.mean(st.d_dev_m_B)):.0f}",
-                    lam=f"{run.lam:.3g}",
-                    refresh=False,
-                )
-            if (t.checkpoint_every and run.done % t.checkpoint_every < count) or run.done == t.episodes:
-                log_fh.flush()
-                save_atomic(run.state_dict(), ckpt_path)
-            _after_chunk(run.done)
-    finally:
-        bar.close()
-        log_fh.close()
-        if tb is not None:
-            tb.close()
+    with flush_denormals():
+        try:
+            while run.done < t.episodes:
+                e0 = run.done
+                count = min(t.episodes_per_collect, t.episodes - e0)
+                tau_xi, tau_om, var = t.temperatures(e0)
+                expl = Exploration(tau_xi, tau_om, var)
+                lam = run.lam
+                actors = run.actors.frozen()
+                if t.collector == "aec":
+                    batch, st = collect_aec(
+                        run.world, actors, int(seeds[e0]), expl, run.noise, critic_state=t.critic_input == "state"
+                    )
+                else:
+                    batch, st = collect_batched(
+                        run.world,
+                        actors,
+                        [int(s) for s in seeds[e0 : e0 + count]],
+                        expl,
+                        run.noise,
+                        critic_state=t.critic_input == "state",
+                    )
+                run.replay.add(batch)
+                for _ in range(count * t.updates_per_episode):
+                    if len(run.replay) >= t.warmup_episodes:
+                        idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
+                        stats_u = run.learner.update(run.replay.get(idx), run.lam, expl).as_dict()
+                if t.constraint == "lagrangian":
+                    d_max = cfg.scenario.reward.d_max_m
+                    viol = (float(np.mean(st.d_dev_m_B)) - d_max) / d_max
+                    run.lam = float(np.clip(run.lam + t.lagrange_lr * viol, 0.0, t.lagrange_max))
+                wall = time.perf_counter() - t0
+                for i in range(count):
+                    e = e0 + i
+                    if e % t.log_every == 0 or e == t.episodes - 1:
+                        row = _row(e, st, i, lam, expl, stats_u, run.learner.updates, wall)
+                        writer.writerow(row)
+                        if tb is not None:
+                            for key, v in row.items():
+                                if key != "episode":
+                                    tb.add_scalar(key, v, e)
+                    recent_acc.append(float(st.accuracy_B[i]))
+                run.done = e0 + count
+                bar.update(count)
+                if run.done % 50 < count:
+                    bar.set_postfix(
+                        acc=f"{np.mean(recent_acc[-100:]):.3f}",
+                        d_dev=f"{float(np.mean(st.d_dev_m_B)):.0f}",
+                        lam=f"{run.lam:.3g}",
+                        refresh=False,
+                    )
+                if (t.checkpoint_every and run.done % t.checkpoint_every < count) or run.done == t.episodes:
+                    log_fh.flush()
+                    save_atomic(run.state_dict(), ckpt_path)
+                _after_chunk(run.done)
+        finally:
+            bar.close()
+            log_fh.close()
+            if tb is not None:
+                tb.close()
     wall = time.perf_counter() - t0
     save_atomic(run.policy_state(), out / POLICY)
     trained = run.done - start_done
