@@ -65,6 +65,11 @@ def paired_change(correct_a: np.ndarray, correct_b: np.ndarray) -> dict[str, Any
     return {"gained": gained, "lost": lost, "sign_test_p": sign_test_p(gained, lost)}
 
 
+def format_step(step: dict[str, Any]) -> str:
+    """One `paired_change` between two ratios as text: `0.2→0.4 +28/−23 (p=0.58)`."""
+    return f"{step['from']:g}→{step['to']:g} +{step['gained']}/−{step['lost']} (p={step['sign_test_p']:.2g})"
+
+
 def table_metrics(table: LogitTable) -> dict[str, Any]:
     """Per split: samples, local accuracy, UAV accuracy per ω, UAV gain at the largest ω over
     local, whether UAV accuracy rises with ω, the paired change between consecutive ratios

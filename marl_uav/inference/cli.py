@@ -123,10 +123,9 @@ def _print_summary(prov: dict[str, Any], source: str) -> None:
         )
         steps = m.get("uav_ratio_steps", [])
         if steps:
-            print("    UAV ω steps (samples gained / lost, sign-test p): " + "; ".join(
-                f"{st['from']:g}→{st['to']:g} +{st['gained']}/−{st['lost']} (p={st['sign_test_p']:.2g})"
-                for st in steps
-            ))
+            from marl_uav.inference.build import format_step
+
+            print("    UAV ω steps (samples gained / lost, sign-test p): " + "; ".join(map(format_step, steps)))
 
 
 def _table(args: argparse.Namespace) -> int:

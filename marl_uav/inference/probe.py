@@ -10,8 +10,8 @@ split, and is it the feature or the training that limits accuracy at a ratio?
 - **retrain** (optional, one entry per ratio set Ω'): the UAV part retrained from the
   full-network snapshot (`after_full.pt`, written by `prepare`) with exactly the robust stage of
   `prepare` (same recipe, seeds and epochs, `train.train_model`) but on Ω' instead of the
-  config's Ω. Ω' = one ratio gives a model dedicated to that ratio — the best this feature
-  supports there; retraining on the config's own Ω reproduces `model.pt`'s UAV part bit for bit.
+  config's Ω. Ω' = one ratio gives a model dedicated to that ratio — the reference for what
+  this feature supports there; retraining on the config's own Ω reproduces `model.pt`'s UAV part bit for bit.
 
 Everything is seeded; the dataset and splits come from the work directory's
 `prepare_config.yaml`.
@@ -25,29 +25,27 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
-from marl_uav.inference.build import paired_change
-from marl_uav.inference.compression import compress
+from marl_uav.inference.build import format_step, paired_change
 from marl_uav.inference.config import PrepareConfig, load_prepare_config
 from marl_uav.inference.datasets import ImageDataset, read_dataset, split_dataset
 from marl_uav.inference.model import SplitResNet, state_hash
+from marl_uav.inference.table import SPLITS
 from marl_uav.inference.train import (
-    EVAL_BATCH,
+    CONFIG_FILE,
     MODEL,
+    SNAPSHOT,
     _Checkpointer,
     device_features,
     load_model,
     resolve_device,
     torch_threads,
     train_model,
+    uav_correct,
 )
 from marl_uav.schema import ConfigError
 
-SPLITS = ("drl_train", "val", "test")
-FULL_SNAPSHOT = "after_full.pt"
-CONFIG_FILE = "prepare_config.yaml"
 DEFAULT_GRID = (0.05, 0.1, 0.2, 0.3, 0.4, 0.55, 0.7, 1.0)
 
 
@@ -62,16 +60,6 @@ def _check_ratios(ratios: Sequence[float], what: str) -> tuple[float, ...]:
     return r
 
 
-@torch.no_grad()
-def _correct(model: SplitResNet, z: torch.Tensor, y: torch.Tensor, omega: float) -> np.ndarray:
-    model.eval()
-    out = [
-        (model.uav_logits(compress(z[i : i + EVAL_BATCH], omega)).argmax(1) == y[i : i + EVAL_BATCH]).cpu()
-        for i in range(0, len(z), EVAL_BATCH)
-    ]
-    return torch.cat(out).numpy() if out else np.zeros(0, dtype=bool)
-
-
 def score_grid(
     model: SplitResNet,
     feats: dict[str, tuple[torch.Tensor, torch.Tensor]],
@@ -82,9 +70,9 @@ def score_grid(
     ratios of `steps_on` (the ratios the model was trained on)."""
     out: dict[str, Any] = {}
     for name, (z, y) in feats.items():
-        correct = {r: _correct(model, z, y, r) for r in sorted(set(grid) | set(steps_on))}
+        correct = {r: uav_correct(model, z, y, r).cpu().numpy() for r in sorted(set(grid) | set(steps_on))}
         out[name] = {
-            "accuracy": {f"{r:g}": float(correct[r].mean()) if len(z) else float("nan") for r in grid},
+            "accuracy": {f"{r:g}": float(correct[r].mean()) for r in grid},
             "steps": [
                 {"from": a, "to": b, **paired_change(correct[a], correct[b])}
                 for a, b in zip(steps_on, steps_on[1:])
@@ -111,7 +99,7 @@ def probe_ratios(
     cfg = load_prepare_config(cfg_path)
     grid_t = _check_ratios(grid, "grid")
     sets = [_check_ratios(r, "retrain") for r in retrain]
-    snapshot = wd / FULL_SNAPSHOT
+    snapshot = wd / SNAPSHOT.format(stage="full")
     if sets and not snapshot.is_file():
         raise ConfigError(f"{snapshot} does not exist; retraining starts from the full-network snapshot that "
                           "`marl-uav prepare` writes after its first stage")
@@ -139,7 +127,7 @@ def probe_ratios(
         "work_dir": str(wd),
         "dataset": cfg.dataset,
         "model_hash": model_hash,
-        "split_sizes": dict(zip(("classifier_train", "drl_train", "val", "test"), cfg.split_sizes)),
+        "split_sizes": {k: len(v) for k, v in parts.items()},
         "grid": list(grid_t),
         "rows": rows,
     }
@@ -181,8 +169,5 @@ def format_report(report: dict[str, Any]) -> str:
         for split in SPLITS:
             steps = row["splits"][split]["steps"]
             if steps:
-                lines.append(f"  {row['model']} {row['trained_on']} {split}: " + "; ".join(
-                    f"{st['from']:g}→{st['to']:g} +{st['gained']}/−{st['lost']} (p={st['sign_test_p']:.2g})"
-                    for st in steps
-                ))
+                lines.append(f"  {row['model']} {row['trained_on']} {split}: " + "; ".join(map(format_step, steps)))
     return "\n".join(lines)

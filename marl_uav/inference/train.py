@@ -38,6 +38,9 @@ from marl_uav.schema import ConfigError, dump_yaml, to_dict
 STAGES = ("full", "uav", "local")
 CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
+CONFIG_FILE = "prepare_config.yaml"
+SNAPSHOT = "after_{stage}.pt"
+"""After each finished stage, a snapshot of the model (spec + state) for inspection and probes."""
 EVAL_BATCH = 500
 
 
@@ -140,15 +143,23 @@ def device_features(model: SplitResNet, images: np.ndarray, device: torch.device
 
 
 @torch.no_grad()
+def correct_mask(logits_fn: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Per sample, whether argmax of `logits_fn` equals the label (bool, batched, on x's device)."""
+    out = [logits_fn(x[i : i + EVAL_BATCH]).argmax(1) == y[i : i + EVAL_BATCH] for i in range(0, len(x), EVAL_BATCH)]
+    return torch.cat(out) if out else torch.zeros(0, dtype=torch.bool, device=x.device)
+
+
+def uav_correct(model: SplitResNet, z: torch.Tensor, y: torch.Tensor, omega: float) -> torch.Tensor:
+    """`correct_mask` of the UAV part on φ(ψ(z, ω))."""
+    return correct_mask(lambda zb: model.uav_logits(compress(zb, omega)), z, y)
+
+
 def _accuracy(logits_fn: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor, y: torch.Tensor) -> float:
-    correct = 0
-    for i in range(0, len(x), EVAL_BATCH):
-        correct += int((logits_fn(x[i : i + EVAL_BATCH]).argmax(1) == y[i : i + EVAL_BATCH]).sum())
-    return correct / max(len(x), 1)
+    return int(correct_mask(logits_fn, x, y).sum()) / max(len(x), 1)
 
 
 def _uav_accuracy(model: SplitResNet, z: torch.Tensor, y: torch.Tensor, omega: float) -> float:
-    return _accuracy(lambda zb: model.uav_logits(compress(zb, omega)), z, y)
+    return int(uav_correct(model, z, y, omega).sum()) / max(len(z), 1)
 
 
 class _Checkpointer:
@@ -312,7 +323,8 @@ def train_model(
                 optimizer=opt.state_dict() if nxt_stage == si else {},
             )
             if nxt_stage != si:  # a snapshot of the model after each stage, for inspection
-                _atomic_save({"spec": spec.to_json(), "state": model.state_dict()}, work_dir / f"after_{stage}.pt")
+                snapshot = work_dir / SNAPSHOT.format(stage=stage)
+                _atomic_save({"spec": spec.to_json(), "state": model.state_dict()}, snapshot)
             if on_epoch is not None:
                 on_epoch(stage, epoch + 1)
         opt_state = None
@@ -348,7 +360,7 @@ def prepare(
     if restart:
         for name in (CHECKPOINT, MODEL):
             (wd / name).unlink(missing_ok=True)
-    dump_yaml(cfg, wd / "prepare_config.yaml")
+    dump_yaml(cfg, wd / CONFIG_FILE)
     with torch_threads(cfg, device):
         res = _prepare(cfg, out, wd, ds, parts, device, dataset is None, progress, on_epoch, log)
     log(
