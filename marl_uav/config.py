@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from marl_uav.schema import ConfigError, from_dict, load
+from marl_uav.schema import ConfigError, check_finite, from_dict, load
 
 Point = tuple[float, float]
 
@@ -332,6 +332,9 @@ class ScenarioConfig:
     observation: ObservationConfig = field(default_factory=ObservationConfig)
 
     def __post_init__(self) -> None:
+        check_finite(self)
+        if self.seed < 0:
+            raise ConfigError(f"seed: the scenario seed must be >= 0, got {self.seed}")
         k, u = self.gds.count, self.offload.max_offload
         if u > k:
             raise ConfigError(f"offload.max_offload: U = {u} exceeds gds.count K = {k}")

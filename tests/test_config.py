@@ -30,7 +30,7 @@ from marl_uav.schema import ConfigError, dump_yaml, from_dict, to_dict
         (["gds.positions=[[0, 0]]"], r"gds.positions: 1 positions given for gds.count=4"),
         (["flight.num_slots=4.5"], r"flight.num_slots: expected an integer"),
         (["data.stream=shuffled"], r"data.stream: 'shuffled' is not one of \['iid', 'non_iid'\]"),
-        (["offload.payload_bits=.nan"], r"offload.payload_bits: nan is not a finite number"),
+        (["offload.payload_bits=.nan"], r"offload.payload_bits: expected a finite number, got nan"),
     ],
 )
 def test_bad_config_names_the_field(overrides: list[str], message: str) -> None:

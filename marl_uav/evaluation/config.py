@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from marl_uav.schema import ConfigError
+from marl_uav.schema import ConfigError, check_finite
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -18,6 +18,7 @@ class EvalConfig:
     """Logit-table split the test episodes draw from."""
 
     def __post_init__(self) -> None:
+        check_finite(self, "eval")
         if self.episodes < 1:
             raise ConfigError(f"eval.episodes: must be >= 1, got {self.episodes}")
         if self.seed < 0:

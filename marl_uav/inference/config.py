@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from marl_uav.schema import ConfigError, load
+from marl_uav.schema import ConfigError, check_finite, load
 
 DatasetName = Literal["fashion-mnist", "stl10", "cifar10"]
 
@@ -86,6 +86,10 @@ class PrepareConfig:
     """Seed of weight init, batch order, augmentation and ratio draws."""
 
     def __post_init__(self) -> None:
+        check_finite(self)
+        for name in ("split_seed", "seed"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
         for name in ("classifier_train_size", "drl_train_size", "val_size", "test_size"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")

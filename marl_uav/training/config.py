@@ -19,7 +19,7 @@ from typing import Literal
 
 from marl_uav.config import ScenarioConfig
 from marl_uav.evaluation.config import EvalConfig
-from marl_uav.schema import ConfigError, load
+from marl_uav.schema import ConfigError, check_finite, load
 
 Method = Literal["hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised"]
 METHODS: tuple[str, ...] = ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
@@ -137,6 +137,8 @@ class TrainConfig:
     """Also log to TensorBoard when `torch.utils.tensorboard` is importable."""
 
     def __post_init__(self) -> None:
+        check_finite(self, "train")
+
         def pos(name: str, allow_zero: bool = False) -> None:
             v = getattr(self, name)
             if v < 0 or (v == 0 and not allow_zero):
