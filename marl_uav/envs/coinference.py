@@ -93,7 +93,12 @@ do not change it), `.episode_seed`.
 ## Bad input
 A wrong action raises `ValueError` naming the agent, the expected space and what arrived: a
 NaN, infinite or out-of-[−π, π] heading (no silent clipping: wrap the env in `ClipHeading` to
-clip/wrap on purpose), a wrong shape, an expert index out of range, NaN router scores.
+clip/wrap on purpose), a heading, score or box value that is not a real number (bool, complex,
+string), a wrong shape, an expert index out of range or not an integer, NaN router scores. A
+rejected action changes nothing: `rewards`, the cumulative rewards, `infos`, the turn and the
+sim state stay bit-identical, so catching the error and stepping a corrected action is safe
+(the same holds for the parallel and joint views). `reset(seed=…)` takes None or a
+non-negative integer (Python or numpy, not bool), in every view and in the sim.
 `env.unwrapped.act(agent, action)` steps with an explicit agent and raises if it is not that
 agent's turn.
 
@@ -217,14 +222,22 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         if self._finished:
             self._was_dead_step(action)
             return
+        ep = self._ep
+        # Check the action before anything changes: a rejected action leaves rewards, infos and
+        # the sim state as they were, so a caller may catch the ValueError and retry.
+        if agent == UAV:
+            theta = check_heading(agent, action, self.action_spaces[UAV])
+        elif agent == ROUTER:
+            scores = check_scores(agent, action, self.action_spaces[ROUTER], ep.num_gds)
+        else:
+            space, w = self.action_spaces[agent], self._spaces.num_ratios
+            ratio_idx = check_expert(agent, action, space, w, self.box_actions)
         if self._rewarded:  # the last step advanced the world: its rewards are delivered
             for a in self.rewards:
                 self.rewards[a] = 0.0
             self._rewarded = False
         self._cumulative_rewards[agent] = 0.0
-        ep = self._ep
         if agent == UAV:
-            theta = check_heading(agent, action, self.action_spaces[UAV])
             n = ep.slot
             self._last_turn[UAV] = n
             res = ep.advance(theta)
@@ -249,7 +262,6 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
                 self._queue, self._qi = [UAV], 0
                 self.agent_selection = UAV
         elif agent == ROUTER:
-            scores = check_scores(agent, action, self.action_spaces[ROUTER], ep.num_gds)
             self._last_turn[ROUTER] = ep.slot
             self._selected = ep.select(scores)
             self._ratio_idx = np.zeros(ep.num_gds, dtype=np.int64)
@@ -257,10 +269,7 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
             self._qi = 1
             self._next_in_queue()
         else:
-            k = self._expert_k[agent]
-            self._ratio_idx[k] = check_expert(
-                agent, action, self.action_spaces[agent], self._spaces.num_ratios, self.box_actions
-            )
+            self._ratio_idx[self._expert_k[agent]] = ratio_idx
             self._last_turn[agent] = ep.slot
             self._qi += 1
             self._next_in_queue()

@@ -18,7 +18,7 @@ from marl_uav.inference.table import LogitTable
 from marl_uav.sim import core
 from marl_uav.sim.observe import ObsLayout, global_state, observation, uav_observation
 from marl_uav.sim.offload import top_u
-from marl_uav.sim.rng import stream
+from marl_uav.sim.rng import check_seed, stream
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 
@@ -76,9 +76,7 @@ class Episode:
         """Start an episode. seed=None continues the seed sequence of the last seeded reset (or
         OS entropy before any); the episode seed drives the sim's data stream. Returns it."""
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"reset: seed must be a non-negative integer or None, got {seed!r}")
-            episode_seed = int(seed)
+            episode_seed = check_seed(seed, "reset", none_ok=True)
             self._seed_rng = stream(episode_seed, "episode_seeds")
         else:
             if self._seed_rng is None:

@@ -75,8 +75,8 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        self._ep.reset(seed)
+        self._ep.reset(seed)  # checks the seed (the envs' and the sim's rule) before anything else
+        super().reset(seed=None if seed is None else int(seed))
         if seed is not None:
             self.action_space.seed(int(seed))
         if self._renderer is not None:
@@ -89,14 +89,16 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
             raise RuntimeError("reset the env before stepping it")
         if ep.done:
             raise ValueError("step: the mission is over; call reset()")
-        a = np.asarray(action, dtype=np.float64) if action is not None else None
+        a = np.asarray(action) if action is not None else None
         k = self._k
-        if a is None or a.shape != (1 + 2 * k,):
+        if a is None or a.shape != (1 + 2 * k,) or a.dtype.kind not in "fiu":
             shape = None if a is None else a.shape
+            dtype = "" if a is None else f", dtype {a.dtype}"
             raise ValueError(
-                f"joint action: expected an action in {self._space_text} ([heading, {k} router scores, "
-                f"{k} expert values]), got shape {shape}: {action!r}"
+                f"joint action: expected a real-valued action in {self._space_text} ([heading, {k} router scores, "
+                f"{k} expert values]), got shape {shape}{dtype}: {action!r}"
             )
+        a = a.astype(np.float64, copy=False)
         bad = ~((a >= self._low) & (a <= self._high))  # True for NaN too
         if bad.any():
             i = int(np.flatnonzero(bad)[0])

@@ -119,18 +119,22 @@ class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
         if extra:
             raise ValueError(f"step: actions for unknown agents {extra}; expected agents {self.agents}")
         n = ep.slot
-        if ep.is_decision():
+        decision = ep.is_decision()
+        # Check every due action before anything changes: a rejected step leaves the env as it was.
+        if decision:
             scores = check_scores(ROUTER, self._due(actions, ROUTER, n), self.action_spaces[ROUTER], ep.num_gds)
             selected = ep.select(scores)
             idx = np.zeros(ep.num_gds, dtype=np.int64)
-            self._last_turn[ROUTER] = n
             for k in np.flatnonzero(selected):
                 a = self._experts[k]
                 idx[k] = check_expert(a, self._due(actions, a, n), self.action_spaces[a], self._spaces.num_ratios,
                                       self.box_actions)
-                self._last_turn[a] = n
-            ep.decide(selected, idx)
         theta = check_heading(UAV, self._due(actions, UAV, n), self.action_spaces[UAV])
+        if decision:
+            self._last_turn[ROUTER] = n
+            for k in np.flatnonzero(selected):
+                self._last_turn[self._experts[k]] = n
+            ep.decide(selected, idx)
         self._last_turn[UAV] = n
         res = ep.advance(theta)
         r = float(res.reward_B[0])

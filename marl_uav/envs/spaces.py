@@ -118,7 +118,7 @@ def _bad(agent: str, space: spaces.Space[Any], what: str, action: Any) -> ValueE
 
 def check_heading(agent: str, action: Any, space: spaces.Space[Any]) -> float:
     """A heading θ in [−π, π] (rad) of shape (1,) (a bare number is accepted too) → float."""
-    if type(action) is np.ndarray and action.shape == (1,):
+    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
         x = action[0]
     else:
         a = np.asarray(action) if action is not None else None
@@ -135,10 +135,13 @@ def check_heading(agent: str, action: Any, space: spaces.Space[Any]) -> float:
 
 def check_scores(agent: str, action: Any, space: spaces.Space[Any], num_gds: int) -> np.ndarray:
     """Router priority scores, shape (K,), finite → float64 (K,). Only their ranking matters."""
-    a = np.asarray(action, dtype=np.float64) if action is not None else None
+    a = np.asarray(action) if action is not None else None
     if a is None or a.shape != (num_gds,):
         shape = None if a is None else a.shape
         raise _bad(agent, space, f"{num_gds} priority scores, got shape {shape}", action)
+    if a.dtype.kind not in "fiu":
+        raise _bad(agent, space, f"real-valued priority scores, got dtype {a.dtype}", action)
+    a = a.astype(np.float64, copy=False)
     if not np.all(np.isfinite(a)):
         raise _bad(agent, space, "finite priority scores (no NaN or infinity)", action)
     return a

@@ -11,6 +11,12 @@ Order inside slot n: (at a decision slot) `decide` sets ξ, ω; then `advance(θ
  3. reward r[n] = −Σ_k CE_k·[n ends a period] − λ·‖q[n] − q_ref[n]‖² (km²);
  4. move q[n] → q[n+1] with the return rule (no move after the last slot);
  5. at a period's end, clear ξ, ω and the delivered bits for the next period.
+
+Types are strict (the envs check actions the same way): seeds follow `rng.check_seed` (the
+envs' rule), `selected_BK` must be boolean, `ratio_idx_BK` integer, headings real numbers.
+Advancing a decision slot without calling `decide` is a rule, not an error: ξ stays all False,
+i.e. no GD offloads that period and every GD answers locally (the local-only baseline relies on
+it; `decide` with an all-False selection says the same explicitly).
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from marl_uav.sim.data import fill_samples_batch
 from marl_uav.sim.geometry import deviation_sq
 from marl_uav.sim.mobility import step_positions
 from marl_uav.sim.offload import outcome_option, upload_bits
+from marl_uav.sim.rng import check_seed
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 
@@ -82,7 +89,7 @@ class SlotResult:
 
 def reset(world: World, seeds: Sequence[int]) -> BatchState:
     """B fresh episodes, one per seed (the seed drives the episode's data stream)."""
-    seeds = tuple(int(s) for s in seeds)
+    seeds = tuple(check_seed(s, f"reset: seeds[{i}]") for i, s in enumerate(seeds))
     b, k, n = len(seeds), world.num_gds, world.num_slots
     if b < 1:
         raise ValueError("reset needs at least one episode seed")
@@ -109,8 +116,12 @@ def decide(world: World, st: BatchState, selected_BK: np.ndarray, ratio_idx_BK: 
     `ratio_idx_BK` of unselected GDs is ignored (set to 0)."""
     if not world.schedule.is_decision(st.slot):
         raise ValueError(f"slot {st.slot} is not a decision slot")
-    sel = np.asarray(selected_BK, dtype=bool)
-    idx = np.asarray(ratio_idx_BK, dtype=np.int64)
+    sel, idx = np.asarray(selected_BK), np.asarray(ratio_idx_BK)
+    if sel.dtype != np.bool_:
+        raise ValueError(f"decide: selected must be a boolean array (e.g. top_u(scores, U)), got dtype {sel.dtype}")
+    if idx.dtype.kind not in "iu":
+        raise ValueError(f"decide: ratio_idx must be an integer array of indices into Ω, got dtype {idx.dtype}")
+    idx = idx.astype(np.int64, copy=False)
     shape = (st.batch, world.num_gds)
     if sel.shape != shape or idx.shape != shape:
         raise ValueError(f"decide: expected selected and ratio_idx of shape {shape}, got {sel.shape}, {idx.shape}")
@@ -132,7 +143,10 @@ def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
     c = world.hot
     if n >= c.num_slots:
         raise ValueError("the mission is over: reset before advancing")
-    theta = np.asarray(theta_B, dtype=np.float64)
+    theta = np.asarray(theta_B)
+    if theta.dtype.kind not in "fiu":
+        raise ValueError(f"advance: headings must be real numbers (rad), got dtype {theta.dtype}")
+    theta = theta.astype(np.float64, copy=False)
     b = st.q_B2.shape[0]
     if theta.shape != (b,):
         raise ValueError(f"advance: expected headings of shape ({b},), got {theta.shape}")

@@ -16,10 +16,20 @@ def stream_key(name: str) -> int:
     return zlib.crc32(name.encode("utf-8"))
 
 
-def seed_sequence(seed: int, name: str) -> np.random.SeedSequence:
+def check_seed(seed: object, where: str = "seed", *, none_ok: bool = False) -> int:
+    """The one seed rule (sim, envs, streams): a non-negative integer — a Python int of any size
+    or a numpy integer, not a bool, float or string — returned as an int; else ValueError."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return np.random.SeedSequence(int(seed), spawn_key=(stream_key(name),))
+        alt = " or None" if none_ok else ""
+        raise ValueError(
+            f"{where}: seed must be a non-negative integer{alt} (a Python or numpy integer, not a bool, "
+            f"float or string), got {seed!r}"
+        )
+    return int(seed)
+
+
+def seed_sequence(seed: int, name: str) -> np.random.SeedSequence:
+    return np.random.SeedSequence(check_seed(seed), spawn_key=(stream_key(name),))
 
 
 def stream(seed: int, name: str) -> np.random.Generator:
