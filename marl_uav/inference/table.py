@@ -108,6 +108,10 @@ class LogitTable:
                     f"got {lab.shape}, {pl.shape}, {pu.shape}"
                 )
             S = lab.shape[0]
+            if S == 0:
+                raise TableError(f"{where}: split {name} holds no samples")
+            if lab.dtype.kind not in "iu":
+                raise TableError(f"{where}: split {name}: labels must be integers, got dtype {lab.dtype}")
             if pl.shape[0] != S or pu.shape[0] != S:
                 raise TableError(f"{where}: split {name}: sample counts differ: {lab.shape}, {pl.shape}, {pu.shape}")
             if pu.shape[1] != len(r):
@@ -183,6 +187,18 @@ class LogitTable:
         for key in ("ratios", "provenance"):
             if key not in data:
                 raise TableError(f"logit table {path}: missing entry {key!r}; {HOW_TO_BUILD}")
+        ratios = data["ratios"]
+        if ratios.ndim != 1 or ratios.dtype.kind not in "fiu":
+            raise TableError(
+                f"logit table {path}: ratios must be a 1-D array of numbers, got shape {ratios.shape}, "
+                f"dtype {ratios.dtype}; {HOW_TO_BUILD}"
+            )
+        try:
+            provenance = json.loads(str(data["provenance"]))
+        except ValueError as exc:
+            raise TableError(f"logit table {path}: provenance is not JSON ({exc}); {HOW_TO_BUILD}") from None
+        if not isinstance(provenance, dict):
+            raise TableError(f"logit table {path}: provenance must be a JSON object, got {type(provenance).__name__}")
         names = sorted({k.split("/")[0] for k in data if "/" in k})
         splits = {}
         for name in names:
@@ -195,9 +211,9 @@ class LogitTable:
             except KeyError as exc:
                 raise TableError(f"logit table {path}: split {name} lacks {exc}") from exc
         table = cls(
-            ratios=tuple(float(r) for r in data["ratios"]),
+            ratios=tuple(float(r) for r in ratios),
             splits=splits,
-            provenance=json.loads(str(data["provenance"])),
+            provenance=provenance,
             source=str(path),
         )
         table.validate()

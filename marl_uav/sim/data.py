@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marl_uav.inference.table import LogitSplit
+from marl_uav.inference.table import LogitSplit, TableError
 from marl_uav.sim.rng import raw_draws, stream
 
 
@@ -47,7 +47,10 @@ def gd_pools(entropy_S: np.ndarray, num_gds: int, mode: str, seed: int) -> list[
     """Sample indices each GD draws from."""
     s = len(entropy_S)
     if s < num_gds:
-        raise ValueError(f"the table split has {s} samples, fewer than the {num_gds} GDs")
+        raise TableError(
+            f"the logit table split has {s} samples, fewer than the {num_gds} GDs (gds.count); each GD needs a "
+            "pool of at least one sample: use a larger table or fewer GDs"
+        )
     if mode == "iid":
         order = stream(seed, "partition").permutation(s)
     elif mode == "non_iid":
