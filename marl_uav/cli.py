@@ -2,6 +2,11 @@
 
 Subcommand modules expose `register(subparsers)`; they are imported only when the CLI starts,
 so importing marl_uav stays cheap.
+
+Every expected failure — a config, YAML, table, dataset, checkpoint or file-system problem, or a
+training run that turned non-finite — is printed as one line, `marl-uav COMMAND: error: …`,
+with exit status 2 and no traceback; `--debug` (anywhere on the command line) shows the
+traceback instead. Anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="marl-uav",
         description="UAV-assisted cooperative edge inference and HDRL-MoE.",
     )
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (anywhere on the line)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module, attr in _COMMANDS:
@@ -37,17 +43,51 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def expected_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions that mean bad input or a bad file (not a bug): one line, exit status 2."""
+    from marl_uav.inference.datasets import DatasetError
     from marl_uav.inference.table import TableError
     from marl_uav.schema import ConfigError
 
+    errors: list[type[BaseException]] = [ConfigError, TableError, DatasetError, OSError]
+    try:  # the training side may be absent from a partial checkout
+        from marl_uav.training.checkpoint import CheckpointError
+        from marl_uav.training.rundir import NonFiniteError
+
+        errors += [CheckpointError, NonFiniteError]
+    except ModuleNotFoundError:
+        pass
+    return tuple(errors)
+
+
+def one_line(exc: BaseException) -> str:
+    """An expected error as one line (an OSError as `what: file`)."""
+    if isinstance(exc, OSError) and exc.strerror:
+        names = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+        text = f"{exc.strerror}: {names}" if names else exc.strerror
+    else:
+        text = str(exc) or type(exc).__name__
+    return "; ".join(line.strip() for line in text.splitlines() if line.strip())
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, TableError) as exc:
-        print(f"marl-uav {args.command}: error: {exc}", file=sys.stderr)
+    except expected_errors() as exc:
+        if debug:
+            raise
+        print(f"marl-uav {args.command}: error: {one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"marl-uav {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

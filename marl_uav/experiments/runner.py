@@ -35,6 +35,7 @@ from marl_uav.evaluation.bounds import reference_points, with_headroom
 from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
 from marl_uav.evaluation.table import ComparisonTable
 from marl_uav.experiments.config import ExperimentConfig
+from marl_uav.outputs import check_creatable, removed_on_failure
 from marl_uav.schema import ConfigError, dump_yaml, to_dict, write_json_atomic
 
 RESULT = "result.json"
@@ -42,6 +43,8 @@ RESULTS_JSON = "results.json"
 RESULTS_MD = "results.md"
 TRAJECTORIES = "trajectories.npz"
 BOUND_ROWS = ("local_only", "genie_reference_path", "genie", "ceiling")
+KEEP = (RESULT, "checkpoint.pt", "checkpoint.prev.pt")
+"""Files that make a failed sweep's directory worth keeping: a finished run, a resumable training."""
 
 TrainFn = Callable[..., Path]
 """`train(cfg, out_dir, *, resume, progress) -> run dir` (the trainer's signature)."""
@@ -142,6 +145,12 @@ def run_one(
     config_fn = config_fn or default_config
     t0 = time.perf_counter()
     cfg = config_fn(spec.base, list(spec.overrides))
+    with removed_on_failure(run_dir, keep=KEEP):
+        return _run_one(spec, run_dir, cfg, t0, train_fn, load_fn)
+
+
+def _run_one(spec: RunSpec, run_dir: Path, cfg: Any, t0: float, train_fn: TrainFn, load_fn: LoadFn) -> dict[str, Any]:
+    done = run_dir / RESULT
     run_dir.mkdir(parents=True, exist_ok=True)
     trained = Path(train_fn(cfg, run_dir / "train", resume=True, progress=False))
     t_train = time.perf_counter() - t0
@@ -232,19 +241,21 @@ def run_sweep(
     if backend not in ("local", "ray"):
         raise ConfigError(f"--backend: expected local or ray, got {backend!r}")
     sweep_dir = Path(out_dir)
-    sweep_dir.mkdir(parents=True, exist_ok=True)
-    dump_yaml(exp, sweep_dir / "experiment.yaml")
+    check_creatable(sweep_dir)
     specs = plan_runs(exp, extra_overrides)
     # Resolve every config up front: a bad override fails before hours of training, naming the field.
     config_fn_ = config_fn or default_config
     for s in specs:
         config_fn_(s.base, list(s.overrides))
-    fns = (train_fn, load_fn, config_fn)
-    if backend == "ray":
-        records = _run_ray(specs, sweep_dir, fns)
-    else:
-        records = _run_local(specs, sweep_dir, workers, fns, progress)
-    return write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
+    with removed_on_failure(sweep_dir, keep=KEEP):  # a failed sweep leaves only finished or resumable runs
+        sweep_dir.mkdir(parents=True, exist_ok=True)
+        dump_yaml(exp, sweep_dir / "experiment.yaml")
+        fns = (train_fn, load_fn, config_fn)
+        if backend == "ray":
+            records = _run_ray(specs, sweep_dir, fns)
+        else:
+            records = _run_local(specs, sweep_dir, workers, fns, progress)
+        return write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
 
 
 def collect_records(sweep_dir: str | Path) -> list[dict[str, Any]]:

@@ -33,6 +33,7 @@ from marl_uav.inference.compression import compress
 from marl_uav.inference.config import PrepareConfig
 from marl_uav.inference.datasets import ImageDataset, read_dataset, split_dataset
 from marl_uav.inference.model import ModelSpec, SplitResNet, state_hash
+from marl_uav.outputs import check_creatable, removed_on_failure
 from marl_uav.schema import ConfigError, dump_yaml, to_dict
 
 STAGES = ("full", "uav", "local")
@@ -352,17 +353,20 @@ def prepare(
     t_start = time.perf_counter()
     load_start = os.getloadavg()[0]
     out = Path(out)
+    check_creatable(out, directory=False)
     ds = dataset if dataset is not None else read_dataset(cfg.dataset, cfg.data_dir)
     parts = split_dataset(ds, cfg.split_sizes, cfg.split_seed)
     device = resolve_device(cfg.device)
     wd = Path(work_dir) if work_dir is not None else out.with_name(out.stem + "_work")
-    wd.mkdir(parents=True, exist_ok=True)
-    if restart:
-        for name in (CHECKPOINT, MODEL):
-            (wd / name).unlink(missing_ok=True)
-    dump_yaml(cfg, wd / CONFIG_FILE)
-    with torch_threads(cfg, device):
-        res = _prepare(cfg, out, wd, ds, parts, device, dataset is None, progress, on_epoch, log)
+    check_creatable(wd, what="--work-dir")
+    with removed_on_failure(wd, keep=(CHECKPOINT, MODEL)):  # a failed prepare keeps only what resumes
+        wd.mkdir(parents=True, exist_ok=True)
+        if restart:
+            for name in (CHECKPOINT, MODEL):
+                (wd / name).unlink(missing_ok=True)
+        dump_yaml(cfg, wd / CONFIG_FILE)
+        with torch_threads(cfg, device):
+            res = _prepare(cfg, out, wd, ds, parts, device, dataset is None, progress, on_epoch, log)
     log(
         f"prepare took {time.perf_counter() - t_start:.0f} s wall (load average "
         f"{load_start:.2f} at start, {os.getloadavg()[0]:.2f} at end)"

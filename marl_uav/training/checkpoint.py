@@ -4,7 +4,12 @@ A checkpoint is everything needed to continue bit-identically (CPU): networks, t
 optimisers, the replay, the RNG streams (numpy exploration and replay generators, the torch
 actor-noise generator), the episode counter (annealing is a function of it) and λ. It holds only
 tensors and plain Python values, so `torch.load(path, weights_only=True)` reads it. Files are
-written to `NAME.tmp` and renamed, so a kill never leaves half a checkpoint.
+written to `NAME.tmp` and renamed, so a kill never leaves half a checkpoint; the previous
+checkpoint is kept beside the latest (`checkpoint.prev.pt`), and a latest that cannot be read
+(truncated, damaged) falls back to it.
+
+Every file read here that is missing, truncated, damaged, not ours or refused by the weights-only
+unpickler raises `CheckpointError` naming the file (never torch's advice to load it unsafely).
 
 `load_policy(run_dir)` rebuilds the trained team for deterministic use (explore=False).
 """
@@ -12,6 +17,8 @@ written to `NAME.tmp` and renamed, so a kill never leaves half a checkpoint.
 from __future__ import annotations
 
 import os
+import pickle
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +30,8 @@ from marl_uav.schema import ConfigError, from_dict, read_yaml
 from marl_uav.training.config import RunConfig
 
 CHECKPOINT = "checkpoint.pt"
+PREVIOUS = "checkpoint.prev.pt"
+"""The checkpoint before the latest (the fallback when the latest cannot be read)."""
 POLICY = "policy.pt"
 CONFIG = "config.yaml"
 FORMAT_VERSION = 1
@@ -34,21 +43,90 @@ def save_atomic(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+class CheckpointError(ValueError):
+    """A checkpoint or policy file is missing, damaged or not one marl_uav wrote; the message
+    names the file."""
+
+
+CHECKPOINT_KEYS = ("format_version", "episode", "lambda", "config", "learner", "replay", "rng")
+
+
+def _first_line(exc: BaseException) -> str:
+    """The first sentence of an exception's message (torch's run on for lines)."""
+    lines = str(exc).strip().splitlines()
+    return (lines[0].split(". ")[0] if lines else type(exc).__name__)[:160]
+
+
+def read_torch_file(path: Path, what: str) -> dict[str, Any]:
+    """`torch.load(path, weights_only=True)` as a dict, or CheckpointError naming the file."""
+    if not path.is_file():
+        raise CheckpointError(f"{what} {path} {'is not a file' if path.exists() else 'does not exist'}")
+    try:
+        state = torch.load(path, weights_only=True)
+    except pickle.UnpicklingError:
+        # torch's message suggests weights_only=False; a marl_uav file never needs it, so refuse.
+        raise CheckpointError(
+            f"{what} {path}: refused: it holds objects other than tensors and plain values, which marl_uav "
+            "never writes (it is loaded with weights_only=True); it is not a marl_uav file"
+        ) from None
+    except Exception as exc:  # noqa: BLE001 - zip, EOF, OS errors: all one clear message
+        raise CheckpointError(f"{what} {path}: cannot be read (truncated or damaged?): {_first_line(exc)}") from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{what} {path}: expected a dict of tensors, got {type(state).__name__}")
+    return state
+
+
+def save_checkpoint(state: dict[str, Any], run_dir: Path) -> None:
+    """Write the latest checkpoint, keeping the one before it as `checkpoint.prev.pt`."""
+    latest = run_dir / CHECKPOINT
+    tmp = latest.with_name(latest.name + ".tmp")
+    torch.save(state, tmp)
+    if latest.is_file():
+        os.replace(latest, run_dir / PREVIOUS)
+    os.replace(tmp, latest)
+
+
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    state = torch.load(path, weights_only=True)
+    state = read_torch_file(path, "checkpoint")
     if state.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{path}: checkpoint format {state.get('format_version')}, expected {FORMAT_VERSION}")
+        raise CheckpointError(
+            f"checkpoint {path}: format {state.get('format_version')!r}, expected {FORMAT_VERSION}"
+        )
+    missing = [k for k in CHECKPOINT_KEYS if k not in state]
+    if missing:
+        raise CheckpointError(f"checkpoint {path}: lacks {', '.join(missing)}; it is not a marl_uav checkpoint")
     return state
+
+
+def load_latest_checkpoint(run_dir: Path) -> tuple[dict[str, Any], Path]:
+    """The latest checkpoint of `run_dir`, or the previous one (with a warning on stderr) when the
+    latest is missing or cannot be read; CheckpointError if neither can."""
+    latest, prev = run_dir / CHECKPOINT, run_dir / PREVIOUS
+    try:
+        return load_checkpoint(latest), latest
+    except CheckpointError as exc:
+        if not prev.is_file():
+            raise
+        try:
+            state = load_checkpoint(prev)
+        except CheckpointError:
+            raise exc from None
+        print(f"warning: {exc}; using the previous checkpoint {prev} (episode {state['episode']})", file=sys.stderr)
+        return state, prev
 
 
 def load_run_dir_config(run_dir: str | Path) -> RunConfig:
     path = Path(run_dir) / CONFIG
+    if not Path(run_dir).is_dir():
+        raise ConfigError(f"{run_dir} is not a run directory (not a directory)")
     if not path.is_file():
         raise ConfigError(f"{run_dir} is not a run directory: no {CONFIG}")
-    return from_dict(RunConfig, read_yaml(path))
+    data = read_yaml(path)
+    try:
+        return from_dict(RunConfig, data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def load_policy(run_dir: str | Path) -> tuple[RunConfig, TeamPolicy]:
@@ -57,21 +135,29 @@ def load_policy(run_dir: str | Path) -> tuple[RunConfig, TeamPolicy]:
 
     run_dir = Path(run_dir)
     cfg = load_run_dir_config(run_dir)
-    if not (run_dir / POLICY).is_file() and not (run_dir / CHECKPOINT).is_file():
+    policy_path = run_dir / POLICY
+    if not policy_path.exists() and not (run_dir / CHECKPOINT).is_file() and not (run_dir / PREVIOUS).is_file():
         raise ConfigError(
             f"{run_dir} holds no trained policy ({POLICY} or {CHECKPOINT}); for a `marl-uav run` directory "
             "evaluate one of its method subdirectories"
         )
     learner, _ = build_learner(cfg)
-    policy_path = run_dir / POLICY
-    if policy_path.is_file():
-        state = torch.load(policy_path, weights_only=True)
-        for name in ("uav", "inference"):
-            m = getattr(learner, name)
-            if m is not None:
-                m.load_state_dict(state[name])
+    if policy_path.exists():
+        state = read_torch_file(policy_path, "policy")
+        source = policy_path
+        parts = {name: m for name in ("uav", "inference") if (m := getattr(learner, name)) is not None}
     else:
-        learner.load_state_dict(load_checkpoint(run_dir / CHECKPOINT)["learner"])
+        ckpt, source = load_latest_checkpoint(run_dir)
+        state, parts = ckpt["learner"], learner.modules()
+    for name, m in parts.items():
+        if name not in state:
+            raise CheckpointError(f"{source}: holds no {name!r} network; it does not match {run_dir / CONFIG}")
+        try:
+            m.load_state_dict(state[name])
+        except (RuntimeError, TypeError, KeyError, AttributeError) as exc:
+            raise CheckpointError(
+                f"{source}: the {name!r} network does not match {run_dir / CONFIG}: {_first_line(exc)}"
+            ) from None
     for m in (learner.uav, learner.inference):
         if m is not None:
             m.eval()

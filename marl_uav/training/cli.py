@@ -113,11 +113,14 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from marl_uav.outputs import removed_on_failure
+    from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS
     from marl_uav.training.config import load_run_config
 
     cfg = load_run_config(args.config, args.set)
     out = args.out or Path("runs") / time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
-    result = main_job(cfg, out, resume=args.resume, progress=not args.no_progress)
+    with removed_on_failure(out, keep=(CHECKPOINT, PREVIOUS)):  # a failed run leaves only resumable trainings
+        result = main_job(cfg, out, resume=args.resume, progress=not args.no_progress)
     print(result["markdown"])
     print(f"results in {out}: metrics.json, comparison.md, trajectories.png, training_curve.png")
     return 0
@@ -128,17 +131,21 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     baselines and the bounds on the same fixed test episodes, write the table and the plots."""
     from marl_uav.evaluation import ComparisonTable, evaluate_team, evaluation_world, reference_points, with_headroom
     from marl_uav.evaluation.compare import heuristic_teams
+    from marl_uav.outputs import check_creatable
     from marl_uav.schema import write_json_atomic
     from marl_uav.training.checkpoint import load_policy
     from marl_uav.training.plots import plot_training_curve, plot_trajectories
     from marl_uav.training.trainer import train
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    dump_yaml(cfg, out / "config.yaml")
+    check_creatable(out)
     ep, seed = cfg.eval.episodes, cfg.eval.seed
     base_world = evaluation_world(cfg.scenario, cfg.eval)
+    for method in cfg.run.methods:  # each method's test world (table, split, K) builds before a file is written
+        evaluation_world(cfg.with_method(method).effective_scenario, cfg.eval)
     bounds = reference_points(base_world, episodes=ep, seed=seed)
+    out.mkdir(parents=True, exist_ok=True)
+    dump_yaml(cfg, out / "config.yaml")
     table = ComparisonTable(
         title=f"{ep} test episodes, K = {cfg.scenario.num_gds}, U = "
         f"{cfg.scenario.offload.max_offload}, d_max = {cfg.scenario.reward.d_max_m:.0f} m, "

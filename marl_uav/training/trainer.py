@@ -5,6 +5,7 @@
     config.yaml        the resolved RunConfig (values only; `load_run_config` reads it back)
     log.csv            one row per episode (reward terms, accuracy, d_dev, λ, τ, σ², losses)
     checkpoint.pt      the latest checkpoint (every `train.checkpoint_every` episodes and at the end)
+    checkpoint.prev.pt the one before it (the fallback when the latest cannot be read)
     policy.pt          the final actors (what `load_policy` loads)
     metrics.json       training summary (wall time, episodes/s, last-100 means); `marl-uav
                        evaluate` / `run` add the evaluation
@@ -13,7 +14,14 @@
 The loop reads top to bottom: seeds → world → learner → for each chunk of E episodes: anneal
 (τ_ξ, τ_ω, σ²) = κ^e·(…) → collect E episodes (batched sim, or the AEC env) → replay → E
 updates → λ dual step (Lagrangian mode) → log → checkpoint. `resume=True` continues from
-`checkpoint.pt` and ends bit-identical (CPU) to an uninterrupted run.
+`checkpoint.pt` (or `checkpoint.prev.pt` if the latest is damaged) and ends bit-identical (CPU)
+to an uninterrupted run.
+
+Failure rules (`marl_uav.training.rundir`): everything that can be checked (config, table, the
+test split `evaluate` will need, `--out`) is checked before a file is written; a fresh run is
+staged beside `--out` and appears there with its first checkpoint, so a failed `train` leaves
+nothing behind; a non-finite loss, λ or parameter stops the run (`NonFiniteError`) with its last
+good checkpoint intact; on resume `log.csv` is cut back to the checkpoint's episode.
 
 The loop runs with subnormal floats flushed to zero (`torch.set_flush_denormal`, x86 FTZ/DAZ):
 the replay holds Gumbel-softmax relaxations and Adam moments that decay below 1.2e-38, and
@@ -26,6 +34,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -41,7 +50,15 @@ from marl_uav.schema import ConfigError, dump_yaml, to_dict
 from marl_uav.sim.observe import ObsLayout
 from marl_uav.sim.rng import stream
 from marl_uav.sim.world import World
-from marl_uav.training.checkpoint import CHECKPOINT, CONFIG, FORMAT_VERSION, POLICY, load_checkpoint, save_atomic
+from marl_uav.training import rundir
+from marl_uav.training.checkpoint import (
+    CONFIG,
+    FORMAT_VERSION,
+    POLICY,
+    CheckpointError,
+    load_latest_checkpoint,
+    save_atomic,
+)
 from marl_uav.training.collector import Actors, EpisodeStats, Exploration, collect_aec, collect_batched
 from marl_uav.training.config import RunConfig
 from marl_uav.training.learner import Learner
@@ -190,10 +207,7 @@ def _check_resumable(saved: dict[str, Any], cfg: RunConfig, path: Path) -> None:
 
 
 def _read_log(path: Path, upto: int) -> list[dict[str, str]]:
-    if not path.is_file():
-        return []
-    with path.open(newline="") as fh:
-        return [row for row in csv.DictReader(fh) if int(row["episode"]) < upto]
+    return rundir.read_log(path, upto)
 
 
 @contextmanager
@@ -210,27 +224,44 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
     """Train `cfg.train.method` on `cfg.scenario`; returns the run directory."""
     t = cfg.train
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    ckpt_path = out / CHECKPOINT
+    rundir.check_out_dir(out)
     if t.threads > 0:
         torch.set_num_threads(t.threads)
     run = _Run(cfg)
-    if ckpt_path.is_file():
+    _check_evaluable(cfg)
+    if rundir.holds_run(out):
         if not resume:
             raise ConfigError(
                 f"{out} already holds a training run; pass --resume to continue it or choose another --out"
             )
-        state = load_checkpoint(ckpt_path)
+        state, ckpt_path = load_latest_checkpoint(out)
         _check_resumable(state["config"], cfg, ckpt_path)
-        run.load_state_dict(state)
-    dump_yaml(cfg, out / CONFIG)
-    rows = _read_log(out / LOG, run.done)
+        try:
+            run.load_state_dict(state)
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            raise CheckpointError(f"checkpoint {ckpt_path}: does not match this run ({exc!r:.160})") from None
+        if ckpt_path != out / rundir.CHECKPOINT:  # the latest was damaged: the previous becomes the latest
+            os.replace(ckpt_path, out / rundir.CHECKPOINT)
+    with rundir.RunStaging(out) as stage:
+        return _train_loop(cfg, run, stage, progress)
+
+
+def _check_evaluable(cfg: RunConfig) -> None:
+    """`evaluate` will need the eval split with enough samples for K: fail now, not after training."""
+    from marl_uav.evaluation import evaluation_world
+
+    evaluation_world(cfg.effective_scenario, cfg.eval)
+
+
+def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: bool) -> Path:
+    t = cfg.train
+    work = stage.path
+    dump_yaml(cfg, work / CONFIG)
+    rundir.cut_log(work / LOG, run.done, LOG_FIELDS)
     seeds = episode_seeds(cfg)
-    log_fh = (out / LOG).open("w", newline="")
+    log_fh = (work / LOG).open("a", newline="")
     writer = csv.DictWriter(log_fh, fieldnames=LOG_FIELDS)
-    writer.writeheader()
-    writer.writerows(rows)
-    tb = _tensorboard(out) if t.tensorboard else None
+    tb = _tensorboard(work) if t.tensorboard else None
     bar = tqdm(
         total=t.episodes,
         initial=run.done,
@@ -266,14 +297,22 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
                         critic_state=t.critic_input == "state",
                     )
                 run.replay.add(batch)
+                last_good = _last_good(stage, e0)
+                updated = False
                 for _ in range(count * t.updates_per_episode):
                     if len(run.replay) >= t.warmup_episodes:
                         idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
                         stats_u = run.learner.update(run.replay.get(idx), run.lam, expl).as_dict()
+                        rundir.check_finite_update(stats_u, run.lam, e0, last_good)
+                        updated = True
                 if t.constraint == "lagrangian":
                     d_max = cfg.scenario.reward.d_max_m
                     viol = (float(np.mean(st.d_dev_m_B)) - d_max) / d_max
                     run.lam = float(np.clip(run.lam + t.lagrange_lr * viol, 0.0, t.lagrange_max))
+                if updated or t.constraint == "lagrangian":  # the actors collect next: they must be finite
+                    rundir.check_finite_update({}, run.lam, e0, last_good)
+                    rundir.check_finite_parameters({"uav": run.learner.uav, "inference": run.learner.inference},
+                                                   e0, last_good)  # fmt: skip
                 wall = time.perf_counter() - t0
                 for i in range(count):
                     e = e0 + i
@@ -296,7 +335,8 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
                     )
                 if (t.checkpoint_every and run.done % t.checkpoint_every < count) or run.done == t.episodes:
                     log_fh.flush()
-                    save_atomic(run.state_dict(), ckpt_path)
+                    rundir.check_finite_parameters(run.learner.modules(), e0, last_good)  # never checkpoint a NaN
+                    stage.save_checkpoint(run.state_dict())
                 _after_chunk(run.done)
         finally:
             bar.close()
@@ -304,6 +344,7 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
             if tb is not None:
                 tb.close()
     wall = time.perf_counter() - t0
+    out = stage.path
     save_atomic(run.policy_state(), out / POLICY)
     trained = run.done - start_done
     summary = {
@@ -325,6 +366,12 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
     except Exception as exc:  # a plot must never lose a finished run
         print(f"warning: training curve not plotted: {exc}")
     return out
+
+
+def _last_good(stage: rundir.RunStaging, episode: int) -> str:
+    if stage.committed:
+        return f"the last good checkpoint is {stage.out / rundir.CHECKPOINT}; --resume continues from it"
+    return f"no checkpoint was written before episode {episode}, so nothing was kept"
 
 
 def _row(

@@ -1,0 +1,151 @@
+"""The life of a run directory: staged until its first checkpoint, a log cut back on resume, and
+the guard that stops a run whose numbers turned non-finite.
+
+* `RunStaging(out)`: a fresh run is built in `.<name>.partial/` beside `out` and renamed to
+  `out` when its first checkpoint is written, so `out` exists only as a resumable run; if the
+  command fails before that, the staging directory is removed (a `kill -9` leaves it, and the
+  next `train` into the same `--out` removes it). A run that already holds a checkpoint is
+  continued in place.
+* `cut_log(path, upto, fields)`: on resume, `log.csv` keeps only the complete rows of episodes
+  before the checkpoint's (a torn last line from a kill is dropped), rewritten then renamed.
+* `check_finite_update` / `check_finite_parameters`: a non-finite loss, λ or network parameter
+  raises `NonFiniteError` naming what and where, before it reaches a checkpoint or the sim.
+
+This module holds no training logic; `trainer.train` calls these hooks.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import torch
+
+from marl_uav.outputs import check_creatable
+from marl_uav.schema import ConfigError
+from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS, save_checkpoint
+
+PARTIAL = ".partial"
+
+
+class NonFiniteError(RuntimeError):
+    """Training produced a NaN or infinite loss, λ or parameter; the message names it, the
+    episode, and the last good checkpoint."""
+
+
+def staging_path(out: Path) -> Path:
+    return out.with_name(f".{out.name}{PARTIAL}")
+
+
+def holds_run(out: Path) -> bool:
+    """`out` holds a training run (a latest or previous checkpoint)."""
+    return (out / CHECKPOINT).is_file() or (out / PREVIOUS).is_file()
+
+
+def check_out_dir(out: Path) -> None:
+    """`--out` must be a directory we may create or a training run to continue: not a file, not
+    under a file, not a non-empty directory that holds no run (mixing files with a new run)."""
+    check_creatable(out)
+    if out.is_dir() and not holds_run(out) and any(out.iterdir()):
+        raise ConfigError(
+            f"--out {out} exists and is not a training run (no {CHECKPOINT}); choose a new or empty --out"
+        )
+
+
+class RunStaging:
+    """Where a run's files go until its first checkpoint (see the module docstring)."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self.committed = holds_run(out)
+        stale = staging_path(out)
+        if stale.exists():  # left by a killed attempt at this same --out
+            shutil.rmtree(stale)
+        self.path = out if self.committed else stale
+        self.path.mkdir(parents=True, exist_ok=True)
+
+    def save_checkpoint(self, state: dict[str, Any]) -> None:
+        """Write the checkpoint (keeping the previous one) and, the first time, put the run in place."""
+        save_checkpoint(state, self.path)
+        if not self.committed:
+            if self.out.is_dir():
+                self.out.rmdir()  # empty (checked before the run began); rename needs it gone
+            os.replace(self.path, self.out)
+            self.path, self.committed = self.out, True
+
+    def __enter__(self) -> RunStaging:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if kind is not None and not self.committed:
+            shutil.rmtree(self.path, ignore_errors=True)
+
+
+def read_log(path: Path, upto: int) -> list[dict[str, str]]:
+    """The complete rows of `log.csv` with episode < upto; rows a kill tore (too few or too many
+    fields, a value that is not a number) are dropped."""
+    if not path.is_file():
+        return []
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        return []
+    header, out = rows[0], []
+    for row in rows[1:]:
+        if len(row) != len(header):
+            continue
+        try:
+            values = [float(v) for v in row]
+        except ValueError:
+            continue
+        if values[0] < upto:
+            out.append(dict(zip(header, row)))
+    return out
+
+
+def cut_log(path: Path, upto: int, fields: tuple[str, ...]) -> None:
+    """Rewrite `log.csv` as its header and the complete rows before episode `upto` (atomic)."""
+    rows = [r for r in read_log(path, upto) if set(r) == set(fields)]
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+_HINT = "lower train.lr_actor / train.lr_critic or change the seed, then train a new --out"
+GUARDED = ("critic_loss", "actor_loss", "q_mean", "target_mean")
+"""The update statistics the guard checks (the losses and Q values; diagnostics may be NaN)."""
+
+
+def check_finite_update(stats: dict[str, float], lam: float, episode: int, last_good: str) -> None:
+    """Raise NonFiniteError if an update's losses, Q values or λ are NaN or infinite."""
+    for name, v in (*((k, stats[k]) for k in GUARDED if k in stats), ("lambda", lam)):
+        if not math.isfinite(v):
+            raise NonFiniteError(
+                f"training stopped at episode {episode}: {name} is {v} (non-finite); {last_good}; {_HINT}"
+            )
+
+
+def check_finite_parameters(modules: Mapping[str, torch.nn.Module | None], episode: int, last_good: str) -> None:
+    """Raise NonFiniteError naming the first parameter of `modules` that holds a NaN or infinity
+    (one fused L1 norm per tensor; any NaN or ±inf makes the total non-finite)."""
+    params = [p.detach() for m in modules.values() if m is not None for p in m.parameters()]
+    if not params or math.isfinite(float(torch.stack(torch._foreach_norm(params, 1)).sum())):
+        return
+    for name, m in modules.items():
+        for pname, p in m.named_parameters() if m is not None else ():
+            if not bool(torch.isfinite(p.detach()).all()):
+                raise NonFiniteError(
+                    f"training stopped at episode {episode}: parameter {name}.{pname} is non-finite; "
+                    f"{last_good}; {_HINT}"
+                )
