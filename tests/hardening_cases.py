@@ -1,0 +1,806 @@
+"""The hardening cases (issue 11), as tables: bad inputs to the env views and the sim API, bad
+configs, bad files at the command line, and the commands that must leave nothing behind.
+
+Each case runs and is classified as one of
+
+* `clear`     a one-line error of the expected kind that names what was wrong (at the CLI: exit
+              status 2, one line on stderr, no traceback), and nothing changed or was left behind;
+* `rule`      accepted on purpose: a documented rule (the case says where it is documented);
+* `traceback` an exception that is not the expected clear error (an escaped traceback at the CLI,
+              a TypeError/IndexError/… from deep inside at the API);
+* `silent`    bad input accepted without a word;
+* `dirty`     the clear error came, but something changed (rewards, infos, sim state) or a file
+              or directory was left behind.
+
+`tests/test_hardening.py` asserts every case's expected class; `python -m tests.hardening_cases`
+prints the counts (tried / clear / rule / traceback / silent / dirty), which
+docs/results/hardening.md records before and after the fixes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+import io
+import json
+import os
+import pickle
+import tempfile
+import typing
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tests.test_train_smoke import TINY  # the trainer tests' tiny run: 6 episodes, checkpoints at 3 and 6
+
+SCEN = ["data.table=synthetic", "data.synthetic_samples=200", "gds.count=3", "offload.max_offload=2"]
+
+
+def sets(overrides: list[str]) -> list[str]:
+    out: list[str] = []
+    for s in overrides:
+        out += ["--set", s]
+    return out
+
+
+@dataclass(frozen=True)
+class Case:
+    cls: str
+    """The case class (one test per class)."""
+    name: str
+    run: Callable[[Path], str]
+    """Runs the case in a fresh temporary directory; returns its classification."""
+    expect: str = "clear"
+    """`clear` (a bad input) or `rule` (accepted by a documented rule)."""
+
+
+# -- classification helpers --------------------------------------------------------------------
+def _one_line(msg: str) -> bool:
+    return bool(msg.strip()) and "\n" not in msg.strip() and "Traceback" not in msg
+
+
+def api_call(fn: Callable[[], Any], errors: tuple[type[BaseException], ...] = (ValueError,)) -> str:
+    """clear if fn raises one of `errors` with a one-line message; silent if it returns."""
+    try:
+        fn()
+    except errors as exc:
+        return "clear" if _one_line(str(exc)) else "traceback"
+    except Exception:  # noqa: BLE001 - any other exception is what the probe counts
+        return "traceback"
+    return "silent"
+
+
+def accepted(fn: Callable[[], Any]) -> str:
+    """For documented rules: `rule` if accepted, else what happened."""
+    out = api_call(fn)
+    return "rule" if out == "silent" else out
+
+
+def tree(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+def cli(argv: list[str], root: Path, *, keep: set[str] | None = None) -> str:
+    """Run `marl-uav ARGV` in-process: clear iff exit 2, one stderr line, no traceback, and no
+    file or directory under `root` that was not there before (apart from `keep`)."""
+    from marl_uav.cli import main
+
+    before = tree(root)
+    err = io.StringIO()
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+            rc = main(argv)
+    except SystemExit as exc:  # argparse's own usage errors
+        rc = exc.code if isinstance(exc.code, int) else 1
+        if rc == 2:
+            return "clear"
+        return "traceback"
+    except BaseException:  # noqa: BLE001 - an escaped exception is a traceback for the user
+        return "traceback"
+    if rc == 0:
+        return "silent"
+    lines = [ln for ln in err.getvalue().splitlines() if ln.strip() and not ln.startswith("warning:")]
+    if rc != 2 or len(lines) != 1 or "Traceback" in err.getvalue():
+        return "traceback"
+    left = tree(root) - before - (keep or set())
+    return "dirty" if left else "clear"
+
+
+# -- env views ---------------------------------------------------------------------------------
+def _snap(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return ("nd", x.dtype.str, x.shape, x.tobytes())
+    if isinstance(x, dict):
+        return {k: _snap(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_snap(v) for v in x]
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: _snap(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, float):
+        return ("f", x.hex())
+    return copy.deepcopy(x)
+
+
+def aec_snapshot(env: Any) -> Any:
+    u = env.unwrapped
+    keys = ("rewards", "_cumulative_rewards", "terminations", "truncations", "infos", "agent_selection",
+            "_selected", "_ratio_idx", "_queue", "_qi", "_last_turn", "_rewarded", "_finished")  # fmt: skip
+    return _snap({k: getattr(u, k) for k in keys} | {"sim": u.sim_state, "obs": [u.observe(a) for a in u.agents]})
+
+
+def _aec_at(agent: str, box: bool = False, *, after_reward: bool = True) -> Any:
+    """An AEC env where it is `agent`'s turn, after at least one slot with a nonzero reward."""
+    import marl_uav
+
+    env = marl_uav.raw_env(overrides=SCEN, box_actions=box)
+    env.reset(seed=0)
+    slots = 0
+    while True:
+        a = env.agent_selection
+        if a == agent and (slots >= 2 or not after_reward) and any(env._cumulative_rewards.values()):
+            return env
+        if a == "uav":
+            env.step(np.array([1.0], np.float32))
+            slots += 1
+        elif a == "router":
+            env.step(np.array([0.9, 0.8, 0.1], np.float32))  # selects GDs 0 and 1
+        else:
+            env.step(env.action_space(a).sample())
+
+
+def rejects(step: Callable[[], Any], snapshot: Callable[[], Any]) -> str:
+    """clear if `step` raises a clear ValueError and `snapshot()` is bit-identical afterwards."""
+    before = snapshot()
+    out = api_call(step)
+    return "dirty" if out == "clear" and snapshot() != before else out
+
+
+def aec_bad(agent: str, action: Any, box: bool = False) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        env = _aec_at(agent, box)
+        return rejects(lambda: env.step(action), lambda: aec_snapshot(env))
+
+    return run
+
+
+def par_snapshot(env: Any) -> Any:
+    return _snap({"sim": env.sim_state, "last": env._last_turn, "agents": list(env.agents), "info": env._ep.info})
+
+
+def _par_at_decision() -> Any:
+    import marl_uav
+
+    env = marl_uav.parallel_env(overrides=SCEN)
+    env.reset(seed=0)
+    while not env._ep.is_decision() or env._ep.slot == 0:
+        env.step({a: _good_par(env, a) for a in env.agents})
+    return env
+
+
+def _good_par(env: Any, a: str) -> Any:
+    if a == "uav":
+        return np.array([1.0], np.float32)
+    if a == "router":
+        return np.array([0.9, 0.8, 0.1], np.float32)
+    return 1
+
+
+def par_bad(agent: str, action: Any) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        env = _par_at_decision()
+        acts = {a: _good_par(env, a) for a in env.agents}
+        acts[agent] = action
+        return rejects(lambda: env.step(acts), lambda: par_snapshot(env))
+
+    return run
+
+
+def _joint_at_decision() -> Any:
+    import marl_uav
+
+    env = marl_uav.joint_env(overrides=SCEN)
+    env.reset(seed=0)
+    a = np.concatenate([[1.0], [0.9, 0.8, 0.1], [0.5, 0.5, 0.5]]).astype(np.float32)
+    while not env._ep.is_decision() or env._ep.slot == 0:
+        env.step(a)
+    return env, a
+
+
+def joint_bad(i: int | None, value: Any) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        env, a = _joint_at_decision()
+        if i is None:
+            act = value
+        else:
+            act = a.astype(object if isinstance(value, (str, complex)) else np.float64)
+            act[i] = value
+        return rejects(
+            lambda: env.step(act),
+            lambda: _snap({"sim": env.sim_state, "info": env._ep.info, "rng": env.np_random.bit_generator.state}),
+        )
+
+    return run
+
+
+def reset_bad(view: str, seed: Any) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        import marl_uav
+
+        make = {"aec": marl_uav.raw_env, "parallel": marl_uav.parallel_env, "joint": marl_uav.joint_env}[view]
+        env = make(overrides=SCEN)
+        env.reset(seed=0)
+        return rejects(lambda: env.reset(seed=seed), lambda: _snap(env.sim_state))
+
+    return run
+
+
+def reset_good(view: str, seed: Any) -> Callable[[Path], str]:
+    """A seed every view accepts (numpy integers): `rule` when accepted."""
+
+    def run(_: Path) -> str:
+        import marl_uav
+
+        make = {"aec": marl_uav.raw_env, "parallel": marl_uav.parallel_env, "joint": marl_uav.joint_env}[view]
+        env = make(overrides=SCEN)
+        return accepted(lambda: env.reset(seed=seed))
+
+    return run
+
+
+def _env_cases() -> list[Case]:
+    f32 = np.float32
+    c: list[Case] = []
+    aec = [
+        ("uav", np.array([np.nan], f32)), ("uav", np.array([np.inf], f32)), ("uav", np.array([3.5], f32)),
+        ("uav", np.zeros(2, f32)), ("uav", None), ("uav", "0.1"), ("uav", np.array([True])),
+        ("uav", np.array([0.1 + 0j])), ("uav", [0.1, 0.2]),
+        ("router", np.array([0.1, np.nan, 0.3], f32)), ("router", np.zeros(4, f32)), ("router", None),
+        ("router", np.array(["0.5", "0.1", "0.2"])), ("router", np.array([0.1 + 1j, 0.2, 0.3])),
+        ("expert_0", 4), ("expert_0", -1), ("expert_0", 1.5), ("expert_0", True), ("expert_0", None),
+        ("expert_0", "1"),
+    ]  # fmt: skip
+    for agent, action in aec:
+        c.append(Case("env_action", f"aec {agent} {action!r}", aec_bad(agent, action)))
+    for action in (np.array([1.5], f32), np.array([np.nan], f32), np.array([True]), np.zeros(2, f32)):
+        c.append(Case("env_action", f"aec box expert_0 {action!r}", aec_bad("expert_0", action, box=True)))
+    par = [
+        ("uav", np.array([np.nan], f32)), ("uav", np.array([9.0], f32)), ("uav", None), ("uav", np.array([True])),
+        ("router", np.array([np.nan, 0, 0], f32)), ("router", np.zeros(2, f32)),
+        ("expert_0", 7), ("expert_1", 2.5), ("expert_0", None),
+    ]  # fmt: skip
+    for agent, action in par:
+        c.append(Case("env_action", f"parallel {agent} {action!r}", par_bad(agent, action)))
+    for i, v in ((0, np.nan), (0, 4.0), (1, np.nan), (2, -0.1), (5, 1.5), (6, np.inf)):
+        c.append(Case("env_action", f"joint entry {i} = {v}", joint_bad(i, v)))
+    for v in (np.zeros(3, f32), None, np.array(["a"] * 7)):
+        c.append(Case("env_action", f"joint action {v!r}", joint_bad(None, v)))
+    for view in ("aec", "parallel", "joint"):
+        for seed in (-1, 1.7, True, "3", np.float64(2.0), [1]):
+            c.append(Case("env_reset", f"{view} reset(seed={seed!r})", reset_bad(view, seed)))
+        for seed in (np.int64(5), 2**64):  # the seed rule: any non-negative integer
+            c.append(Case("env_reset", f"{view} reset(seed={seed!r})", reset_good(view, seed), "rule"))
+    return c
+
+
+# -- sim API -----------------------------------------------------------------------------------
+def _world() -> Any:
+    from marl_uav.config import load_scenario
+    from marl_uav.sim import World
+
+    return World.build(load_scenario(None, SCEN))
+
+
+def sim_reset(seeds: Any) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        from marl_uav.sim import reset
+
+        w = _world()
+        return api_call(lambda: reset(w, seeds))
+
+    return run
+
+
+def sim_decide(sel: Any, idx: Any) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        from marl_uav.sim import advance, decide, reset
+
+        w = _world()
+        st = reset(w, [0])
+        while not w.schedule.is_decision(st.slot):
+            advance(w, st, np.zeros(1))
+        return rejects(lambda: decide(w, st, sel, idx), lambda: _snap(st))
+
+    return run
+
+
+def sim_advance(theta: Any) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        from marl_uav.sim import advance, reset
+
+        w = _world()
+        st = reset(w, [0])
+        advance(w, st, np.zeros(1))
+        return rejects(lambda: advance(w, st, theta), lambda: _snap(st))
+
+    return run
+
+
+def sim_skip_decide(_: Path) -> str:
+    """Advancing a decision slot without `decide`: the documented rule is ξ = 0 (no offload)."""
+    from marl_uav.sim import advance, reset
+
+    w = _world()
+    st = reset(w, [0])
+
+    def go() -> None:
+        for _ in range(w.num_slots):
+            advance(w, st, np.zeros(1))
+
+    return accepted(go)
+
+
+def _sim_cases() -> list[Case]:
+    c = [Case("sim", f"sim.reset seeds={s!r}", sim_reset(s)) for s in ([1.7], [True], ["3"], [-1], [np.nan], [])]
+    for s in ([np.int64(3)], [2**64]):
+        c.append(Case("sim", f"sim.reset seeds={s!r}", sim_reset_ok(s), "rule"))
+    t, f = True, False
+    for sel, idx, what in (
+        ([[0.9, 0.1, 0.0]], [[1, 0, 0]], "float selection"),
+        ([[1, 0, 0]], [[1, 0, 0]], "integer selection"),
+        ([[t, f, f]], [[1.5, 0, 0]], "float ratio index"),
+        ([[t, f, f]], [[t, f, f]], "bool ratio index"),
+        ([[t, f, f]], [[9, 0, 0]], "ratio index out of range"),
+        ([[t, t, t]], [[1, 1, 1]], "more than U"),
+        ([[t, f]], [[1, 0]], "wrong shape"),
+        ([[t, f, f]], [["1", 0, 0]], "string ratio index"),
+    ):
+        c.append(Case("sim", f"sim.decide {what}", sim_decide(np.array(sel), np.array(idx))))
+    for theta, what in ((np.array([np.nan]), "NaN"), (np.zeros(2), "shape"), (np.array([True]), "bool"),
+                        (np.array(["0.1"]), "string"), (np.array([0.1 + 1j]), "complex")):  # fmt: skip
+        c.append(Case("sim", f"sim.advance heading {what}", sim_advance(theta)))
+    c.append(Case("sim", "sim.advance a decision slot without decide", sim_skip_decide, "rule"))
+    return c
+
+
+def sim_reset_ok(seeds: list[Any]) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        from marl_uav.sim import reset
+
+        w = _world()
+        return accepted(lambda: reset(w, seeds))
+
+    return run
+
+
+# -- configs -----------------------------------------------------------------------------------
+def _float_fields(cls: Any, pre: str = "") -> Iterator[tuple[str, Any, Any]]:
+    hints = typing.get_type_hints(cls)
+    default = cls()
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            yield from _float_fields(tp, pre + f.name + ".")
+        elif "float" in str(tp):
+            yield pre + f.name, tp, getattr(default, f.name)
+
+
+def _nan_value(tp: Any, default: Any, bad: str) -> str:
+    """A YAML value of type `tp` with one non-finite float in it."""
+    if tp is float or str(tp) in ("float | None", "typing.Optional[float]"):
+        return bad
+    if isinstance(default, tuple) and default and isinstance(default[0], tuple):
+        inner = list(default[0])
+        return json.dumps([[bad if i == 0 else v for i, v in enumerate(inner)]]).replace(f'"{bad}"', bad)
+    if isinstance(default, tuple) and default:
+        return "[" + ", ".join(bad if i == 0 else repr(float(v)) for i, v in enumerate(default)) + "]"
+    return f"[[{bad}, 0.0]]"  # an empty tuple of points (waypoints / gds.positions)
+
+
+def config_nan(loader: str, key: str, value: str, prefix: str = "") -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        from marl_uav.schema import ConfigError
+
+        extra = []
+        if key.startswith("scenario.path.waypoints") or key == "path.waypoints":
+            extra = [f"{prefix}path.kind=waypoints"]
+        if key.endswith("gds.positions"):
+            extra = [f"{prefix}gds.count=1", f"{prefix}offload.max_offload=1"]
+        ov = [*extra, f"{key}={value}"]
+        if loader == "run":
+            from marl_uav.training.config import load_run_config
+
+            return api_call(lambda: load_run_config(None, ov), (ConfigError,))
+        from marl_uav.inference.config import load_prepare_config
+
+        return api_call(lambda: load_prepare_config(None, ov), (ConfigError,))
+
+    return run
+
+
+def yaml_file(content: bytes, loader: str = "run") -> Callable[[Path], str]:
+    def run(tmp: Path) -> str:
+        from marl_uav.schema import ConfigError
+
+        p = tmp / "bad.yaml"
+        p.write_bytes(content)
+        if loader == "run":
+            from marl_uav.training.config import load_run_config
+
+            return api_call(lambda: load_run_config(p, []), (ConfigError,))
+        from marl_uav.config import load_scenario
+
+        return api_call(lambda: load_scenario(p, []), (ConfigError,))
+
+    return run
+
+
+def config_set(overrides: list[str]) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        from marl_uav.schema import ConfigError
+        from marl_uav.training.config import load_run_config
+
+        return api_call(lambda: load_run_config(None, overrides), (ConfigError,))
+
+    return run
+
+
+def _config_cases() -> list[Case]:
+    from marl_uav.inference.config import PrepareConfig
+    from marl_uav.training.config import RunConfig
+
+    c: list[Case] = []
+    for key, tp, default in _float_fields(RunConfig):
+        for bad in (".nan", ".inf"):
+            c.append(Case("config_finite", f"run {key}={bad}", config_nan("run", key, _nan_value(tp, default, bad))))
+    for key, tp, default in _float_fields(PrepareConfig):
+        for bad in (".nan", "-.inf"):
+            c.append(Case("config_finite", f"prepare {key}={bad}",
+                          config_nan("prepare", key, _nan_value(tp, default, bad))))  # fmt: skip
+    for data, what in (
+        (b"scenario: {seed: [1, 2\n", "malformed YAML"),
+        (b"train:\n  episodes: 5\n\tseed: 1\n", "tab indentation"),
+        (b"\xff\xfe\x00 not utf-8", "non-UTF-8 bytes"),
+        (b"- a\n- b\n", "a list at the top level"),
+        (b"train: {episodes: 5, episodes: 6}\n", "duplicate key"),
+        (b"train: {episodes: 5}\ntrain: {seed: 1}\n", "duplicate section"),
+        (b"train: {bogus: 1}\n", "unknown key"),
+        (b"train: !!python/object:os.system {}\n", "a python tag"),
+    ):
+        c.append(Case("config_file", f"run config: {what}", yaml_file(data)))
+    c.append(Case("config_file", "scenario config: a directory", lambda p: yaml_dir(p)))
+    for ov in (
+        ["scenario.seed=-1"], ["train.seed=-1"], ["eval.seed=-1"], ["train.seed=1.5"], ["train.episodes=-3"],
+        ["train.seed=2**70"], ["train.threads=-1"], ["train.lr_actor=-0.1"], ["train.gamma=1.5"],
+        ["scenario.gds.count=0"], ["eval.episodes=0"], ["run.methods=[]"], ["train.lr_critic=abc"],
+    ):  # fmt: skip
+        c.append(Case("config_value", f"run {' '.join(ov)}", config_set(ov)))
+    c.append(Case("config_value", "waypoint route twice the flyable distance", route_too_long, "rule"))
+    return c
+
+
+def yaml_dir(tmp: Path) -> str:
+    from marl_uav.config import load_scenario
+    from marl_uav.schema import ConfigError
+
+    (tmp / "d.yaml").mkdir()
+    return api_call(lambda: load_scenario(tmp / "d.yaml", []), (ConfigError,))
+
+
+def route_too_long(_: Path) -> str:
+    from marl_uav.config import load_scenario
+
+    ov = ["path.kind=waypoints", "path.waypoints=[[0,1500],[1500,1500],[1500,0]]"]
+    return accepted(lambda: load_scenario(None, ov))
+
+
+# -- tables, checkpoints and files at the command line -------------------------------------------
+def _save_table(path: Path, **change: Any) -> Path:
+    """The synthetic table as an .npz, with entries replaced (`None` drops one)."""
+    from marl_uav.inference.synthetic import synthetic_table
+
+    t = synthetic_table(samples_per_split=200)
+    t.save(path)
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    for k, v in change.items():
+        k = k.replace("__", "/")
+        if v is None:
+            data.pop(k, None)
+        else:
+            data[k] = v
+    np.savez(path, **data)
+    return path
+
+
+def _small_split(name: str, n: int) -> dict[str, Any]:
+    from marl_uav.inference.synthetic import synthetic_table
+
+    s = synthetic_table(samples_per_split=200).split(name)
+    return {f"{name}__labels": s.labels_S[:n].astype(np.int16), f"{name}__p_local": s.p_local_SC[:n].astype(np.float16),
+            f"{name}__p_uav": s.p_uav_SRC[:n].astype(np.float16)}  # fmt: skip
+
+
+def table_cli(change: dict[str, Any], command: str = "table") -> Callable[[Path], str]:
+    def run(tmp: Path) -> str:
+        path = _save_table(tmp / "t.npz", **change)
+        if command == "table":
+            return cli(["table", str(path)], tmp)
+        ov = [s.replace("scenario.data.table=synthetic", f"scenario.data.table={path}") for s in TINY]
+        return cli(["train", "--out", str(tmp / "run"), "--no-progress", *sets(ov)], tmp)
+
+    return run
+
+
+def not_npz(tmp: Path) -> str:
+    (tmp / "t.npz").write_bytes(b"PK\x03\x04 truncated")
+    return cli(["table", str(tmp / "t.npz")], tmp)
+
+
+_TRAINED: dict[str, Path] = {}
+
+
+def trained_run(kind: str = "plain") -> Path:
+    """A tiny finished run (trained once per process), copied by the cases that damage it."""
+    if kind not in _TRAINED:
+        from marl_uav.training.config import load_run_config
+        from marl_uav.training.trainer import train
+
+        root = Path(tempfile.mkdtemp(prefix="hardening-run-"))
+        train(load_run_config(None, TINY), root / "run", progress=False)
+        _TRAINED[kind] = root / "run"
+    return _TRAINED[kind]
+
+
+def _copy_run(tmp: Path) -> Path:
+    import shutil
+
+    dst = tmp / "run"
+    shutil.copytree(trained_run(), dst)
+    return dst
+
+
+class _Evil:
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (os.system, ("echo pwned",))
+
+
+def damage(name: str, how: str) -> Callable[[Path], None]:
+    def apply(run: Path) -> None:
+        if name == "checkpoint.pt":  # no previous checkpoint to fall back to
+            (run / "checkpoint.prev.pt").unlink(missing_ok=True)
+        p = run / name
+        if how == "truncate":
+            p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+        elif how == "empty":
+            p.write_bytes(b"")
+        elif how == "malicious":
+            p.write_bytes(pickle.dumps(_Evil()))
+        elif how == "malicious_zip":
+            import torch
+
+            torch.save({"x": _Evil()}, p)
+        elif how == "garbage":
+            p.write_bytes(os.urandom(256))
+        elif how == "wrong_dict":
+            import torch
+
+            torch.save({"format_version": 1}, p)
+        elif how == "remove":
+            p.unlink()
+        elif how == "directory":
+            p.unlink()
+            p.mkdir()
+
+    return apply
+
+
+def run_dir_cli(command: str, apply: Callable[[Path], None], expect_rc0: bool = False) -> Callable[[Path], str]:
+    def run(tmp: Path) -> str:
+        rd = _copy_run(tmp)
+        apply(rd)
+        if command == "evaluate":
+            argv = ["evaluate", str(rd), "--episodes", "2"]
+        else:
+            ov = [s.replace("train.episodes=6", "train.episodes=9") for s in TINY]
+            argv = ["train", "--out", str(rd), "--resume", "--no-progress", *sets(ov)]
+        return cli(argv, tmp)
+
+    return run
+
+
+def train_cli(extra: list[str], out: str = "run", setup: Callable[[Path], None] | None = None) -> Callable[[Path], str]:
+    def run(tmp: Path) -> str:
+        if setup is not None:
+            setup(tmp)
+        return cli(["train", "--out", str(tmp / out), "--no-progress", *sets([*TINY, *extra])], tmp)
+
+    return run
+
+
+def _file_cases() -> list[Case]:
+    from marl_uav.inference.synthetic import synthetic_table
+
+    t = synthetic_table(samples_per_split=200)
+    c = [
+        Case("table", "table: provenance not JSON", table_cli({"provenance": np.asarray("{not json")})),
+        Case("table", "table: provenance a JSON list", table_cli({"provenance": np.asarray("[1, 2]")})),
+        Case("table", "table: ratios 2-D", table_cli({"ratios": np.asarray([[0.2, 0.4, 0.55]])})),
+        Case("table", "table: ratios strings", table_cli({"ratios": np.asarray(["a", "b", "c"])})),
+        Case("table", "table: no ratios", table_cli({"ratios": None})),
+        Case("table", "table: split without p_uav", table_cli({"test__p_uav": None})),
+        Case("table", "table: labels 2-D", table_cli({"test__labels": t.split("test").labels_S[:, None]})),
+        Case("table", "table: 0 samples in every split",
+             table_cli({k: v for n in ("drl_train", "val", "test") for k, v in _small_split(n, 0).items()})),
+        Case("table", "table: not a zip", lambda p: not_npz(p)),
+        Case("table", "table: a directory", lambda p: (p / "d.npz").mkdir() or cli(["table", str(p / "d.npz")], p)),
+        Case("table", "train: table split with fewer samples than K",
+             table_cli(_small_split("drl_train", 2), "train")),
+        Case("table", "train: table without a test split", table_cli({"test__labels": None, "test__p_local": None,
+                                                                      "test__p_uav": None}, "train")),
+        Case("table", "train: K larger than the test split", table_cli(_small_split("test", 2), "train")),
+        Case("table", "train: table path missing", train_cli(["scenario.data.table=/nonexistent/t.npz"])),
+    ]  # fmt: skip
+    for name in ("checkpoint.pt", "policy.pt"):
+        for how in ("truncate", "empty", "malicious", "malicious_zip", "garbage", "wrong_dict", "directory"):
+            cmd = "train" if name == "checkpoint.pt" else "evaluate"
+            c.append(Case("checkpoint", f"{cmd}: {name} {how}", run_dir_cli(cmd, damage(name, how))))
+    c.append(Case("checkpoint", "train: truncated checkpoint.pt, good previous: resumes from it",
+                  lambda p: _fallback(p), "rule"))  # fmt: skip
+    for how in ("remove", "truncate"):
+        run = run_dir_cli("evaluate", damage("config.yaml", how))
+        c.append(Case("checkpoint", f"evaluate: config.yaml {how}", run))
+    c.append(Case("checkpoint", "evaluate: not a run directory", lambda p: cli(["evaluate", str(p)], p)))
+    c.append(Case("checkpoint", "evaluate: a file", lambda p: cli(["evaluate", str(_file(p))], p)))
+    c.append(Case("checkpoint", "train: finished run without --resume", lambda p: _no_resume(p)))
+    c += [
+        Case("filesystem", "train --out is a file", train_cli([], "f", _file)),
+        Case("filesystem", "train --out under a file", train_cli([], "f/run", _file)),
+        Case("filesystem", "train --out a non-empty directory that is no run", train_cli([], "d", _full_dir)),
+        Case("filesystem", "run --out is a file",
+             lambda p: cli(["run", "--out", str(_file(p)), "--no-progress", *sets(TINY)], p)),
+        Case("filesystem", "train --config missing", lambda p: cli(["train", "--config", str(p / "no.yaml"),
+                                                                     "--out", str(p / "r")], p)),
+        Case("filesystem", "sweep --config missing", lambda p: cli(["sweep", "--config", str(p / "no.yaml"),
+                                                                     "--out", str(p / "s")], p)),
+        Case("filesystem", "prepare --out is a directory", lambda p: _prepare_out_dir(p)),
+        Case("filesystem", "table: missing file", lambda p: cli(["table", str(p / "none.npz")], p)),
+    ]  # fmt: skip
+    return c
+
+
+def _fallback(tmp: Path) -> str:
+    """A truncated latest checkpoint beside a good previous one: `train --resume` falls back to
+    it (documented in docs/training.md) and says so on stderr — `rule` when that happens."""
+    rd = _copy_run(tmp)
+    if not (rd / "checkpoint.prev.pt").is_file():
+        return "silent"  # before the fix there was no previous checkpoint: nothing to fall back to
+    p = rd / "checkpoint.pt"
+    p.write_bytes(p.read_bytes()[:100])
+    ov = [s.replace("train.episodes=6", "train.episodes=9") for s in TINY]
+    out = cli(["train", "--out", str(rd), "--resume", "--no-progress", *sets(ov)], tmp)
+    return "rule" if out == "silent" else out
+
+
+def _file(tmp: Path) -> Path:
+    (tmp / "f").write_text("x")
+    return tmp / "f"
+
+
+def _full_dir(tmp: Path) -> None:
+    (tmp / "d").mkdir()
+    (tmp / "d" / "notes.txt").write_text("mine")
+
+
+def _no_resume(tmp: Path) -> str:
+    rd = _copy_run(tmp)
+    return cli(["train", "--out", str(rd), "--no-progress", *sets(TINY)], tmp)
+
+
+def _toy_data(tmp: Path) -> Path:
+    from tests.test_inference_prepare import write_toy_fashion_mnist
+
+    return write_toy_fashion_mnist(tmp / "fm")
+
+
+PREPARE_TINY = [
+    "classifier_train_size=120", "drl_train_size=40", "val_size=20", "test_size=20",
+    "widths=[4,8,8,8]", "epochs_full=1", "epochs_uav=1", "epochs_local=1", "batch_size=32",
+    "threads=1", "device=cpu",
+]  # fmt: skip
+
+
+def _prepare_out_dir(tmp: Path) -> str:
+    data = _toy_data(tmp)
+    (tmp / "out.npz").mkdir()
+    argv = ["prepare", "--data-dir", str(data), "--out", str(tmp / "out.npz"), "--no-progress", *sets(PREPARE_TINY)]
+    return cli(argv, tmp)
+
+
+# -- commands that fail must leave nothing behind -------------------------------------------------
+def _sweep_file(tmp: Path, overrides: list[str]) -> Path:
+    import yaml
+
+    exp = {"name": "t", "methods": ["ft"], "seeds": [0], "overrides": [*TINY, *overrides]}
+    p = tmp / "exp.yaml"
+    p.write_text(yaml.safe_dump(exp))
+    return p
+
+
+def _debris_cases() -> list[Case]:
+    missing = "scenario.data.table=/nonexistent/t.npz"
+    return [
+        Case("debris", "train: missing table", train_cli([missing])),
+        Case("debris", "train: lagrange_lr=.nan", train_cli(["train.constraint=lagrangian", "train.lagrange_lr=.nan"])),
+        Case("debris", "train: lr_critic=.inf", train_cli(["train.lr_critic=.inf"])),
+        Case("debris", "train: heading_noise_var0=.inf", train_cli(["train.heading_noise_var0=.inf"])),
+        Case("debris", "train: temperature_floor=.nan", train_cli(["train.temperature_floor=.nan"])),
+        Case("debris", "train: K larger than the test split", table_cli(_small_split("test", 2), "train")),
+        Case("debris", "run: missing table", lambda p: cli(["run", "--out", str(p / "r"), "--no-progress",
+                                                            *sets([*TINY, missing])], p)),
+        Case("debris", "run: a method fails at evaluation", lambda p: _run_eval_fails(p)),
+        Case("debris", "sweep: missing table", lambda p: cli(["sweep", "--config", str(_sweep_file(p, [missing])),
+                                                              "--out", str(p / "s"), "--no-progress"], p,
+                                                             keep={"exp.yaml"})),
+        Case("debris", "sweep: a run's test split too small", lambda p: _sweep_small_test(p)),
+        Case("debris", "prepare: missing data dir", lambda p: cli(["prepare", "--data-dir", str(p / "none"),
+                                                                   "--out", str(p / "t.npz")], p)),
+        Case("debris", "prepare: fails after training (out is a directory)", lambda p: _prepare_out_dir(p)),
+        Case("debris", "evaluate: truncated policy", run_dir_cli("evaluate", damage("policy.pt", "truncate"))),
+    ]  # fmt: skip
+
+
+def _run_eval_fails(tmp: Path) -> str:
+    path = _save_table(tmp / "t.npz", **_small_split("test", 2))
+    ov = [s.replace("scenario.data.table=synthetic", f"scenario.data.table={path}") for s in TINY]
+    return cli(["run", "--out", str(tmp / "r"), "--no-progress", *sets(ov)], tmp, keep={"t.npz"})
+
+
+def _sweep_small_test(tmp: Path) -> str:
+    path = _save_table(tmp / "t.npz", **_small_split("test", 2))
+    exp = _sweep_file(tmp, [f"scenario.data.table={path}"])
+    return cli(["sweep", "--config", str(exp), "--out", str(tmp / "s"), "--no-progress"], tmp,
+               keep={"t.npz", "exp.yaml"})  # fmt: skip
+
+
+def all_cases() -> list[Case]:
+    return [*_env_cases(), *_sim_cases(), *_config_cases(), *_file_cases(), *_debris_cases()]
+
+
+def classify(case: Case) -> str:
+    with tempfile.TemporaryDirectory(prefix="hardening-") as d:
+        cwd = os.getcwd()
+        os.chdir(d)
+        try:
+            return case.run(Path(d))
+        finally:
+            os.chdir(cwd)
+
+
+def main() -> None:
+    import collections
+    import warnings
+
+    warnings.simplefilter("ignore")
+    counts: dict[str, collections.Counter[str]] = collections.defaultdict(collections.Counter)
+    bad = []
+    for case in all_cases():
+        got = classify(case)
+        counts[case.cls][got] += 1
+        counts["ALL"][got] += 1
+        if got != case.expect:
+            bad.append(f"  {case.cls:14s} {got:9s} {case.name}")
+    cols = ("clear", "rule", "traceback", "silent", "dirty")
+    print(f"{'class':14s} {'tried':>5s} " + " ".join(f"{c:>9s}" for c in cols))
+    for cls, cnt in counts.items():
+        print(f"{cls:14s} {sum(cnt.values()):5d} " + " ".join(f"{cnt[c]:9d}" for c in cols))
+    print("not as expected:")
+    print("\n".join(bad) or "  none")
+
+
+if __name__ == "__main__":
+    main()
