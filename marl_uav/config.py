@@ -137,7 +137,9 @@ class FlightConfig:
 class PathConfig:
     """The LAE duty's reference path. **(ours)** checkpoints q_ref[1..N]: start → (nearest
     circle point → one full counter-clockwise loop | the waypoints in order) → end, resampled at
-    uniform arc length to N points, so q_ref[1] = start and q_ref[N] = end."""
+    uniform arc length to N points, so q_ref[1] = start and q_ref[N] = end. A route longer than
+    the flyable distance (speed · slot · (N − 1)) is accepted on purpose: the UAV cannot follow it
+    and the deviation term measures by how much (the shrunk test scenarios are such routes)."""
 
     kind: Literal["circle", "waypoints"] = "circle"
     """`circle` (the paper's duty) or `waypoints` (a patrol route)."""

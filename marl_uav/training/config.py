@@ -110,8 +110,10 @@ class TrainConfig:
     """What the critic sees beside ã: `observation` = the global o[n] (paper) or `state` = the
     sim's global state (o ⊕ ξ ⊕ ω ⊕ rates / r_max ⊕ delivered bits / D)."""
     threads: int = 1
-    """torch intra-op threads. 1 measured fastest for these small MLPs on 2 cores (and is
-    deterministic); 0 = leave torch's default."""
+    """torch intra-op threads. 1 measured fastest for these small MLPs on 2 cores. Results are
+    reproducible only for the same value: more threads split torch's sums differently (1 vs 2
+    diverge from episode 66 of the default run, docs/training.md); 0 = torch's default, which
+    depends on the machine's core count."""
 
     # -- constraint ---------------------------------------------------------------------------------
     constraint: Literal["fixed", "lagrangian"] = "fixed"
