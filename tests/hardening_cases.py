@@ -651,9 +651,8 @@ def _file_cases() -> list[Case]:
             c.append(Case("checkpoint", f"{cmd}: {name} {how}", run_dir_cli(cmd, damage(name, how))))
     c.append(Case("checkpoint", "train: truncated checkpoint.pt, good previous: resumes from it",
                   lambda p: _fallback(p), "rule"))  # fmt: skip
-    for how in ("remove", "truncate"):
-        run = run_dir_cli("evaluate", damage("config.yaml", how))
-        c.append(Case("checkpoint", f"evaluate: config.yaml {how}", run))
+    for name, how in (("config.yaml", "remove"), ("config.yaml", "truncate"), ("metrics.json", "truncate")):
+        c.append(Case("checkpoint", f"evaluate: {name} {how}", run_dir_cli("evaluate", damage(name, how))))
     c.append(Case("checkpoint", "evaluate: not a run directory", lambda p: cli(["evaluate", str(p)], p)))
     c.append(Case("checkpoint", "evaluate: a file", lambda p: cli(["evaluate", str(_file(p))], p)))
     c.append(Case("checkpoint", "train: finished run without --resume", lambda p: _no_resume(p)))
@@ -767,8 +766,32 @@ def _sweep_small_test(tmp: Path) -> str:
                keep={"t.npz", "exp.yaml"})  # fmt: skip
 
 
+def _arg_cases() -> list[Case]:
+    def evaluate(*extra: str) -> Callable[[Path], str]:
+        return lambda p: cli(["evaluate", str(_copy_run(p)), *extra], p, keep=set(tree(trained_run())) | {"run"})
+
+    def out(p: Path) -> list[str]:
+        return ["--out", str(p / "r"), "--no-progress"]
+
+    return [
+        Case("cli_args", "--set value is bad YAML", lambda p: cli(["train", *out(p), "--set", "train.seed=[1"], p)),
+        Case("cli_args", "--set without =", lambda p: cli(["train", *out(p), "--set", "train.seed"], p)),
+        Case("cli_args", "--set into a value", lambda p: cli(["train", *out(p), "--set", "train.seed.x=1"], p)),
+        Case("cli_args", "--config is a directory", lambda p: cli(["train", *out(p), "--config", str(p)], p)),
+        Case("cli_args", "evaluate --episodes 0", evaluate("--episodes", "0")),
+        Case("cli_args", "evaluate --episodes -2", evaluate("--episodes", "-2")),
+        Case("cli_args", "sweep --workers 0", lambda p: cli(["sweep", "--config", str(_sweep_file(p, [])), "--workers",
+                                                             "0", "--out", str(p / "s")], p, keep={"exp.yaml"})),
+        Case("cli_args", "probe-ratios: not a work dir", lambda p: cli(["probe-ratios", str(p)], p)),
+        Case("cli_args", "probe-ratios --grid letters", lambda p: cli(["probe-ratios", str(p), "--grid", "a,b"], p)),
+        Case("cli_args", "scenario --set seed=-1", lambda p: cli(["scenario", "--set", "seed=-1"], p)),
+        Case("cli_args", "scenario --set flight.speed_mps=.inf", lambda p: cli(["scenario", "--set",
+                                                                                "flight.speed_mps=.inf"], p)),
+    ]  # fmt: skip
+
+
 def all_cases() -> list[Case]:
-    return [*_env_cases(), *_sim_cases(), *_config_cases(), *_file_cases(), *_debris_cases()]
+    return [*_env_cases(), *_sim_cases(), *_config_cases(), *_file_cases(), *_debris_cases(), *_arg_cases()]
 
 
 def classify(case: Case) -> str:

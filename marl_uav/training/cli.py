@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from marl_uav.schema import dump_yaml
+from marl_uav.schema import ConfigError, dump_yaml
 
 
 def register(subparsers: Any) -> None:
@@ -80,6 +80,8 @@ def evaluate_run_dir(run_dir: Path, *, episodes: int | None = None) -> dict[str,
     from marl_uav.evaluation import evaluate_team, evaluation_world, reference_points, with_headroom
     from marl_uav.training.checkpoint import load_policy
 
+    if episodes is not None and episodes < 1:
+        raise ConfigError(f"--episodes: must be >= 1, got {episodes}")
     cfg, team = load_policy(run_dir)
     n = episodes or cfg.eval.episodes
     world = evaluation_world(cfg.effective_scenario, cfg.eval)

@@ -409,7 +409,10 @@ def _last_means(log_path: Path, last: int = 100) -> dict[str, float]:
 
 def _merge_metrics(out: Path, update: dict[str, Any]) -> None:
     path = out / METRICS
-    data = json.loads(path.read_text()) if path.is_file() else {}
+    try:
+        data = json.loads(path.read_text()) if path.is_file() else {}
+    except ValueError as exc:  # torn or edited by hand: say so instead of a JSON traceback
+        raise ConfigError(f"{path}: not valid JSON ({exc}); delete it to have it rewritten") from None
     data.update(update)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, default=float))
