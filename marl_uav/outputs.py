@@ -34,14 +34,16 @@ def check_creatable(path: Path, *, what: str = "--out", directory: bool = True) 
 
 @contextmanager
 def removed_on_failure(path: Path, *, keep: Iterable[str] = ()) -> Iterator[Path]:
-    """On an exception in the block, remove `path` if it did not exist before the block and no
-    file named in `keep` (e.g. `checkpoint.pt`) lies anywhere under it; then re-raise."""
+    """On an exception in the block, remove what the block created of `path` and its parents (the
+    topmost directory that did not exist before it) unless a file named in `keep` (e.g.
+    `checkpoint.pt`) lies anywhere under it; then re-raise."""
     path = Path(path)
-    existed = path.exists()
+    missing = [p for p in (path, *path.parents) if not p.exists()]
     keep = set(keep)
     try:
         yield path
     except BaseException:
-        if not existed and path.is_dir() and not any(p.name in keep for p in path.rglob("*")):
-            shutil.rmtree(path, ignore_errors=True)
+        top = missing[-1] if missing else None
+        if top is not None and top.is_dir() and not any(p.name in keep for p in top.rglob("*")):
+            shutil.rmtree(top, ignore_errors=True)
         raise

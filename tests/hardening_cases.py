@@ -734,6 +734,9 @@ def _debris_cases() -> list[Case]:
     missing = "scenario.data.table=/nonexistent/t.npz"
     return [
         Case("debris", "train: missing table", train_cli([missing])),
+        Case("debris", "train: missing table, --out under new directories", train_cli([missing], "new/deep/run")),
+        Case("debris", "train: NaN loss before the first checkpoint, --out under a new directory",
+             lambda p: _nan_before_checkpoint(p)),
         Case("debris", "train: lagrange_lr=.nan", train_cli(["train.constraint=lagrangian", "train.lagrange_lr=.nan"])),
         Case("debris", "train: lr_critic=.inf", train_cli(["train.lr_critic=.inf"])),
         Case("debris", "train: heading_noise_var0=.inf", train_cli(["train.heading_noise_var0=.inf"])),
@@ -741,6 +744,7 @@ def _debris_cases() -> list[Case]:
         Case("debris", "train: K larger than the test split", table_cli(_small_split("test", 2), "train")),
         Case("debris", "run: missing table", lambda p: cli(["run", "--out", str(p / "r"), "--no-progress",
                                                             *sets([*TINY, missing])], p)),
+        Case("debris", "run: NaN critic loss, --out under a new directory", lambda p: _nan_run(p)),
         Case("debris", "run: a method fails at evaluation", lambda p: _run_eval_fails(p)),
         Case("debris", "sweep: missing table", lambda p: cli(["sweep", "--config", str(_sweep_file(p, [missing])),
                                                               "--out", str(p / "s"), "--no-progress"], p,
@@ -751,6 +755,34 @@ def _debris_cases() -> list[Case]:
         Case("debris", "prepare: fails after training (out is a directory)", lambda p: _prepare_out_dir(p)),
         Case("debris", "evaluate: truncated policy", run_dir_cli("evaluate", damage("policy.pt", "truncate"))),
     ]  # fmt: skip
+
+
+@contextlib.contextmanager
+def _nan_critic_loss() -> Iterator[None]:
+    """Every learner update reports a NaN critic loss (as a diverging critic would, at once)."""
+    from marl_uav.training.learner import Learner
+
+    original = Learner.update
+
+    def nan_loss(self: Any, *args: Any, **kwargs: Any) -> Any:
+        stats = original(self, *args, **kwargs)
+        return type(stats)(**{**stats.as_dict(), "critic_loss": float("nan")})
+
+    Learner.update = nan_loss  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        Learner.update = original  # type: ignore[method-assign]
+
+
+def _nan_before_checkpoint(tmp: Path) -> str:
+    with _nan_critic_loss():
+        return cli(["train", "--out", str(tmp / "new" / "run"), "--no-progress", *sets(TINY)], tmp)
+
+
+def _nan_run(tmp: Path) -> str:
+    with _nan_critic_loss():
+        return cli(["run", "--out", str(tmp / "new" / "r"), "--no-progress", *sets(TINY)], tmp)
 
 
 def _run_eval_fails(tmp: Path) -> str:

@@ -23,7 +23,7 @@ from marl_uav.training.learner import Learner
 from marl_uav.training.rundir import NonFiniteError, staging_path
 from marl_uav.training.trainer import train
 
-from .hardening_cases import SCEN, TINY, aec_snapshot, all_cases, classify, sets
+from .hardening_cases import SCEN, TINY, _nan_critic_loss, aec_snapshot, all_cases, classify, sets
 
 CASES = all_cases()
 CLASSES = sorted({c.cls for c in CASES})
@@ -105,18 +105,9 @@ def test_a_non_finite_run_stops_with_one_line_and_resumes_from_its_last_good_che
     assert _episodes(out) == list(range(6))
 
 
-def test_a_run_non_finite_before_its_first_checkpoint_leaves_nothing(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    original = Learner.update
-
-    def nan_loss(self, *args, **kwargs):
-        stats = original(self, *args, **kwargs)
-        return type(stats)(**{**stats.as_dict(), "critic_loss": float("nan")})
-
-    monkeypatch.setattr(Learner, "update", nan_loss)
-    with pytest.raises(NonFiniteError, match="critic_loss is nan.*nothing was kept"):
-        train(_tiny(), tmp_path / "run", progress=False)
+def test_a_run_non_finite_before_its_first_checkpoint_leaves_nothing(tmp_path: Path) -> None:
+    with _nan_critic_loss(), pytest.raises(NonFiniteError, match="critic_loss is nan.*nothing was kept"):
+        train(_tiny(), tmp_path / "new" / "run", progress=False)
     assert list(tmp_path.iterdir()) == []
 
 

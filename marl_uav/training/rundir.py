@@ -68,6 +68,8 @@ class RunStaging:
         if stale.exists():  # left by a killed attempt at this same --out
             shutil.rmtree(stale)
         self.path = out if self.committed else stale
+        missing = [p for p in (self.path, *self.path.parents) if not p.exists()]
+        self._created = missing[-1] if missing else None  # the topmost directory this run creates
         self.path.mkdir(parents=True, exist_ok=True)
 
     def save_checkpoint(self, state: dict[str, Any]) -> None:
@@ -85,8 +87,8 @@ class RunStaging:
     def __exit__(
         self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        if kind is not None and not self.committed:
-            shutil.rmtree(self.path, ignore_errors=True)
+        if kind is not None and not self.committed and self._created is not None:
+            shutil.rmtree(self._created, ignore_errors=True)
 
 
 def read_log(path: Path, upto: int) -> list[dict[str, str]]:
