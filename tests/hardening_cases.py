@@ -827,7 +827,10 @@ def all_cases() -> list[Case]:
 
 
 def classify(case: Case) -> str:
-    with tempfile.TemporaryDirectory(prefix="hardening-") as d:
+    import warnings
+
+    with tempfile.TemporaryDirectory(prefix="hardening-") as d, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torch warns about the crafted pickles; the cases judge the outcome
         cwd = os.getcwd()
         os.chdir(d)
         try:

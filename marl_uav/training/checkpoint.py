@@ -77,13 +77,12 @@ def read_torch_file(path: Path, what: str) -> dict[str, Any]:
 
 
 def save_checkpoint(state: dict[str, Any], run_dir: Path) -> None:
-    """Write the latest checkpoint, keeping the one before it as `checkpoint.prev.pt`."""
+    """Write the latest checkpoint, keeping the one before it as `checkpoint.prev.pt` (a kill
+    between the two steps leaves only the previous one, which `load_latest_checkpoint` uses)."""
     latest = run_dir / CHECKPOINT
-    tmp = latest.with_name(latest.name + ".tmp")
-    torch.save(state, tmp)
     if latest.is_file():
         os.replace(latest, run_dir / PREVIOUS)
-    os.replace(tmp, latest)
+    save_atomic(state, latest)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
