@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -19,6 +20,7 @@ from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 import yaml
 
 T = TypeVar("T")
+_FIELD_PREFIX = re.compile(r"^[a-z_][a-z0-9_.\[\]]*: ")
 
 
 class ConfigError(ValueError):
@@ -100,6 +102,17 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
     raise ConfigError(f"{where}: cannot read {value!r} as {_type_name(tp)}")
 
 
+def _with_section(where: str, msg: str) -> str:
+    """`msg` ("flight.speed_mps: …" or "seed: …") with the part of the dotted path `where`
+    ("scenario.flight") that it does not already start with."""
+    parts = where.split(".")
+    for i in range(len(parts)):
+        tail = ".".join(parts[i:])
+        if msg.startswith(f"{tail}.") or msg.startswith(f"{tail}:"):
+            return ".".join([*parts[:i], msg]) if i else msg
+    return f"{where}.{msg}"
+
+
 def from_dict(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
     """Build dataclass `cls` from `data`; unknown keys are errors naming them."""
     if not dataclasses.is_dataclass(cls):
@@ -119,7 +132,13 @@ def from_dict(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
         kwargs[name] = _convert(value, hints[name], path)
     try:
         return cls(**kwargs)
-    except ConfigError:
+    except ConfigError as exc:
+        # A section's own check names its fields relative to it (`seed: …`): add the section's path.
+        msg = str(exc)
+        if where and _FIELD_PREFIX.match(msg):
+            full = _with_section(where, msg)
+            if full != msg:
+                raise ConfigError(full) from None
         raise
     except TypeError as exc:
         raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
