@@ -59,6 +59,10 @@ class Case:
 
 
 # -- classification helpers --------------------------------------------------------------------
+LAST: list[str] = [""]
+"""The message of the last case's error (`python -m tests.hardening_cases -v` prints them)."""
+
+
 def _one_line(msg: str) -> bool:
     return bool(msg.strip()) and "\n" not in msg.strip() and "Traceback" not in msg
 
@@ -68,6 +72,7 @@ def api_call(fn: Callable[[], Any], errors: tuple[type[BaseException], ...] = (V
     try:
         fn()
     except errors as exc:
+        LAST[0] = str(exc)
         return "clear" if _one_line(str(exc)) else "traceback"
     except Exception:  # noqa: BLE001 - any other exception is what the probe counts
         return "traceback"
@@ -105,6 +110,7 @@ def cli(argv: list[str], root: Path, *, keep: set[str] | None = None) -> str:
     if rc == 0:
         return "silent"
     lines = [ln for ln in err.getvalue().splitlines() if ln.strip() and not ln.startswith("warning:")]
+    LAST[0] = " | ".join(lines)
     if rc != 2 or len(lines) != 1 or "Traceback" in err.getvalue():
         return "traceback"
     left = tree(root) - before - (keep or set())
@@ -845,13 +851,17 @@ def classify(case: Case) -> str:
 
 def main() -> None:
     import collections
+    import sys
     import warnings
 
     warnings.simplefilter("ignore")
     counts: dict[str, collections.Counter[str]] = collections.defaultdict(collections.Counter)
     bad = []
     for case in all_cases():
+        LAST[0] = ""
         got = classify(case)
+        if "-v" in sys.argv:
+            print(f"{case.cls:14s} {got:9s} {case.name}: {LAST[0]}")
         counts[case.cls][got] += 1
         counts["ALL"][got] += 1
         if got != case.expect:

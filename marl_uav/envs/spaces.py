@@ -122,9 +122,11 @@ def check_heading(agent: str, action: Any, space: spaces.Space[Any]) -> float:
         x = action[0]
     else:
         a = np.asarray(action) if action is not None else None
-        if a is None or a.shape not in ((1,), ()) or a.dtype.kind not in "fiu":
+        if a is None or a.shape not in ((1,), ()):
             shape = None if a is None else a.shape
             raise _bad(agent, space, f"a heading of shape (1,), got shape {shape}", action)
+        if a.dtype.kind not in "fiu":
+            raise _bad(agent, space, f"a real-valued heading (rad), got dtype {a.dtype}", action)
         x = a.reshape(-1)[0]
     theta = float(x)
     if not HEADING_LOW <= theta <= HEADING_HIGH:  # False for NaN too
@@ -152,9 +154,11 @@ def check_expert(agent: str, action: Any, space: spaces.Space[Any], num_ratios: 
     [0, 1] of shape (1,), binned by `expert_bin`."""
     if box:
         a = np.asarray(action) if action is not None else None
-        if a is None or a.shape not in ((1,), ()) or a.dtype.kind not in "fiu":
+        if a is None or a.shape not in ((1,), ()):
             shape = None if a is None else a.shape
             raise _bad(agent, space, f"a value of shape (1,), got shape {shape}", action)
+        if a.dtype.kind not in "fiu":
+            raise _bad(agent, space, f"a real value in [0, 1], got dtype {a.dtype}", action)
         x = float(a.reshape(-1)[0])
         if not 0.0 <= x <= 1.0:
             raise _bad(agent, space, "a finite value in [0, 1] mapped to the ratio bins", action)

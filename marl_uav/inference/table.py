@@ -178,7 +178,8 @@ class LogitTable:
     def load(cls, path: str | Path) -> LogitTable:
         path = Path(path)
         if not path.is_file():
-            raise TableError(f"logit table {path} does not exist; {HOW_TO_BUILD}")
+            what = "is not a file" if path.exists() else "does not exist"
+            raise TableError(f"logit table {path} {what}; {HOW_TO_BUILD}")
         try:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}

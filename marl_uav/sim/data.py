@@ -43,13 +43,15 @@ class Outcomes:
         )
 
 
-def gd_pools(entropy_S: np.ndarray, num_gds: int, mode: str, seed: int) -> list[np.ndarray]:
+def gd_pools(
+    entropy_S: np.ndarray, num_gds: int, mode: str, seed: int, where: str = "the logit table split"
+) -> list[np.ndarray]:
     """Sample indices each GD draws from."""
     s = len(entropy_S)
     if s < num_gds:
         raise TableError(
-            f"the logit table split has {s} samples, fewer than the {num_gds} GDs (gds.count); each GD needs a "
-            "pool of at least one sample: use a larger table or fewer GDs"
+            f"{where} has {s} samples, fewer than the {num_gds} GDs (gds.count); each GD needs a pool of at "
+            "least one sample: use a larger table or fewer GDs"
         )
     if mode == "iid":
         order = stream(seed, "partition").permutation(s)

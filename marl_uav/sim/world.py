@@ -52,7 +52,8 @@ class World:
             ref_xy_N2=reference_path(cfg),
             ratios_W=np.asarray(cfg.offload.ratios, dtype=np.float64),
             outcomes=outcomes,
-            pools=gd_pools(outcomes.entropy_S, cfg.num_gds, cfg.data.stream, cfg.seed),
+            pools=gd_pools(outcomes.entropy_S, cfg.num_gds, cfg.data.stream, cfg.seed,
+                           f"logit table {table.source} split {split!r}"),  # fmt: skip
             table=table,
         )
 

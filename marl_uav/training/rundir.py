@@ -45,7 +45,7 @@ def staging_path(out: Path) -> Path:
 
 def holds_run(out: Path) -> bool:
     """`out` holds a training run (a latest or previous checkpoint)."""
-    return (out / CHECKPOINT).is_file() or (out / PREVIOUS).is_file()
+    return (out / CHECKPOINT).exists() or (out / PREVIOUS).exists()
 
 
 def check_out_dir(out: Path) -> None:
