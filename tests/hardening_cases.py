@@ -553,10 +553,14 @@ _TRAINED: dict[str, Path] = {}
 def trained_run(kind: str = "plain") -> Path:
     """A tiny finished run (trained once per process), copied by the cases that damage it."""
     if kind not in _TRAINED:
+        import atexit
+        import shutil
+
         from marl_uav.training.config import load_run_config
         from marl_uav.training.trainer import train
 
         root = Path(tempfile.mkdtemp(prefix="hardening-run-"))
+        atexit.register(shutil.rmtree, root, ignore_errors=True)
         train(load_run_config(None, TINY), root / "run", progress=False)
         _TRAINED[kind] = root / "run"
     return _TRAINED[kind]
