@@ -56,8 +56,13 @@ def heading_mean(actor: UAVActor | NumpyUAVActor, uav_obs_BD: np.ndarray) -> np.
     return th.numpy().astype(np.float64)
 
 
-def to_action_heading(theta_B: np.ndarray) -> np.ndarray:
-    """Clip to [−π, π] (the paper's clip) and round to float32, as the AEC Box action holds it."""
+def to_action_heading(theta_B: np.ndarray, *, wrap: bool = False) -> np.ndarray:
+    """Clip to [−π, π] (the paper's clip) and round to float32, as the AEC Box action holds it.
+    `wrap=True` (a residual UAV actor, whose headings are angles around the duty path's
+    direction) wraps into [−π, π] instead, so noise near ±π turns the UAV the short way round
+    rather than piling up at the clip."""
+    if wrap:
+        theta_B = np.arctan2(np.sin(theta_B), np.cos(theta_B))
     return np.clip(theta_B, -math.pi, math.pi).astype(np.float32).astype(np.float64)
 
 
@@ -66,6 +71,20 @@ def _softmax(x: np.ndarray, tau: float) -> np.ndarray:
     z = z - z.max(axis=-1, keepdims=True)
     e = np.exp(z)
     return e / e.sum(axis=-1, keepdims=True)
+
+
+def relaxed_top_k_np(scores: np.ndarray, k: int, tau: float) -> np.ndarray:
+    """numpy spelling of `agents.networks.relaxed_top_k` (successive softmax; the collector's
+    relaxed ẑ_ξ under `train.relaxation = relaxed_topk`), float64."""
+    s = np.asarray(scores, dtype=np.float64)
+    alpha = np.zeros_like(s)
+    out = np.zeros_like(s)
+    tiny = np.finfo(np.float32).tiny  # the torch spelling's clamp (float32 learner)
+    for _ in range(k):
+        s = s + np.log(np.maximum(1.0 - alpha, tiny))
+        alpha = _softmax(s, tau)
+        out = out + alpha
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,12 +109,17 @@ def explore_decision(
     tau_xi: float,
     tau_omega: float,
     max_offload: int,
+    relaxation: str = "softmax",
 ) -> ExploredDecision:
+    """Hard decision and relaxed vectors. `relaxation`: `softmax` (paper: ẑ_ξ is one K-way
+    softmax, near one-hot on the first pick) or `relaxed_topk` (ẑ_ξ is the successive-softmax
+    relaxation of the U-subset whose hard sample the top-U already is)."""
     pxi = zxi_BK.astype(np.float64) + gxi_BK
     pom = zom_BKW.astype(np.float64) + gom_BKW
     sel = top_u(pxi, max_offload)
     idx = np.where(sel, np.argmax(pom, axis=-1), 0)
-    return ExploredDecision(sel, idx, _softmax(pxi, tau_xi), _softmax(pom, tau_omega))
+    zxi = relaxed_top_k_np(pxi, max_offload, tau_xi) if relaxation == "relaxed_topk" else _softmax(pxi, tau_xi)
+    return ExploredDecision(sel, idx, zxi, _softmax(pom, tau_omega))
 
 
 def greedy_decision(zxi_BK: np.ndarray, zom_BKW: np.ndarray, max_offload: int) -> tuple[np.ndarray, np.ndarray]:
@@ -133,7 +157,7 @@ class LearnedHeading:
         th = heading_mean(self.actor, uav_observation(world, st))
         if explore and self.noise_var > 0:
             th = th + math.sqrt(self.noise_var) * self._rng.standard_normal(st.batch)
-        return to_action_heading(th)
+        return to_action_heading(th, wrap=self.actor.residual)
 
 
 @dataclass
@@ -206,6 +230,7 @@ class RouterAgent:
     noise: ExplorationNoise | None = None
     tau_xi: float = 1.0
     tau_omega: float = 1.0
+    relaxation: str = "softmax"
 
     def act(self, observation: np.ndarray, *, explore: bool) -> np.ndarray:
         zxi, zom = inference_logits(self.actor, np.asarray(observation)[None])
@@ -220,6 +245,7 @@ class RouterAgent:
                 tau_xi=self.tau_xi,
                 tau_omega=self.tau_omega,
                 max_offload=self.max_offload,
+                relaxation=self.relaxation,
             )
             self.stash.decision, sel = d, d.selected_BK[0]
         else:
@@ -261,7 +287,7 @@ class UAVAgent:
             if self.noise is None:
                 raise ValueError("UAVAgent: explore=True needs a noise source")
             th = th + math.sqrt(self.noise_var) * self.noise.normal(1)
-        return to_action_heading(th).astype(np.float32)
+        return to_action_heading(th, wrap=self.actor.residual).astype(np.float32)
 
 
 def learned_agents(
@@ -274,11 +300,12 @@ def learned_agents(
     tau_xi: float = 1.0,
     tau_omega: float = 1.0,
     noise_var: float = 0.0,
+    relaxation: str = "softmax",
 ) -> tuple[dict[str, Any], DecisionStash]:
     """agent-id → Agent for the AEC env (all learned), and the stash the router fills."""
     stash = DecisionStash()
     agents: dict[str, Any] = {
-        ROUTER: RouterAgent(inference, max_offload, stash, noise, tau_xi, tau_omega),
+        ROUTER: RouterAgent(inference, max_offload, stash, noise, tau_xi, tau_omega, relaxation),
         UAV: UAVAgent(uav, noise, noise_var),
     }
     for k in range(num_gds):

@@ -15,14 +15,29 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
 
-def action_dim(num_gds: int, num_ratios: int) -> int:
-    """Dimension of ã = [θ, ẑ_ξ, ξ ⊙ ẑ_ω]: 1 + K + K·|Ω|."""
-    return 1 + num_gds + num_gds * num_ratios
+def action_dim(num_gds: int, num_ratios: int, heading_dim: int = 1) -> int:
+    """Dimension of ã = [θ, ẑ_ξ, ξ ⊙ ẑ_ω]: H + K + K·|Ω| (H = 1 for the angle θ, 2 for
+    (cos θ, sin θ))."""
+    return heading_dim + num_gds + num_gds * num_ratios
+
+
+HEADING_DIMS = {"angle": 1, "unit": 2}
+"""Width of the heading's slot in ã for each `train.heading_encoding`."""
+
+
+def heading_features(theta_B: torch.Tensor, encoding: str) -> torch.Tensor:
+    """The heading as the critic sees it: (B, 1) the angle θ (paper), or (B, 2) (cos θ, sin θ),
+    which is continuous across ±π (the angle jumps by 2π there although the flight does not)."""
+    if encoding == "unit":
+        return torch.stack([torch.cos(theta_B), torch.sin(theta_B)], dim=-1)
+    return theta_B.unsqueeze(-1)
 
 
 def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
@@ -36,15 +51,76 @@ def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
     )
 
 
-class UAVActor(nn.Module):
-    """π_UAV(o[n], ξ, ω) → θ = π·tanh(·) ∈ (−π, π). Input: the sim's UAV observation."""
+@dataclass(frozen=True, eq=False)
+class ReferenceFrame:
+    """What a residual UAV actor knows of its duty: the reference checkpoints and how o[n]
+    encodes the slot and the position, so it can read q[n] and q_ref[n+1] off its observation.
+    o[n] = (n/N, (q − centre)/half, …) (`marl_uav.sim.observe`)."""
 
-    def __init__(self, uav_obs_dim: int, hidden: int) -> None:
+    reference_N2: np.ndarray
+    """(N, 2) reference checkpoints q_ref (m)."""
+    center_2: np.ndarray
+    half_2: np.ndarray
+
+    def offsets_np(self, obs_BD: np.ndarray, ahead: int) -> np.ndarray:
+        """(B, 2) q_ref[n + ahead] − q[n] (m), read from the observation (the slot clipped into
+        the mission)."""
+        n_slots = len(self.reference_N2)
+        slot = np.rint(obs_BD[:, 0].astype(np.float64) * n_slots).astype(np.int64) + ahead
+        q = obs_BD[:, 1:3].astype(np.float64) * self.half_2 + self.center_2
+        return self.reference_N2[np.clip(slot, 0, n_slots - 1)] - q
+
+    def base_heading_np(self, obs_BD: np.ndarray) -> np.ndarray:
+        """(B,) heading from q[n] toward q_ref[n+1] (float64), read from the observation."""
+        d = self.offsets_np(obs_BD, 1)
+        return np.arctan2(d[:, 1], d[:, 0])
+
+    def features_np(self, obs_BD: np.ndarray, aheads: tuple[int, ...]) -> np.ndarray:
+        """(B, 2·len(aheads)) float32 offsets to the checkpoints n + ahead, normalised by the
+        area's half extent (o[n]'s position scale)."""
+        return np.concatenate([self.offsets_np(obs_BD, a) / self.half_2 for a in aheads], axis=1).astype(np.float32)
+
+
+class UAVActor(nn.Module):
+    """π_UAV(o[n], ξ, ω) → θ. Input: the sim's UAV observation.
+
+    `frame=None` (paper): θ = π·tanh(f(o)) ∈ (−π, π). With a `ReferenceFrame` **(ours,
+    `train.heading_head = residual`)**: θ = wrap(β[n] + π·tanh(f(o))) where β[n] is the heading
+    from q[n] toward the next reference checkpoint, read off the observation; the last layer
+    starts near zero, so an untrained actor flies the duty path and learning moves it off the
+    path only where the critic says that pays. The flight's function class is the same (any θ
+    is reachable); only the starting point and the parameterisation differ."""
+
+    def __init__(self, uav_obs_dim: int, hidden: int, frame: ReferenceFrame | None = None) -> None:
         super().__init__()
-        self.net = mlp(uav_obs_dim, hidden, 1)
+        # A residual actor also sees the offset to its next checkpoint (from the frame).
+        self.net = mlp(uav_obs_dim + (2 if frame is not None else 0), hidden, 1)
+        self.frame = frame
+        if frame is not None:
+            last = self.net[-1]
+            assert isinstance(last, nn.Linear)
+            with torch.no_grad():
+                last.weight.mul_(0.01)
+                last.bias.zero_()
+
+    @property
+    def residual(self) -> bool:
+        return self.frame is not None
 
     def forward(self, uav_obs_BD: torch.Tensor) -> torch.Tensor:
-        return math.pi * torch.tanh(self.net(uav_obs_BD).squeeze(-1))
+        return self.heading_and_residual(uav_obs_BD)[0]
+
+    def heading_and_residual(self, uav_obs_BD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(θ, δ): the heading and, for a residual actor, its turn δ away from the duty path's
+        direction (for an absolute actor δ = θ)."""
+        if self.frame is None:
+            th = math.pi * torch.tanh(self.net(uav_obs_BD).squeeze(-1))
+            return th, th
+        o = uav_obs_BD.detach().numpy()
+        x = torch.cat([uav_obs_BD, torch.from_numpy(self.frame.features_np(o, (1,)))], dim=-1)
+        delta = math.pi * torch.tanh(self.net(x).squeeze(-1))
+        th = torch.from_numpy(self.frame.base_heading_np(o)).to(delta.dtype) + delta
+        return torch.atan2(torch.sin(th), torch.cos(th)), delta
 
 
 class GroupedLinear(nn.Module):
@@ -118,14 +194,41 @@ InferenceActor = MoEInference | MonolithicInference
 def assemble_action(
     theta_B: torch.Tensor, zxi_BK: torch.Tensor, zom_BKW: torch.Tensor, xi_BK: torch.Tensor, *, masked: bool
 ) -> torch.Tensor:
-    """ã = [θ, ẑ_ξ, (ξ ⊙) ẑ_ω] as (B, 1 + K + K·W). Pass zero ẑ at slots before a decision."""
+    """ã = [θ, ẑ_ξ, (ξ ⊙) ẑ_ω] as (B, H + K + K·W). θ is (B,) (the angle, H = 1) or already
+    encoded as (B, H) (`heading_features`). Pass zero ẑ at slots before a decision."""
     zom = zom_BKW * xi_BK.unsqueeze(-1) if masked else zom_BKW
-    return torch.cat([theta_B.unsqueeze(-1), zxi_BK, zom.flatten(1)], dim=-1)
+    head = theta_B.unsqueeze(-1) if theta_B.dim() == 1 else theta_B
+    return torch.cat([head, zxi_BK, zom.flatten(1)], dim=-1)
 
 
 def gumbel_softmax(logits: torch.Tensor, tau: float, gumbel: torch.Tensor) -> torch.Tensor:
     """softmax((z + g) / τ) over the last axis, g ~ Gumbel(0, 1) given (reparameterised)."""
     return torch.softmax((logits + gumbel) / tau, dim=-1)
+
+
+def relaxed_top_k(scores: torch.Tensor, k: int, tau: float) -> torch.Tensor:
+    """Relaxed k-hot vector of the top-k of `scores` over the last axis (successive softmax,
+    Xie & Ermon 2019, "Reparameterizable subset sampling via continuous relaxations"): k
+    softmaxes at temperature τ, each after down-weighting what the previous ones picked by
+    log(1 − α). Sums to k; as τ → 0 it tends to the k-hot vector of top-k(scores). With
+    scores = z + g (Gumbel) its hard sample is the Gumbel-top-k. `agents.learned.relaxed_top_k_np`
+    is the numpy spelling (the collector's), pinned to this one by a test."""
+    s = scores
+    alpha = torch.zeros_like(scores)
+    out = torch.zeros_like(scores)
+    tiny = torch.finfo(scores.dtype).tiny
+    for _ in range(k):
+        s = s + torch.log(torch.clamp(1.0 - alpha, min=tiny))
+        alpha = torch.softmax(s / tau, dim=-1)
+        out = out + alpha
+    return out
+
+
+def hard_top_k(scores: torch.Tensor, k: int) -> torch.Tensor:
+    """{0, 1} mask of the k largest entries of the last axis (ties to the lower index, as
+    `marl_uav.sim.offload.top_u`)."""
+    order = torch.argsort(scores, dim=-1, descending=True, stable=True)[..., :k]  # stable: ties keep index order
+    return torch.zeros_like(scores).scatter_(-1, order, 1.0)
 
 
 class Critics(nn.Module):
@@ -135,14 +238,23 @@ class Critics(nn.Module):
 
     GROUPS = ("uav", "router", "experts")
 
-    def __init__(self, obs_dim: int, hidden: int, num_gds: int, num_ratios: int, *, decentralised: bool) -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: int,
+        num_gds: int,
+        num_ratios: int,
+        *,
+        decentralised: bool,
+        heading_dim: int = 1,
+    ) -> None:
         super().__init__()
-        k, w = num_gds, num_ratios
+        k, w, h = num_gds, num_ratios, heading_dim
         if decentralised:
-            self.slices: Sequence[tuple[int, int]] = ((0, 1), (1, 1 + k), (1 + k, 1 + k + k * w))
+            self.slices: Sequence[tuple[int, int]] = ((0, h), (h, h + k), (h + k, h + k + k * w))
             self.names: tuple[str, ...] = self.GROUPS
         else:
-            self.slices = ((0, action_dim(k, w)),)
+            self.slices = ((0, action_dim(k, w, h)),)
             self.names = ("unified",)
         self.nets = nn.ModuleList(mlp(obs_dim + (b - a), hidden, 1) for a, b in self.slices)
 
@@ -172,9 +284,6 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
 # Collecting steps the actors at tiny batches (B = 1 … E) every slot, where torch's per-call
 # overhead (~100 µs per MLP) dominates; a float32 numpy copy of the weights, taken once per
 # collection (the weights change only in updates), runs the same MLP in ~10 µs.
-import numpy as np  # noqa: E402
-
-
 class NumpyMLP:
     """A frozen float32 copy of an `mlp` (Linear/ReLU stack)."""
 
@@ -194,9 +303,19 @@ class NumpyMLP:
 class NumpyUAVActor:
     def __init__(self, actor: UAVActor) -> None:
         self.net = NumpyMLP(actor.net)
+        self.frame = actor.frame
+
+    @property
+    def residual(self) -> bool:
+        return self.frame is not None
 
     def __call__(self, uav_obs_BD: np.ndarray) -> np.ndarray:
-        return np.float32(math.pi) * np.tanh(self.net(uav_obs_BD)[:, 0])
+        if self.frame is None:
+            return np.float32(math.pi) * np.tanh(self.net(uav_obs_BD)[:, 0])
+        x = np.concatenate([uav_obs_BD, self.frame.features_np(uav_obs_BD, (1,))], axis=1)
+        delta = np.float32(math.pi) * np.tanh(self.net(x)[:, 0])
+        th = self.frame.base_heading_np(uav_obs_BD) + delta
+        return np.arctan2(np.sin(th), np.cos(th)).astype(np.float32)
 
 
 class NumpyGroupedExperts:

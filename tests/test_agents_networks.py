@@ -37,15 +37,22 @@ def test_action_dim_is_one_plus_k_plus_sum_of_ratios(k: int, w: int) -> None:
     assert a.shape == (7, 1 + k + k * w)
 
 
+@pytest.mark.parametrize("paper", [True, False])
 @pytest.mark.parametrize("critic_input", ["observation", "state"])
-def test_critic_input_has_the_stated_dimension(critic_input: str) -> None:
-    cfg = load_run_config(None, [*TINY, f"train.critic_input={critic_input}"])
+def test_critic_input_has_the_stated_dimension(critic_input: str, paper: bool) -> None:
+    cfg = load_run_config(
+        "configs/train/paper_update.yaml" if paper else None, [*TINY, f"train.critic_input={critic_input}"]
+    )
     learner, world = build_learner(cfg)
     layout = ObsLayout.of(world)
     k, w = world.num_gds, len(world.ratios_W)
     obs_dim = layout.obs_dim if critic_input == "observation" else layout.state_dim
     first = learner.critics.nets[0][0]
-    assert first.in_features == obs_dim + 1 + k + k * w == obs_dim + action_dim(k, w)
+    if paper:  # o ⊕ [θ, ẑ_ξ, ξ ⊙ ẑ_ω]
+        assert first.in_features == obs_dim + 1 + k + k * w == obs_dim + action_dim(k, w)
+    else:  # o ⊕ phase (N_sync) ⊕ reference offsets (4) ⊕ [cos θ, sin θ, ẑ_ξ, ξ ⊙ ẑ_ω]
+        n_sync = world.cfg.timing.n_sync
+        assert first.in_features == obs_dim + n_sync + 4 + 2 + k + k * w == obs_dim + n_sync + 4 + action_dim(k, w, 2)
 
 
 def test_decentralised_critics_see_only_their_group() -> None:

@@ -87,6 +87,14 @@ class SlotResult:
         return obj
 
 
+def local_inference_reward(world: World, st: BatchState, period: int) -> np.ndarray:
+    """(B,) −Σ_k CE_k of the *local* answers of `period`'s samples: the inference reward that
+    period gives when nobody offloads. It does not depend on any decision (the samples are
+    exogenous), so a learner may subtract it from the period's reward as a baseline."""
+    samples = st.samples_BPK[:, period, :]
+    return -world.outcomes.ce_SO[samples, 0].sum(axis=1)
+
+
 def reset(world: World, seeds: Sequence[int]) -> BatchState:
     """B fresh episodes, one per seed (the seed drives the episode's data stream)."""
     seeds = tuple(check_seed(s, f"reset: seeds[{i}]") for i, s in enumerate(seeds))

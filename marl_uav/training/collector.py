@@ -36,10 +36,11 @@ from agents.networks import (
     UAVActor,
 )
 from marl_uav.sim import advance, decide, global_state, observation, reset, uav_observation
-from marl_uav.sim.core import M2_PER_KM2
+from marl_uav.sim.core import M2_PER_KM2, local_inference_reward
 from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.offload import top_u
 from marl_uav.sim.schedule import UAV
+from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 from marl_uav.training.replay import EpisodeBatch
 
@@ -67,6 +68,14 @@ class EpisodeStats:
     """Share of (GD, period) tasks with an upload attempt (ξ = 1, ω > 0)."""
     upload_ok_share_B: np.ndarray
     """Successes / attempts (NaN-free: 0 when no attempt)."""
+    attempts_BK: np.ndarray
+    """Upload attempts per GD over the episode (for the per-GD offload shares)."""
+    served_dist_m_B: np.ndarray
+    """Mean horizontal UAV–GD distance over the window slots of every upload attempt (NaN
+    without attempts): how close the flight comes to the GDs it serves."""
+    served_dist_ref_m_B: np.ndarray
+    """The same distance from the reference checkpoints of those slots (what following the duty
+    path would have given the same attempts)."""
 
 
 @dataclass
@@ -107,6 +116,7 @@ class _Recorder:
         self.critic_obs = np.zeros((b, n, c), f) if c is not None else None
         self.theta = np.zeros((b, n), f)
         self.r_inf = np.zeros((b, n), f)
+        self.r_local = np.zeros((b, n), f)
         self.dev_km2 = np.zeros((b, n), f)
         self.zxi = np.zeros((b, p, k), f)
         self.zom = np.zeros((b, p, k, w), f)
@@ -114,6 +124,27 @@ class _Recorder:
         self.correct = np.zeros(b)
         self.attempts = np.zeros(b)
         self.ok = np.zeros(b)
+        self.attempts_BK = np.zeros((b, k))
+        self.attempt_BPK = np.zeros((b, p, k), dtype=bool)
+
+    def period_end(
+        self,
+        world: World,
+        st: BatchState,
+        period: int,
+        correct: np.ndarray,
+        att: np.ndarray,
+        ok: np.ndarray,
+        row: int | slice = slice(None),
+    ) -> None:
+        """Book a period's end: counts, and the local-answer baseline of its reward."""
+        self.correct[row] += correct.sum(axis=-1)
+        self.attempts[row] += att.sum(axis=-1)
+        self.ok[row] += ok.sum(axis=-1)
+        self.attempts_BK[row] += att
+        self.attempt_BPK[row, period] = att
+        r_local = local_inference_reward(world, st, period)
+        self.r_local[row, world.schedule.period_end(period)] = r_local[0] if isinstance(row, int) else r_local
 
     def batch(self) -> EpisodeBatch:
         return EpisodeBatch(
@@ -122,6 +153,7 @@ class _Recorder:
             critic_obs=self.critic_obs,
             theta=self.theta,
             r_inf=self.r_inf,
+            r_local=self.r_local,
             dev_km2=self.dev_km2,
             zxi=self.zxi,
             zom=self.zom,
@@ -130,6 +162,7 @@ class _Recorder:
 
     def stats(self, world: World, traj_BN2: np.ndarray) -> EpisodeStats:
         tasks = world.schedule.num_periods * world.num_gds
+        served, served_ref = served_distances(world, traj_BN2, self.attempt_BPK)
         return EpisodeStats(
             d_dev_m_B=path_deviation(traj_BN2, world.ref_xy_N2),
             accuracy_B=self.correct / tasks,
@@ -137,7 +170,30 @@ class _Recorder:
             dev_km2_B=self.dev_km2.astype(np.float64).sum(axis=1),
             offload_share_B=self.attempts / tasks,
             upload_ok_share_B=np.divide(self.ok, self.attempts, out=np.zeros_like(self.ok), where=self.attempts > 0),
+            attempts_BK=self.attempts_BK,
+            served_dist_m_B=served,
+            served_dist_ref_m_B=served_ref,
         )
+
+
+def served_distances(world: World, traj_BN2: np.ndarray, attempt_BPK: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(B,) mean horizontal distance UAV–GD over the window slots of each attempt, for the flown
+    trajectory and for the reference checkpoints (NaN for an episode without attempts)."""
+    sch = world.schedule
+    b = traj_BN2.shape[0]
+    tot, tot_ref, cnt = np.zeros(b), np.zeros(b), np.zeros(b)
+    for period in range(sch.num_periods):
+        slots = list(sch.window_slots(period))
+        att = attempt_BPK[:, period]
+        if not slots or not att.any():
+            continue
+        d = np.linalg.norm(traj_BN2[:, slots, None, :] - world.gd_xy_K2[None, None], axis=-1).mean(axis=1)
+        d_ref = np.linalg.norm(world.ref_xy_N2[slots, None, :] - world.gd_xy_K2[None], axis=-1).mean(axis=0)
+        tot += (d * att).sum(axis=1)
+        tot_ref += (d_ref[None] * att).sum(axis=1)
+        cnt += att.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return tot / cnt, tot_ref / cnt
 
 
 def _one_hot(idx_BK: np.ndarray, w: int) -> np.ndarray:
@@ -152,8 +208,10 @@ def collect_batched(
     noise: ExplorationNoise,
     *,
     critic_state: bool,
+    relaxation: str = "softmax",
 ) -> tuple[EpisodeBatch, EpisodeStats]:
-    """Roll out len(seeds) episodes in lockstep with exploration."""
+    """Roll out len(seeds) episodes in lockstep with exploration (`relaxation`: how ẑ_ξ is
+    recorded, `train.relaxation`)."""
     st = reset(world, seeds)
     b, k, w = st.batch, world.num_gds, len(world.ratios_W)
     u = world.cfg.offload.max_offload
@@ -176,6 +234,7 @@ def collect_batched(
                     tau_xi=expl.tau_xi,
                     tau_omega=expl.tau_omega,
                     max_offload=u,
+                    relaxation=relaxation,
                 )
                 sel, idx = d.selected_BK, d.ratio_idx_BK
                 rec.zxi[:, p], rec.zom[:, p] = d.zxi_BK, d.zom_BKW
@@ -188,7 +247,7 @@ def collect_batched(
             decide(world, st, sel, idx)
         uo = uav_observation(world, st, o)
         if actors.uav is not None:
-            th = to_action_heading(heading_mean(actors.uav, uo) + sigma * noise.normal(b))
+            th = to_action_heading(heading_mean(actors.uav, uo) + sigma * noise.normal(b), wrap=actors.uav.residual)
         else:
             assert actors.heading_part is not None
             th = to_action_heading(actors.heading_part.heading(world, st, explore=False))
@@ -199,9 +258,7 @@ def collect_batched(
         rec.r_inf[:, n] = res.reward_inference_B
         rec.dev_km2[:, n] = res.deviation_sq_B / M2_PER_KM2
         if res.period_end:
-            rec.correct += res.correct_BK.sum(axis=1)
-            rec.attempts += res.offloaded_BK.sum(axis=1)
-            rec.ok += res.upload_ok_BK.sum(axis=1)
+            rec.period_end(world, st, sch.period_of(n), res.correct_BK, res.offloaded_BK, res.upload_ok_BK)
     return rec.batch(), rec.stats(world, st.traj_BN2)
 
 
@@ -213,6 +270,7 @@ def collect_aec(
     noise: ExplorationNoise,
     *,
     critic_state: bool,
+    relaxation: str = "softmax",
 ) -> tuple[EpisodeBatch, EpisodeStats]:
     """Roll out one episode through the PettingZoo AEC env (`marl_uav.raw_env`) with the learned
     `Agent` adapters; records the same arrays as `collect_batched`."""
@@ -231,6 +289,7 @@ def collect_aec(
         tau_xi=expl.tau_xi,
         tau_omega=expl.tau_omega,
         noise_var=expl.noise_var,
+        relaxation=relaxation,
     )
     env.reset(seed=int(seed))
     uw = env.unwrapped
@@ -260,9 +319,16 @@ def collect_aec(
             info = uw.infos[UAV]
             rec.r_inf[0, n] = info["reward_inference"]
             rec.dev_km2[0, n] = info["deviation_sq"] / M2_PER_KM2
-            rec.correct += np.sum(info["correct"])
-            rec.attempts += np.sum(info["offloaded"])
-            rec.ok += np.sum(info["upload_ok"])
+            if sch.is_period_end_N[n]:
+                rec.period_end(
+                    world,
+                    uw.sim_state,
+                    sch.period_of(n),
+                    np.asarray(info["correct"], dtype=bool),
+                    np.asarray(info["offloaded"], dtype=bool),
+                    np.asarray(info["upload_ok"], dtype=bool),
+                    row=0,
+                )
             n += 1
     traj = uw.sim_state.traj_BN2.copy()
     env.close()

@@ -78,6 +78,77 @@ class TrainConfig:
     about activating each GD's expert block (FT, 2000 episodes: 95.5 % test accuracy vs 92.7 %
     with `relaxed`; one seed; docs/training.md)."""
 
+    # -- the update path: the paper's, with its defects fixed, and what goes beyond it -----------
+    # `configs/train/paper_update.yaml` sets every field of this block to the paper's value
+    # (the update as Algorithm 1 states it, bit-identical to the code before these switches);
+    # docs/training.md measures each against it.
+    relaxation: Literal["softmax", "relaxed_topk"] = "relaxed_topk"
+    """How ẑ_ξ relaxes the U-subset ξ. `softmax` (paper): one K-way Gumbel-softmax, near one-hot
+    on the first pick at the annealed τ_ξ, so the critic hardly sees the other selected GDs.
+    `relaxed_topk` **(ours)**: successive softmax (Xie & Ermon 2019), the relaxation of a U-subset
+    whose hard sample is the Gumbel-top-U the collector already takes; it sums to U."""
+    consistent_decisions: bool = True
+    """**(fix)** Every joint action the critic is asked about is one that can occur. `False`
+    (paper code): the actor loss pairs a fresh Gumbel sample's ẑ_ξ with the *stored* ξ as the
+    expert mask, and the target pairs the target actor's ẑ with the stored ξ — 10–49 % of those
+    combinations never occur in the replay. `True`: the actor loss masks by its own sample's
+    hard top-U; the target takes the target actor's own decision at a decision slot and the
+    executed (held) decision at the period's later slots, where the decision is no longer a
+    choice."""
+    critic_phase: bool = True
+    """**(fix)** The critic also sees the slot's phase within its sync period (one-hot over
+    N_sync): o[n] carries it only through n/N, and the value of a held decision depends on how
+    much of its window is left."""
+    critic_reference: bool = True
+    """**(ours)** The critic also sees the offsets from q[n] to the reference checkpoints
+    q_ref[n] and q_ref[n+1] (read off o[n] with the scenario's reference path): the deviation
+    cost, and what a heading does to it, become a simple function of its input instead of one
+    it must memorise from (n/N, q)."""
+    critic_fingerprint: bool = True
+    """**(ours)** The critic also sees the training progress e / episodes at which each replayed
+    episode was collected (a "fingerprint", Foerster et al. 2017, *Stabilising experience replay
+    for deep multi-agent RL*), and the actors are scored at the current progress. Without it the
+    critic explains the rise of the return as the inference actors learn by whatever else
+    distinguishes old data from new — the flight — and the UAV actor chases that: measured, the
+    learned UAV turned away from the duty path after ~300 episodes while the critic rated the
+    reverse heading 0.5 above the path's (docs/training.md)."""
+    deviation_timing: Literal["slot", "next"] = "next"
+    """When the critic is charged the deviation term. `slot` (paper): r[n] holds −λ‖q[n] −
+    q_ref[n]‖², which no action of slot n affects. `next` **(ours)**: r[n] holds slot n+1's term
+    (slot 0 keeps its own too), the consequence of θ[n]; with γ = 1 every episode's return is
+    unchanged, so is the optimal policy, but the heading's cost arrives one bootstrap earlier."""
+    critic_target: Literal["one_step", "period"] = "period"
+    """`one_step` (paper): y[n] = r[n] + γ·Q'(o[n+1], â[n+1]). `period` **(ours)**: y[n] = the
+    rewards to the end of n's period + γ^h·Q'(first slot of the next period): an n-step target
+    aligned with the periods, so the decision slot's target holds its own period's inference
+    reward directly instead of after two slow bootstraps (τ_c = 1e-3)."""
+    reward_baseline: Literal["none", "local"] = "local"
+    """`none` (paper): the critic learns r = −Σ_k CE_k − λ‖q − q_ref‖². `local` **(ours)**: it
+    learns r − b with b = −Σ_k CE_k of the local answers (`sim.core.local_inference_reward`),
+    i.e. the period's CE *reduction* by offloading. b depends on no decision (the samples are
+    exogenous), so the optimal policy is unchanged; it removes most of the reward's variance,
+    which no decision can reach."""
+    gating_step: float = 1.0
+    """**(ours)** Weight of the critic-guided gating step (0 = off, paper): at each decision
+    state of the mini-batch, score the candidate U-subsets with the current critic (all C(K, U)
+    when ≤ `gating_candidates`, else the current top-U and random one-swap neighbours of it) and
+    pull the gating toward the best by cross-entropy, −Σ_{k∈S*} log softmax(z_ξ)_k."""
+    gating_candidates: int = 64
+    """Largest candidate set the gating step scores per decision state **(ours)**."""
+    heading_encoding: Literal["angle", "unit"] = "unit"
+    """How the critic sees the heading: `angle` (paper) θ ∈ [−π, π], which jumps by 2π where the
+    flight does not; `unit` **(ours)** (cos θ, sin θ)."""
+    heading_head: Literal["absolute", "residual"] = "residual"
+    """UAV actor output: `absolute` (paper) θ = π·tanh(f(o)); `residual` **(ours)** θ = wrap(β +
+    π·tanh(f(o))) with β the heading toward the next reference checkpoint (read off o[n]) and f
+    starting near zero, so an untrained UAV flies its duty and learns to leave it only where the
+    critic says that pays (`agents.networks.UAVActor`)."""
+
+    heading_residual_penalty: float = 0.0
+    """**(ours)** With `heading_head = residual`: the actor loss adds this weight times the mean
+    squared turn δ (rad²) away from the duty path's direction, so the UAV leaves its duty only
+    where the critic's gradient says that pays more than the penalty. 0 = off."""
+
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
     """τ_ξ[0], Gumbel-softmax temperature of the offload (gating) relaxation."""
@@ -135,6 +206,11 @@ class TrainConfig:
     """Write a checkpoint every this many episodes (and at the end); 0 = only at the end."""
     log_every: int = 1
     """Write a CSV log row every this many episodes."""
+    diagnostics_every: int = 50
+    """Recompute the learning diagnostics (`marl_uav.training.diagnostics`: the critic's ranking
+    of candidate selections, the gating's agreement with greedy-entropy, its logit spread) on a
+    fixed set of decision states every this many episodes; rows in between repeat the last
+    value. 0 = off. They read no training stream, so they change no result."""
     tensorboard: bool = True
     """Also log to TensorBoard when `torch.utils.tensorboard` is importable."""
 
@@ -169,12 +245,19 @@ class TrainConfig:
             "temperature_floor",
             "heading_noise_floor",
             "checkpoint_every",
+            "diagnostics_every",
             "threads",
             "lagrange_lr",
             "lagrange_max",
             "seed",
         ):
             pos(name, allow_zero=True)
+        if self.gating_step < 0:
+            raise ConfigError(f"train.gating_step: must be >= 0, got {self.gating_step}")
+        if self.heading_residual_penalty < 0:
+            raise ConfigError(f"train.heading_residual_penalty: must be >= 0, got {self.heading_residual_penalty}")
+        if self.gating_candidates < 2:
+            raise ConfigError(f"train.gating_candidates: must be >= 2, got {self.gating_candidates}")
         for name in ("tau_actor", "tau_critic"):
             v = getattr(self, name)
             if not 0 < v <= 1:

@@ -24,6 +24,8 @@ the greedy heuristic's hard decisions as one-hots); `decentralised` has one crit
 from __future__ import annotations
 
 import copy
+import itertools
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -32,13 +34,18 @@ import torch
 from torch import nn
 
 from agents.networks import (
+    HEADING_DIMS,
     Critics,
     InferenceActor,
     MoEInference,
     MonolithicInference,
+    ReferenceFrame,
     UAVActor,
     assemble_action,
     gumbel_softmax,
+    hard_top_k,
+    heading_features,
+    relaxed_top_k,
     soft_update,
 )
 from marl_uav.sim.rng import stream
@@ -53,6 +60,14 @@ class UpdateStats:
     actor_loss: float
     q_mean: float
     target_mean: float
+    td_error: float = float("nan")
+    """mean |Q − y| over the mini-batch's slots."""
+    gating_loss: float = float("nan")
+    """The critic-guided gating cross-entropy (0 when off)."""
+    q0_mean: float = float("nan")
+    """Q at the first slot (summed over critics), to hold against `return0_mean`."""
+    return0_mean: float = float("nan")
+    """The mini-batch episodes' Monte-Carlo return Σ_n r[n] (the reward the critic learns)."""
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -64,9 +79,10 @@ def torch_seed(seed: int, name: str) -> int:
 
 class SlotIndex:
     """Static index arrays from the schedule: slot → period, slot active (at/after its period's
-    decision), period → decision slot (0 for a period without one; it is never active)."""
+    decision), period → decision slot (0 for a period without one; it is never active), the
+    slot's phase within its period, and the bootstrap slot of each target."""
 
-    def __init__(self, schedule: Schedule) -> None:
+    def __init__(self, schedule: Schedule, *, gamma: float, target: str) -> None:
         n, p = schedule.num_slots, schedule.num_periods
         per = np.array([schedule.period_of(i) for i in range(n)])
         dec = np.array([schedule.decision_slot(j) if schedule.decision_slot(j) is not None else 0 for j in range(p)])
@@ -79,7 +95,28 @@ class SlotIndex:
         self.period_N = torch.from_numpy(per).long()
         self.active_N = torch.from_numpy(active.astype(np.float32))
         self.decision_P = torch.from_numpy(dec).long()
+        self.has_decision_P = torch.tensor([schedule.decision_slot(j) is not None for j in range(p)])
+        self.is_decision_N = torch.from_numpy(schedule.is_decision_N.copy())
+        phase = np.array([i - schedule.period_start(per[i]) for i in range(n)])
+        self.phase_NS = torch.from_numpy((phase[:, None] == np.arange(schedule.n_sync)).astype(np.float32))
         self.num_slots, self.num_periods = n, p
+        # Targets: slot n sums its rewards up to (excluding) nxt[n] and bootstraps there (none
+        # when nxt[n] = N): one_step nxt = n + 1; period nxt = the next period's first slot.
+        if target == "period":
+            nxt = np.array([schedule.period_end(per[i]) + 1 for i in range(n)])
+        else:
+            nxt = np.arange(1, n + 1)
+        self.boot_slots = np.unique(nxt[nxt < n])
+        """The slots whose target Q' is needed (sorted)."""
+        # Column of nxt[n] among boot_slots (any valid column where there is no bootstrap).
+        col = np.minimum(np.searchsorted(self.boot_slots, nxt), max(len(self.boot_slots) - 1, 0))
+        self.boot_col_N = torch.from_numpy(col).long()
+        self.boot_weight_N = torch.from_numpy(np.where(nxt < n, gamma ** (nxt - np.arange(n)), 0.0).astype(np.float32))
+        g = np.zeros((n, n), dtype=np.float32)
+        for i in range(n):
+            g[i, i : nxt[i]] = gamma ** np.arange(nxt[i] - i)
+        self.reward_sum_NN = torch.from_numpy(g)
+        """y's reward part: R = r @ G.T, G[n, i] = γ^(i−n) for n ≤ i < nxt[n]."""
 
     def spread(self, x_BP: torch.Tensor) -> torch.Tensor:
         """(B, P, ...) per-period values → (B, N, ...) per slot, zero before each decision."""
@@ -87,26 +124,65 @@ class SlotIndex:
         return out * self.active_N.view(1, -1, *([1] * (out.dim() - 2)))
 
 
+def candidate_sets(num_gds: int, u: int, limit: int) -> torch.Tensor | None:
+    """(C, K) every U-subset as a 0/1 matrix when C(K, U) ≤ limit, else None."""
+    if math.comb(num_gds, u) > limit:
+        return None
+    rows = [[1.0 if j in c else 0.0 for j in range(num_gds)] for c in itertools.combinations(range(num_gds), u)]
+    return torch.tensor(rows)
+
+
 class Learner:
     """Networks, targets and optimisers of one method; `update` is one gradient step."""
 
     def __init__(
-        self, cfg: TrainConfig, *, schedule: Schedule, obs_dim: int, critic_obs_dim: int, num_gds: int, num_ratios: int
+        self,
+        cfg: TrainConfig,
+        *,
+        schedule: Schedule,
+        obs_dim: int,
+        critic_obs_dim: int,
+        num_gds: int,
+        num_ratios: int,
+        max_offload: int | None = None,
+        frame: ReferenceFrame | None = None,
     ) -> None:
         self.cfg = cfg
-        self.index = SlotIndex(schedule)
+        self.index = SlotIndex(schedule, gamma=cfg.gamma, target=cfg.critic_target)
         self.k, self.w = num_gds, num_ratios
+        self.u = max_offload if max_offload is not None else max(1, num_gds // 2)
         uav_dim = obs_dim + 2 * num_gds
+        self.heading_dim = HEADING_DIMS[cfg.heading_encoding]
+        critic_in = (
+            critic_obs_dim
+            + (schedule.n_sync if cfg.critic_phase else 0)
+            + (4 if cfg.critic_reference else 0)
+            + (1 if cfg.critic_fingerprint else 0)
+        )
+        if cfg.critic_reference and frame is None:
+            raise ValueError("train.critic_reference needs the scenario's reference frame")
+        self.frame = frame
+        if cfg.heading_head == "residual" and cfg.learns_heading and frame is None:
+            raise ValueError("train.heading_head = residual needs the scenario's reference frame")
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(torch_seed(cfg.seed, "init"))
-            self.uav: UAVActor | None = UAVActor(uav_dim, cfg.actor_hidden) if cfg.learns_heading else None
+            self.uav: UAVActor | None = (
+                UAVActor(uav_dim, cfg.actor_hidden, frame if cfg.heading_head == "residual" else None)
+                if cfg.learns_heading
+                else None
+            )
             self.inference: InferenceActor | None = None
             if cfg.learns_inference and cfg.monolithic:
                 self.inference = MonolithicInference(obs_dim, cfg.actor_hidden, num_gds, num_ratios)
             elif cfg.learns_inference:
                 self.inference = MoEInference(obs_dim, cfg.actor_hidden, num_gds, num_ratios, cfg.expert_hidden)
             self.critics = Critics(
-                critic_obs_dim, cfg.critic_hidden, num_gds, num_ratios, decentralised=cfg.decentralised_critics
+                critic_in,
+                cfg.critic_hidden,
+                num_gds,
+                num_ratios,
+                decentralised=cfg.decentralised_critics,
+                heading_dim=self.heading_dim,
             )
         self.masked = not cfg.monolithic
         self.target_uav = copy.deepcopy(self.uav)
@@ -119,24 +195,196 @@ class Learner:
         self.actor_opt = torch.optim.Adam(self.actor_params, lr=cfg.lr_actor) if self.actor_params else None
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr_critic)
         self.noise_gen = torch.Generator().manual_seed(torch_seed(cfg.seed, "actor_noise"))
+        self.candidates = candidate_sets(num_gds, self.u, cfg.gating_candidates)
         self.updates = 0
 
-    # -- one update --------------------------------------------------------------------------------
+    # -- pieces of an update -----------------------------------------------------------------------
     def _gumbel(self, shape: tuple[int, ...]) -> torch.Tensor:
         u = torch.rand(shape, generator=self.noise_gen).clamp_(1e-10, 1.0 - 1e-7)
         return -torch.log(-torch.log(u))
 
-    def update(self, batch: dict[str, torch.Tensor], lam: float, expl: Exploration) -> UpdateStats:
+    def _relax_xi(self, scores: torch.Tensor, tau: float) -> torch.Tensor:
+        """ẑ_ξ from (perturbed) gating scores: one softmax (paper) or the relaxed top-U."""
+        if self.cfg.relaxation == "relaxed_topk":
+            return relaxed_top_k(scores, self.u, tau)
+        return torch.softmax(scores / tau, dim=-1)
+
+    def head_features(self, theta: torch.Tensor) -> torch.Tensor:
+        """θ as the critic sees it (`train.heading_encoding`)."""
+        return heading_features(theta, self.cfg.heading_encoding) if self.cfg.heading_encoding != "angle" else theta
+
+    def critic_inputs(self, batch: dict[str, torch.Tensor], progress: float | None = None) -> torch.Tensor:
+        """(B, N, C) what the critic sees beside ã: o[n] (or the state), then the phase one-hot,
+        the reference offsets and the fingerprint where configured — the stored one, or
+        `progress` (the current one, for scoring the actors)."""
+        cobs = batch["critic_obs"] if "critic_obs" in batch else batch["obs"]
+        parts = [cobs]
+        b, n = cobs.shape[:2]
+        if self.cfg.critic_phase:
+            parts.append(self.index.phase_NS.unsqueeze(0).expand(b, -1, -1))
+        if self.cfg.critic_reference:
+            assert self.frame is not None
+            o = batch["obs"].reshape(b * n, -1).numpy()
+            parts.append(torch.from_numpy(self.frame.features_np(o, (0, 1))).view(b, n, 4))
+        if self.cfg.critic_fingerprint:
+            fp = batch["fingerprint"] if progress is None else torch.full((b, 1), float(progress))
+            parts.append(fp.view(b, 1, 1).expand(b, n, 1))
+        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=-1)
+
+    def rewards(self, batch: dict[str, torch.Tensor], lam: float) -> torch.Tensor:
+        """(B, N) the reward the critic learns (with the baseline subtracted and the deviation
+        re-timed when configured)."""
+        r_inf = batch["r_inf"]
+        if self.cfg.reward_baseline == "local":
+            r_inf = r_inf - batch["r_local"]
+        dev = batch["dev_km2"]
+        if self.cfg.deviation_timing == "next":
+            dev = torch.cat([dev[:, 1:], torch.zeros_like(dev[:, :1])], dim=1)
+            dev[:, 0] += batch["dev_km2"][:, 0]
+        return r_inf - lam * dev
+
+    def _targets(
+        self, batch: dict[str, torch.Tensor], r: torch.Tensor, cobs: torch.Tensor, expl: Exploration
+    ) -> torch.Tensor:
+        """(G, B·N) critic targets y = R[n] + γ^h·Q'(o[nxt], â[nxt]) (no gradient): R the rewards
+        from n up to nxt = n + 1 (`one_step`) or the next period's start (`period`); no bootstrap
+        past the mission's end. With one_step and G = I this is, operation for operation, the
+        paper's y = r + γ·Q' (bit-identical runs)."""
+        ix = self.index
+        uav_obs, theta = batch["uav_obs"], batch["theta"]
+        b, n = theta.shape
+        k, w = self.k, self.w
+        js = torch.from_numpy(ix.boot_slots).long()
+        nj = len(js)
+        if nj:
+            m = b * nj
+            if self.target_uav is not None:
+                th1 = self.target_uav(uav_obs[:, js].reshape(m, -1))
+            else:
+                th1 = theta[:, js].reshape(m)
+            zx_j, zo_j, xi_j = self.target_decision(batch, js, expl)
+            a1 = assemble_action(
+                self.head_features(th1),
+                zx_j.reshape(m, k),
+                zo_j.reshape(m, k, w),
+                xi_j.reshape(m, k),
+                masked=self.masked,
+            )
+            q1 = self.target_critics(cobs[:, js].reshape(m, -1), a1).view(-1, b, nj)
+            boot = q1[:, :, ix.boot_col_N] * ix.boot_weight_N
+        else:
+            boot = torch.zeros((self.critics.num_critics, b, n))
+        y = (r @ ix.reward_sum_NN.T).unsqueeze(0) + boot
+        return y.reshape(-1, b * n)
+
+    def target_decision(
+        self, batch: dict[str, torch.Tensor], js: torch.Tensor, expl: Exploration
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(ẑ_ξ, ẑ_ω, ξ) of the target joint action at the bootstrap slots `js`: (B, J, K),
+        (B, J, K, W), (B, J, K); zeros before a period's decision."""
+        ix = self.index
+        zx, zo, xi = batch["zxi"], batch["zom"], batch["xi"]
+        if self.target_inference is None:  # heuristic inference: its executed decision
+            return ix.spread(zx)[:, js], ix.spread(zo)[:, js], ix.spread(xi)[:, js]
+        b, p, k, w = xi.shape[0], ix.num_periods, self.k, self.w
+        tzx, tzo = self.target_inference(batch["obs"][:, ix.decision_P].reshape(b * p, -1))
+        t_xi = self._relax_xi(tzx, expl.tau_xi).view(b, p, k)
+        t_om = torch.softmax(tzo / expl.tau_omega, dim=-1).view(b, p, k, w)
+        if not self.cfg.consistent_decisions:  # paper code: the target's ẑ with the stored ξ
+            return ix.spread(t_xi)[:, js], ix.spread(t_om)[:, js], ix.spread(xi)[:, js]
+        # The target actor decides only at a decision slot (with its own hard top-U); the
+        # period's later slots hold the executed decision.
+        t_sel = hard_top_k(tzx, self.u).view(b, p, k)
+        d = ix.is_decision_N[js].view(1, -1, 1)
+        return (
+            torch.where(d, ix.spread(t_xi)[:, js], ix.spread(zx)[:, js]),
+            torch.where(d.unsqueeze(-1), ix.spread(t_om)[:, js], ix.spread(zo)[:, js]),
+            torch.where(d, ix.spread(t_sel)[:, js], ix.spread(xi)[:, js]),
+        )
+
+    def live_decision(
+        self,
+        zx_logits: torch.Tensor,
+        zo_logits: torch.Tensor,
+        gx: torch.Tensor,
+        go: torch.Tensor,
+        stored_xi: torch.Tensor,
+        expl: Exploration,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The actor loss's relaxed decision from a fresh Gumbel sample (gx, go): ẑ_ξ (B·P, K),
+        ẑ_ω (B·P, K, W) and the expert mask (B·P, K) — the sample's own hard top-U
+        (`consistent_decisions`) or the stored ξ (paper)."""
+        zx = self._relax_xi(zx_logits + gx, expl.tau_xi)
+        zo = gumbel_softmax(zo_logits, expl.tau_omega, go)
+        if self.cfg.consistent_decisions and self.masked:
+            mask = hard_top_k((zx_logits + gx).detach(), self.u)
+        else:
+            mask = stored_xi.reshape(zx.shape)
+        if self.masked and self.cfg.gating_gradient == "straight_through":
+            # Forward value = the hard ξ (experts stay masked); backward also reaches the gating
+            # through the mask: ∂Q/∂ξ_k = Σ_j ∂Q/∂(ξẑ_ω)_kj · ẑ_ω,kj.
+            mask = mask + zx - zx.detach()
+        return zx, zo, mask
+
+    def _gating_step(
+        self, cobs: torch.Tensor, theta_B: torch.Tensor, zx: torch.Tensor, zo: torch.Tensor, expl: Exploration
+    ) -> torch.Tensor:
+        """Critic-guided gating loss at the B·P decision states (see `train.gating_step`)."""
+        ix = self.index
+        b = cobs.shape[0]
+        k, w, p = self.k, self.w, ix.num_periods
+        valid = ix.has_decision_P.repeat(b)
+        obs_d = cobs[:, ix.decision_P].reshape(b * p, -1)[valid]
+        th_d = theta_B[:, ix.decision_P].reshape(b * p)[valid]
+        zx_d = zx.reshape(b * p, k)[valid]
+        om_d = torch.softmax(zo.detach().reshape(b * p, k, w)[valid] / expl.tau_omega, dim=-1)
+        d = obs_d.shape[0]
+        with torch.no_grad():
+            if self.candidates is not None:
+                cand = self.candidates.unsqueeze(1).expand(-1, d, -1)  # (C, D, K)
+            else:
+                cand = self._swap_candidates(zx_d.detach())
+            c = cand.shape[0]
+            a = assemble_action(
+                self.head_features(th_d.repeat(c)),
+                cand.reshape(c * d, k),
+                om_d.repeat(c, 1, 1),
+                cand.reshape(c * d, k),
+                masked=self.masked,
+            )
+            q = self.critics(obs_d.repeat(c, 1), a).sum(dim=0).view(c, d)
+            best = cand[q.argmax(dim=0), torch.arange(d)]  # (D, K)
+        return -(best * torch.log_softmax(zx_d, dim=-1)).sum(dim=-1).mean()
+
+    def _swap_candidates(self, zx_DK: torch.Tensor) -> torch.Tensor:
+        """(C, D, K) the current top-U and C − 1 random one-swap neighbours of it (K large)."""
+        d, k = zx_DK.shape
+        base = hard_top_k(zx_DK, self.u)
+        out = [base]
+        for _ in range(self.cfg.gating_candidates - 1):
+            r_in = torch.rand((d, k), generator=self.noise_gen) * base
+            r_out = torch.rand((d, k), generator=self.noise_gen) * (1 - base)
+            drop = torch.nn.functional.one_hot(r_in.argmax(dim=1), k).float()
+            add = torch.nn.functional.one_hot(r_out.argmax(dim=1), k).float()
+            out.append(base - drop + add)
+        return torch.stack(out)
+
+    # -- one update --------------------------------------------------------------------------------
+    def update(
+        self, batch: dict[str, torch.Tensor], lam: float, expl: Exploration, progress: float = 1.0
+    ) -> UpdateStats:
+        """One gradient step; `progress` = e / episodes now (the actors' fingerprint)."""
         cfg, ix = self.cfg, self.index
         obs, uav_obs, theta = batch["obs"], batch["uav_obs"], batch["theta"]
-        cobs = batch["critic_obs"] if "critic_obs" in batch else obs
+        cobs = self.critic_inputs(batch)
+        cobs_now = self.critic_inputs(batch, progress) if cfg.critic_fingerprint else cobs
         b, n, _ = obs.shape
         k, w, p = self.k, self.w, ix.num_periods
         bn = b * n
-        r = batch["r_inf"] - lam * batch["dev_km2"]
+        r = self.rewards(batch, lam)
         xi_N = ix.spread(batch["xi"])
         a = assemble_action(
-            theta.reshape(bn),
+            self.head_features(theta.reshape(bn)),
             ix.spread(batch["zxi"]).reshape(bn, k),
             ix.spread(batch["zom"]).reshape(bn, k, w),
             xi_N.reshape(bn, k),
@@ -146,28 +394,7 @@ class Learner:
         dec_obs = obs[:, ix.decision_P].reshape(b * p, -1)
 
         with torch.no_grad():
-            m = b * (n - 1)
-            if self.target_uav is not None:
-                th1 = self.target_uav(uav_obs[:, 1:].reshape(m, -1))
-            else:
-                th1 = theta[:, 1:].reshape(m)
-            if self.target_inference is not None:
-                zx, zo = self.target_inference(dec_obs)
-                zx = torch.softmax(zx / expl.tau_xi, dim=-1).view(b, p, k)
-                zo = torch.softmax(zo / expl.tau_omega, dim=-1).view(b, p, k, w)
-            else:
-                zx, zo = batch["zxi"], batch["zom"]
-            a1 = assemble_action(
-                th1,
-                ix.spread(zx)[:, 1:].reshape(m, k),
-                ix.spread(zo)[:, 1:].reshape(m, k, w),
-                xi_N[:, 1:].reshape(m, k),
-                masked=self.masked,
-            )
-            q1 = self.target_critics(cobs[:, 1:].reshape(m, -1), a1).view(-1, b, n - 1)
-            y = r.unsqueeze(0).repeat(q1.shape[0], 1, 1)
-            y[:, :, :-1] += cfg.gamma * q1
-            y = y.view(-1, bn)
+            y = self._targets(batch, r, cobs, expl)
 
         q = self.critics(cobs_flat, a)
         critic_loss = ((q - y) ** 2).mean(dim=1).sum()
@@ -178,31 +405,42 @@ class Learner:
         self.critic_opt.step()
 
         actor_loss = torch.zeros(())
+        gating_loss = torch.zeros(())
         if self.actor_opt is not None:
             self.critics.requires_grad_(False)
             try:
-                th = self.uav(uav_obs.reshape(bn, -1)) if self.uav is not None else theta.reshape(bn)
+                residual_loss = torch.zeros(())
+                if self.uav is not None:
+                    th, delta = self.uav.heading_and_residual(uav_obs.reshape(bn, -1))
+                    if self.uav.residual and cfg.heading_residual_penalty > 0:
+                        residual_loss = cfg.heading_residual_penalty * (delta**2).mean()
+                else:
+                    th = theta.reshape(bn)
                 mask_N = xi_N
                 if self.inference is not None:
-                    zx, zo = self.inference(dec_obs)
-                    zx = gumbel_softmax(zx, expl.tau_xi, self._gumbel(tuple(zx.shape))).view(b, p, k)
-                    zo = gumbel_softmax(zo, expl.tau_omega, self._gumbel(tuple(zo.shape))).view(b, p, k, w)
-                    if self.masked and cfg.gating_gradient == "straight_through":
-                        # Forward value = the stored hard ξ (experts stay masked); backward also
-                        # reaches the gating through the mask: ∂Q/∂ξ_k = Σ_j ∂Q/∂(ξẑ_ω)_kj · ẑ_ω,kj.
-                        mask_N = ix.spread(batch["xi"] + zx - zx.detach())
+                    zx_logits, zo_logits = self.inference(dec_obs)
+                    gx = self._gumbel(tuple(zx_logits.shape))
+                    go = self._gumbel(tuple(zo_logits.shape))
+                    zx, zo, mask = self.live_decision(zx_logits, zo_logits, gx, go, batch["xi"], expl)
+                    zx, zo = zx.view(b, p, k), zo.view(b, p, k, w)
+                    mask_N = ix.spread(mask.view(b, p, k))
+                    if cfg.gating_step > 0:
+                        gating_loss = self._gating_step(cobs_now, theta, zx_logits.view(b, p, k), zo_logits, expl)
                 else:
                     zx, zo = batch["zxi"], batch["zom"]
                 a_live = assemble_action(
-                    th,
+                    self.head_features(th),
                     ix.spread(zx).reshape(bn, k),
                     ix.spread(zo).reshape(bn, k, w),
                     mask_N.reshape(bn, k),
                     masked=self.masked,
                 )
-                actor_loss = -self.critics(cobs_flat, a_live).mean(dim=1).sum()
+                actor_loss = -self.critics(cobs_now.reshape(bn, -1), a_live).mean(dim=1).sum()
+                total = actor_loss + cfg.gating_step * gating_loss if cfg.gating_step > 0 else actor_loss
+                if cfg.heading_residual_penalty > 0:
+                    total = total + residual_loss
                 self.actor_opt.zero_grad(set_to_none=True)
-                actor_loss.backward()
+                total.backward()
                 if cfg.grad_clip > 0:
                     nn.utils.clip_grad_norm_(self.actor_params, cfg.grad_clip)
                 self.actor_opt.step()
@@ -214,11 +452,18 @@ class Learner:
             if tgt is not None and src is not None:
                 soft_update(tgt, src, cfg.tau_actor)
         self.updates += 1
+        with torch.no_grad():
+            ret0 = r.sum(dim=1).mean()
+            q0 = q.view(-1, b, n)[:, :, 0].sum(dim=0).mean()
         return UpdateStats(
             critic_loss=float(critic_loss.detach()),
             actor_loss=float(actor_loss.detach()),
             q_mean=float(q.detach().mean()),
             target_mean=float(y.mean()),
+            td_error=float((q.detach() - y).abs().mean()),
+            gating_loss=float(gating_loss.detach()),
+            q0_mean=float(q0),
+            return0_mean=float(ret0),
         )
 
     # -- parameters, checkpoints -------------------------------------------------------------------

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-FIELDS = ("obs", "uav_obs", "critic_obs", "theta", "r_inf", "dev_km2", "zxi", "zom", "xi")
+FIELDS = ("obs", "uav_obs", "critic_obs", "theta", "r_inf", "r_local", "dev_km2", "zxi", "zom", "xi", "fingerprint")
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,6 +32,9 @@ class EpisodeBatch:
     """(B, N) heading sent to the sim (after noise and clip)."""
     r_inf: np.ndarray
     """(B, N) inference reward −Σ_k CE_k at a period's last slot, else 0."""
+    r_local: np.ndarray
+    """(B, N) −Σ_k CE_k of the local answers at a period's last slot, else 0: the baseline
+    `train.reward_baseline = local` subtracts (it depends on no decision)."""
     dev_km2: np.ndarray
     """(B, N) ‖q[n] − q_ref[n]‖² in km²."""
     zxi: np.ndarray
@@ -40,6 +43,9 @@ class EpisodeBatch:
     """(B, P, K, W) relaxed ẑ_ω (every GD; the learner masks by ξ)."""
     xi: np.ndarray
     """(B, P, K) hard ξ (0/1)."""
+    fingerprint: np.ndarray | None = None
+    """(B, 1) training progress e / episodes when the episode was collected (`train.
+    critic_fingerprint`; the trainer sets it)."""
 
     @property
     def size(self) -> int:

@@ -33,6 +33,7 @@ logged value are bit-identical either way (docs/training.md).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import time
@@ -46,6 +47,7 @@ import torch
 from tqdm import tqdm
 
 from agents.learned import ExplorationNoise
+from agents.networks import ReferenceFrame
 from marl_uav.schema import ConfigError, dump_yaml, to_dict
 from marl_uav.sim.observe import ObsLayout
 from marl_uav.sim.rng import stream
@@ -61,6 +63,7 @@ from marl_uav.training.checkpoint import (
 )
 from marl_uav.training.collector import Actors, EpisodeStats, Exploration, collect_aec, collect_batched
 from marl_uav.training.config import RunConfig
+from marl_uav.training.diagnostics import DIAGNOSTIC_KEYS, DiagnosticStates, diagnose
 from marl_uav.training.learner import Learner
 from marl_uav.training.replay import EpisodeReplay
 
@@ -82,6 +85,15 @@ LOG_FIELDS = (
     "critic_loss",
     "actor_loss",
     "q_mean",
+    "td_error",
+    "gating_loss",
+    "q0_mean",
+    "return0_mean",
+    *DIAGNOSTIC_KEYS,
+    "offload_share_min",
+    "offload_share_max",
+    "served_dist_m",
+    "served_dist_ref_m",
     "updates",
     "wall_s",
 )
@@ -103,8 +115,20 @@ def build_learner(cfg: RunConfig, world: World | None = None) -> tuple[Learner, 
         critic_obs_dim=critic_dim,
         num_gds=world.num_gds,
         num_ratios=len(world.ratios_W),
+        max_offload=world.cfg.offload.max_offload,
+        frame=reference_frame(world),
     )
     return learner, world
+
+
+def reference_frame(world: World) -> ReferenceFrame:
+    """What a residual UAV actor knows of its duty: the reference checkpoints and o[n]'s scaling."""
+    cfg = world.cfg
+    return ReferenceFrame(
+        reference_N2=np.asarray(world.ref_xy_N2, dtype=np.float64),
+        center_2=np.asarray(cfg.area.center, dtype=np.float64),
+        half_2=np.asarray(cfg.area.half_extent, dtype=np.float64),
+    )
 
 
 def build_actors(cfg: RunConfig, learner: Learner) -> Actors:
@@ -128,6 +152,7 @@ def replay_shapes(cfg: RunConfig, world: World) -> dict[str, tuple[int, ...]]:
         "uav_obs": (n, layout.uav_dim),
         "theta": (n,),
         "r_inf": (n,),
+        "r_local": (n,),
         "dev_km2": (n,),
         "zxi": (p, k),
         "zom": (p, k, w),
@@ -135,6 +160,8 @@ def replay_shapes(cfg: RunConfig, world: World) -> dict[str, tuple[int, ...]]:
     }
     if cfg.train.critic_input == "state":
         shapes["critic_obs"] = (n, layout.state_dim)
+    if cfg.train.critic_fingerprint:
+        shapes["fingerprint"] = (1,)
     return shapes
 
 
@@ -272,7 +299,16 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
     )
     t0 = time.perf_counter()
     start_done = run.done
-    stats_u: dict[str, float] = {"critic_loss": float("nan"), "actor_loss": float("nan"), "q_mean": float("nan")}
+    stats_u: dict[str, float] = {
+        key: float("nan")
+        for key in ("critic_loss", "actor_loss", "q_mean", "td_error", "gating_loss", "q0_mean", "return0_mean")
+    }
+    diag: dict[str, float] = {key: float("nan") for key in DIAGNOSTIC_KEYS}
+    diag_states = (
+        DiagnosticStates.build(run.world, run.learner, seed=t.seed, critic_state=t.critic_input == "state")
+        if t.diagnostics_every
+        else None
+    )
     recent_acc: list[float] = []
     with flush_denormals():
         try:
@@ -285,7 +321,13 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
                 actors = run.actors.frozen()
                 if t.collector == "aec":
                     batch, st = collect_aec(
-                        run.world, actors, int(seeds[e0]), expl, run.noise, critic_state=t.critic_input == "state"
+                        run.world,
+                        actors,
+                        int(seeds[e0]),
+                        expl,
+                        run.noise,
+                        critic_state=t.critic_input == "state",
+                        relaxation=t.relaxation,
                     )
                 else:
                     batch, st = collect_batched(
@@ -295,14 +337,19 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
                         expl,
                         run.noise,
                         critic_state=t.critic_input == "state",
+                        relaxation=t.relaxation,
                     )
+                if t.critic_fingerprint:
+                    fp = (e0 + np.arange(count, dtype=np.float32)[:, None]) / t.episodes
+                    batch = dataclasses.replace(batch, fingerprint=fp)
                 run.replay.add(batch)
                 last_good = _last_good(stage, e0)
                 updated = False
                 for _ in range(count * t.updates_per_episode):
                     if len(run.replay) >= t.warmup_episodes:
                         idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
-                        stats_u = run.learner.update(run.replay.get(idx), run.lam, expl).as_dict()
+                        progress = (e0 + count - 1) / t.episodes
+                        stats_u = run.learner.update(run.replay.get(idx), run.lam, expl, progress).as_dict()
                         rundir.check_finite_update(stats_u, run.lam, e0, last_good)
                         updated = True
                 if t.constraint == "lagrangian":
@@ -313,11 +360,23 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
                     rundir.check_finite_update({}, run.lam, e0, last_good)
                     rundir.check_finite_parameters({"uav": run.learner.uav, "inference": run.learner.inference},
                                                    e0, last_good)  # fmt: skip
+                if diag_states is not None and (e0 % t.diagnostics_every < count or run.done == 0):
+                    diag = diagnose(run.learner, diag_states, expl, e0 / t.episodes)
                 wall = time.perf_counter() - t0
                 for i in range(count):
                     e = e0 + i
                     if e % t.log_every == 0 or e == t.episodes - 1:
-                        row = _row(e, st, i, lam, expl, stats_u, run.learner.updates, wall)
+                        row = _row(
+                            e,
+                            st,
+                            i,
+                            lam,
+                            expl,
+                            {**stats_u, **diag},
+                            run.learner.updates,
+                            wall,
+                            run.world.schedule.num_periods,
+                        )
                         writer.writerow(row)
                         if tb is not None:
                             for key, v in row.items():
@@ -375,7 +434,15 @@ def _last_good(stage: rundir.RunStaging, episode: int) -> str:
 
 
 def _row(
-    e: int, st: EpisodeStats, i: int, lam: float, expl: Exploration, u: dict[str, float], updates: int, wall: float
+    e: int,
+    st: EpisodeStats,
+    i: int,
+    lam: float,
+    expl: Exploration,
+    u: dict[str, float],
+    updates: int,
+    wall: float,
+    periods: int,
 ) -> dict[str, Any]:
     r_dev = -lam * float(st.dev_km2_B[i])
     return {
@@ -391,9 +458,23 @@ def _row(
         "tau_xi": expl.tau_xi,
         "tau_omega": expl.tau_omega,
         "noise_var": expl.noise_var,
-        "critic_loss": u["critic_loss"],
-        "actor_loss": u["actor_loss"],
-        "q_mean": u["q_mean"],
+        **{
+            key: u[key]
+            for key in (
+                "critic_loss",
+                "actor_loss",
+                "q_mean",
+                "td_error",
+                "gating_loss",
+                "q0_mean",
+                "return0_mean",
+                *DIAGNOSTIC_KEYS,
+            )
+        },
+        "offload_share_min": float(st.attempts_BK[i].min()) / periods,
+        "offload_share_max": float(st.attempts_BK[i].max()) / periods,
+        "served_dist_m": float(st.served_dist_m_B[i]),
+        "served_dist_ref_m": float(st.served_dist_ref_m_B[i]),
         "updates": updates,
         "wall_s": round(wall, 3),
     }

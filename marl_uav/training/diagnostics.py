@@ -1,0 +1,154 @@
+"""Learning diagnostics: is the critic learning the value of a selection, and is the gating
+following it? Cheap enough to run every few dozen episodes of every run.
+
+A fixed set of decision states is rolled out once per run, on the training split, by a fixed
+behaviour (the reference follower, the greedy-entropy router, the smallest non-zero ratio), so
+the states do not move with the policy. At each state every candidate U-subset S (all C(K, U)
+when there are few, else random ones) has a *realised gain*: Σ_{k∈S} (CE of k's local answer −
+CE of its UAV answer at the smallest ratio), 0 for a GD whose upload would not fit along the
+reference path. It uses the labels; it is a diagnostic, never a training signal.
+
+* `critic_rank_corr` — mean over states of the Pearson correlation between the critic's
+  Q(o, ã_S) and the realised gains of the candidates: ≈ 0 the critic cannot tell selections
+  apart, → 1 it ranks them as the data does.
+* `gating_greedy_agreement` — |top-U(z_ξ) ∩ top-U(entropies)| / U over the states: how often the
+  learned router picks what greedy-entropy (near-optimal on the shipped scenario) picks.
+* `gating_logit_spread` — mean of max − min of z_ξ (a collapsed router shows a large spread that
+  does not follow the entropies).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from agents.heuristics import FixedRatio, GreedyEntropyRouter, ReferenceFollower, trajectory_capacity
+from agents.learned import ExplorationNoise
+from agents.networks import assemble_action
+from marl_uav.sim.core import advance, reset
+from marl_uav.sim.rng import child_seeds, stream
+from marl_uav.sim.world import World
+from marl_uav.training.collector import Actors, Exploration, collect_batched
+from marl_uav.training.learner import Learner, candidate_sets
+
+DIAGNOSTIC_KEYS = ("critic_rank_corr", "gating_greedy_agreement", "gating_logit_spread")
+
+
+@dataclass(frozen=True, eq=False)
+class DiagnosticStates:
+    """D decision states: what the critic and the inference actor see there, and the realised
+    gain of each candidate subset."""
+
+    episodes: dict[str, torch.Tensor]
+    """The rolled-out episodes' obs / theta (/ critic_obs) the critic's inputs are built from."""
+    decision_slots: torch.Tensor
+    obs_DO: torch.Tensor
+    theta_D: torch.Tensor
+    entropy_DK: np.ndarray
+    candidates_CK: torch.Tensor
+    gain_DC: np.ndarray
+
+    @classmethod
+    def build(
+        cls, world: World, learner: Learner, *, seed: int, episodes: int = 32, critic_state: bool
+    ) -> DiagnosticStates:
+        seeds = child_seeds(seed, "diagnostics", episodes)
+        actors = Actors(None, None, ReferenceFollower(), GreedyEntropyRouter(), FixedRatio(1))
+        batch, _ = collect_batched(
+            world,
+            actors,
+            seeds,
+            Exploration(1.0, 1.0, 0.0),
+            ExplorationNoise(stream(seed, "diagnostics")),
+            critic_state=critic_state,
+        )
+        ix = learner.index
+        t = {name: torch.from_numpy(getattr(batch, name)) for name in ("obs", "theta")}
+        if batch.critic_obs is not None:
+            t["critic_obs"] = torch.from_numpy(batch.critic_obs)
+        valid = ix.has_decision_P.numpy()
+        dec = ix.decision_P.numpy()[valid]
+        b = len(seeds)
+        st = reset(world, seeds)
+        samples = st.samples_BPK[:, valid]  # (B, P', K)
+        out = world.outcomes
+        w1 = 1 if len(world.ratios_W) > 1 else 0
+        fits = (
+            trajectory_capacity(world, batch_traj(world, seeds))[:, valid]
+            >= world.ratios_W[w1] * world.cfg.offload.payload_bits
+        )
+        gain_BPK = np.where(fits, out.ce_SO[samples, 0] - out.ce_SO[samples, w1], 0.0)
+        k, u = world.num_gds, world.cfg.offload.max_offload
+        cand = candidate_sets(k, u, 64)
+        if cand is None:
+            rng = stream(seed, "diagnostics_candidates")
+            rows = np.zeros((64, k), dtype=np.float32)
+            for i in range(64):
+                rows[i, rng.choice(k, size=u, replace=False)] = 1.0
+            cand = torch.from_numpy(rows)
+        gain = gain_BPK.reshape(-1, k) @ cand.numpy().T.astype(np.float64)
+        return cls(
+            episodes=t,
+            decision_slots=torch.from_numpy(dec).long(),
+            obs_DO=t["obs"][:, dec].reshape(b * len(dec), -1),
+            theta_D=t["theta"][:, dec].reshape(-1),
+            entropy_DK=out.entropy_S[samples].reshape(-1, k),
+            candidates_CK=cand,
+            gain_DC=gain,
+        )
+
+
+def batch_traj(world: World, seeds: list[int]) -> np.ndarray:
+    """The reference follower's trajectories for these episodes (the diagnostic behaviour's)."""
+    st = reset(world, seeds)
+    follower = ReferenceFollower()
+    while st.slot < world.num_slots:
+        advance(world, st, follower.heading(world, st, explore=False))
+    return st.traj_BN2
+
+
+def diagnose(learner: Learner, states: DiagnosticStates, expl: Exploration, progress: float) -> dict[str, float]:
+    """The diagnostics of the learner's current critic and gating on the fixed states
+    (`progress` = e / episodes, the critic's fingerprint when it has one)."""
+    cand = states.candidates_CK
+    c, k = cand.shape
+    d = states.obs_DO.shape[0]
+    cobs = learner.critic_inputs(states.episodes, progress)[:, states.decision_slots].reshape(d, -1)
+    w = learner.w
+    with torch.no_grad():
+        om = torch.zeros((d, k, w))
+        om[:, :, 1 if w > 1 else 0] = 1.0
+        zx = None
+        if learner.inference is not None:
+            zx, _ = learner.inference(states.obs_DO)
+        a = assemble_action(
+            learner.head_features(states.theta_D.repeat(c)),
+            cand.repeat_interleave(d, dim=0),
+            om.repeat(c, 1, 1),
+            cand.repeat_interleave(d, dim=0),
+            masked=learner.masked,
+        )
+        q = learner.critics(cobs.repeat(c, 1), a).sum(dim=0).view(c, d).T.numpy().astype(np.float64)
+    corr = _row_corr(q, states.gain_DC)
+    out = {"critic_rank_corr": corr, "gating_greedy_agreement": math.nan, "gating_logit_spread": math.nan}
+    if zx is not None:
+        u = int(cand[0].sum())
+        z = zx.numpy()
+        top_z = np.argsort(-z, axis=1, kind="stable")[:, :u]
+        top_e = np.argsort(-states.entropy_DK, axis=1, kind="stable")[:, :u]
+        overlap = [len(set(a_) & set(b_)) for a_, b_ in zip(top_z.tolist(), top_e.tolist())]
+        out["gating_greedy_agreement"] = float(np.mean(overlap)) / u
+        out["gating_logit_spread"] = float(np.mean(z.max(axis=1) - z.min(axis=1)))
+    return out
+
+
+def _row_corr(a_DC: np.ndarray, b_DC: np.ndarray) -> float:
+    """Mean Pearson correlation of matching rows (rows where either side is constant are skipped)."""
+    a = a_DC - a_DC.mean(axis=1, keepdims=True)
+    b = b_DC - b_DC.mean(axis=1, keepdims=True)
+    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
+    ok = den > 1e-12
+    return float(np.mean((a * b).sum(axis=1)[ok] / den[ok])) if ok.any() else math.nan
