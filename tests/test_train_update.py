@@ -15,10 +15,11 @@ from hypothesis import strategies as st
 
 from agents.learned import LearnedHeading, relaxed_top_k_np
 from agents.networks import NumpyUAVActor, hard_top_k, relaxed_top_k
+from marl_uav.evaluation.metrics import served_distances
 from marl_uav.sim import advance, reset
 from marl_uav.sim.core import local_inference_reward
 from marl_uav.sim.offload import top_u
-from marl_uav.training.collector import Exploration, served_distances
+from marl_uav.training.collector import Exploration
 from marl_uav.training.config import RunConfig, load_run_config
 from marl_uav.training.diagnostics import DiagnosticStates, _row_corr, diagnose
 from marl_uav.training.trainer import build_learner

@@ -12,6 +12,10 @@ mission end, gives each GD one task):
 * `offload_ratio_mean_per_gd` — mean ω over a GD's attempts (None without attempts).
 * `d_dev_*` — d_dev(Q) = sqrt(mean_n ‖q[n] − q_ref[n]‖²) per episode (m): mean, max, std;
   `constraint_satisfied_share` = share of episodes with d_dev ≤ d_max (`d_max_m`).
+* `greedy_agreement` — share of attempts whose GD is among its period's top-U local entropies
+  (label-free: how closely a router follows greedy-entropy); `served_distance_m` — mean
+  horizontal UAV–GD distance over the window slots of each attempt, `served_distance_ref_m` the
+  same from the reference checkpoints (does the flight come closer to whom it serves?).
 * `reward_mean` / `reward_std` — the episode return Σ_n r[n] over episodes, and its two terms
   `reward_inference_mean`, `reward_deviation_mean`; `cross_entropy_mean` — CE per task.
 
@@ -64,6 +68,39 @@ def _mean_or_none(values: list[float | None]) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
+def served_distances(world: World, traj_BN2: np.ndarray, attempt_BPK: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(B,) mean horizontal distance UAV–GD over the window slots of each attempt, for the flown
+    trajectory and for the reference checkpoints (NaN for an episode without attempts)."""
+    sch = world.schedule
+    b = traj_BN2.shape[0]
+    tot, tot_ref, cnt = np.zeros(b), np.zeros(b), np.zeros(b)
+    for period in range(sch.num_periods):
+        slots = list(sch.window_slots(period))
+        att = attempt_BPK[:, period]
+        if not slots or not att.any():
+            continue
+        d = np.linalg.norm(traj_BN2[:, slots, None, :] - world.gd_xy_K2[None, None], axis=-1).mean(axis=1)
+        d_ref = np.linalg.norm(world.ref_xy_N2[slots, None, :] - world.gd_xy_K2[None], axis=-1).mean(axis=0)
+        tot += (d * att).sum(axis=1)
+        tot_ref += (d_ref[None] * att).sum(axis=1)
+        cnt += att.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return tot / cnt, tot_ref / cnt
+
+
+
+def greedy_agreement(world: World, ro: Rollout) -> float | None:
+    """Share of upload attempts whose GD is among its period's top-U local entropies (what the
+    greedy-entropy router would pick); None without attempts. Label-free."""
+    ent = world.outcomes.entropy_S[ro.samples_BPK]
+    u = world.cfg.offload.max_offload
+    top = np.argsort(-ent, axis=2, kind="stable")[:, :, :u]
+    greedy = np.zeros(ent.shape, dtype=bool)
+    np.put_along_axis(greedy, top, True, axis=2)
+    att = int(ro.offloaded_BPK.sum())
+    return float((ro.offloaded_BPK & greedy).sum()) / att if att else None
+
+
 def compute_metrics(world: World, ro: Rollout) -> dict[str, Any]:
     """The JSON-ready metrics of a rollout (see the module docstring for definitions)."""
     b, p, k = ro.correct_BPK.shape
@@ -76,6 +113,8 @@ def compute_metrics(world: World, ro: Rollout) -> dict[str, Any]:
     ret_B = ro.reward_BN.sum(axis=1)
     success_per_gd = _ratio_or_none(ok_K, attempts_K)
     total_attempts = int(attempts_K.sum())
+    served, served_ref = served_distances(world, ro.traj_BN2, ro.offloaded_BPK)
+    pooled = np.isfinite(served)
     return {
         "episodes": int(b),
         "periods": int(p),
@@ -102,6 +141,9 @@ def compute_metrics(world: World, ro: Rollout) -> dict[str, Any]:
         "reward_deviation_mean": float(ro.reward_deviation_BN.sum(axis=1).mean()),
         "cross_entropy_mean": float(ro.ce_BPK.mean()),
         "return_rule_share": float(ro.returned_BN.any(axis=1).mean()),
+        "greedy_agreement": greedy_agreement(world, ro),
+        "served_distance_m": float(served[pooled].mean()) if pooled.any() else None,
+        "served_distance_ref_m": float(served_ref[pooled].mean()) if pooled.any() else None,
     }
 
 

@@ -88,12 +88,19 @@ def evaluate_run_dir(run_dir: Path, *, episodes: int | None = None) -> dict[str,
     res = evaluate_team(world, team, episodes=n, seed=cfg.eval.seed)
     base_world = world if cfg.effective_scenario == cfg.scenario else evaluation_world(cfg.scenario, cfg.eval)
     bounds = reference_points(base_world, episodes=n, seed=cfg.eval.seed, policy_trajectories=res.trajectories_BN2)
+    training = (
+        json.loads((run_dir / "metrics.json").read_text()).get("training", {})
+        if (run_dir / "metrics.json").is_file()
+        else {}
+    )
     return {
         "method": cfg.train.method,
         "episodes": n,
         "seed": cfg.eval.seed,
         "metrics": with_headroom(res.metrics, bounds),
         "bounds": {name: b.metrics for name, b in bounds.items()},
+        # The learning diagnostics of the run's last 100 training episodes (docs/training.md).
+        "learning_diagnostics": {k: v for k, v in training.items() if k.startswith("last100_")},
     }
 
 

@@ -35,6 +35,7 @@ from agents.networks import (
     NumpyUAVActor,
     UAVActor,
 )
+from marl_uav.evaluation.metrics import served_distances
 from marl_uav.sim import advance, decide, global_state, observation, reset, uav_observation
 from marl_uav.sim.core import M2_PER_KM2, local_inference_reward
 from marl_uav.sim.geometry import path_deviation
@@ -174,26 +175,6 @@ class _Recorder:
             served_dist_m_B=served,
             served_dist_ref_m_B=served_ref,
         )
-
-
-def served_distances(world: World, traj_BN2: np.ndarray, attempt_BPK: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(B,) mean horizontal distance UAV–GD over the window slots of each attempt, for the flown
-    trajectory and for the reference checkpoints (NaN for an episode without attempts)."""
-    sch = world.schedule
-    b = traj_BN2.shape[0]
-    tot, tot_ref, cnt = np.zeros(b), np.zeros(b), np.zeros(b)
-    for period in range(sch.num_periods):
-        slots = list(sch.window_slots(period))
-        att = attempt_BPK[:, period]
-        if not slots or not att.any():
-            continue
-        d = np.linalg.norm(traj_BN2[:, slots, None, :] - world.gd_xy_K2[None, None], axis=-1).mean(axis=1)
-        d_ref = np.linalg.norm(world.ref_xy_N2[slots, None, :] - world.gd_xy_K2[None], axis=-1).mean(axis=0)
-        tot += (d * att).sum(axis=1)
-        tot_ref += (d_ref[None] * att).sum(axis=1)
-        cnt += att.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return tot / cnt, tot_ref / cnt
 
 
 def _one_hot(idx_BK: np.ndarray, w: int) -> np.ndarray:

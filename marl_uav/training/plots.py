@@ -29,6 +29,18 @@ def rolling(x: np.ndarray, window: int) -> np.ndarray:
     return np.concatenate([head, (c[w:] - c[:-w]) / w])
 
 
+def _fill(x: np.ndarray) -> np.ndarray:
+    """NaN (no value yet, or no attempt that episode) → the previous value (0 before any)."""
+    out = np.array(x, dtype=float)
+    last = 0.0
+    for i, v in enumerate(out):
+        if np.isfinite(v):
+            last = v
+        else:
+            out[i] = last
+    return out
+
+
 def read_log(path: str | Path) -> dict[str, np.ndarray]:
     with Path(path).open(newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -45,20 +57,44 @@ def plot_training_curve(
     logs: dict[str, str | Path] | None = None,
     window: int = 100,
 ) -> Path:
-    """Reward, accuracy, d_dev and λ against the episode (rolling mean over `window`). `logs`
-    (label → log.csv) overlays several runs (e.g. the methods of `marl-uav run`)."""
+    """Reward, accuracy, d_dev and λ against the episode (rolling mean over `window`), then the
+    learning diagnostics where the log has them: the critic's ranking of candidate selections,
+    the gating's agreement with greedy-entropy and its logit spread, Q at the first slot against
+    the Monte-Carlo return, the TD error, and the served distance against the reference path's.
+    `logs` (label → log.csv) overlays several runs (e.g. the methods of `marl-uav run`)."""
     series = logs or {title or "run": log_path}
-    fig, axes = _figure(2, 2, (10, 6.5))
-    panels = (("reward", "episode reward"), ("accuracy", "accuracy"), ("d_dev_m", "d_dev (m)"), ("lambda", "λ"))
+    fig, axes = _figure(3, 4, (16, 9.5))
+    panels = (
+        ("reward", "episode reward"),
+        ("accuracy", "accuracy"),
+        ("d_dev_m", "d_dev (m)"),
+        ("lambda", "λ"),
+        ("critic_rank_corr", "critic: rank corr. over candidate subsets"),
+        ("gating_greedy_agreement", "gating: agreement with greedy-entropy"),
+        ("gating_logit_spread", "gating: logit spread"),
+        ("offload_share_max", "largest per-GD offload share"),
+        ("q0_mean", "Q at slot 0 (solid) vs MC return (dashed)"),
+        ("td_error", "mean |TD error|"),
+        ("served_dist_m", "served distance (solid) vs reference's (dashed), m"),
+        ("upload_ok_share", "upload success share"),
+    )
+    partner = {"q0_mean": "return0_mean", "served_dist_m": "served_dist_ref_m"}
     for label, path in series.items():
         data = read_log(path)
         if not data:
             continue
         for ax, (key, name) in zip(axes.ravel(), panels):
+            if key not in data:
+                ax.set_visible(False)
+                continue
             # λ is a state, not a noisy per-episode sample: plot it raw (a rolling mean of a
             # constant shows float noise as structure).
-            y = data[key] if key == "lambda" else rolling(data[key], window)
-            ax.plot(data["episode"], y, label=label, lw=1.2)
+            y = data[key] if key == "lambda" else rolling(_fill(data[key]), window)
+            (line,) = ax.plot(data["episode"], y, label=label, lw=1.2)
+            if key in partner and partner[key] in data:
+                ax.plot(
+                    data["episode"], rolling(_fill(data[partner[key]]), window), ls="--", lw=1.0, color=line.get_color()
+                )
             if key == "lambda":
                 ax.ticklabel_format(axis="y", useOffset=False)
             ax.set_title(name)

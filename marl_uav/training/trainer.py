@@ -484,8 +484,23 @@ def _last_means(log_path: Path, last: int = 100) -> dict[str, float]:
     rows = _read_log(log_path, 1 << 62)[-last:]
     if not rows:
         return {}
-    keys = ("reward", "accuracy", "d_dev_m", "offload_share", "upload_ok_share")
-    return {f"last{last}_{k}": float(np.mean([float(r[k]) for r in rows])) for k in keys}
+    keys = (
+        "reward",
+        "accuracy",
+        "d_dev_m",
+        "offload_share",
+        "upload_ok_share",
+        *DIAGNOSTIC_KEYS,
+        "offload_share_min",
+        "offload_share_max",
+        "served_dist_m",
+        "served_dist_ref_m",
+    )
+    return {
+        f"last{last}_{k}": float(np.nanmean([float(r.get(k) or "nan") for r in rows]))
+        for k in keys
+        if any(np.isfinite(float(r.get(k) or "nan")) for r in rows)
+    }
 
 
 def _merge_metrics(out: Path, update: dict[str, Any]) -> None:
