@@ -7,6 +7,8 @@ Heuristics may read privileged state (rates, positions); the genie reads the lab
 capacities from `marl_uav.sim.offload`, outcomes from `world.outcomes`.
 
 * `ReferenceFollower` — FT's UAV: heads for the next reference checkpoint.
+* `ServeSelected` — a simple flying baseline: toward the selected GDs while their window is open,
+  else the duty path.
 * `TrajectoryReplay` — re-flies recorded trajectories (to evaluate a bound on a policy's path).
 * `GreedyEntropyRouter` — GI's router: the U GDs with the highest local entropy.
 * `MaxFeasibleRatio` — GI's experts: the largest ω the *current* rate supports over the window.
@@ -44,6 +46,7 @@ __all__ = [
     "RandomHeading",
     "RandomRouter",
     "ReferenceFollower",
+    "ServeSelected",
     "TrajectoryReplay",
     "current_entropies",
     "trajectory_capacity",
@@ -173,6 +176,26 @@ class FlyTo:
         toward = np.arctan2(d[:, 1], d[:, 0])
         circling = np.angle(np.exp(1j * (toward + np.pi / 2 + self.circle_turn * st.slot)))
         return np.where(near, circling, toward)
+
+
+@dataclass
+class ServeSelected:
+    """A simple flying baseline for a learned flight to beat: while a period's upload window is
+    open and GDs are selected, head for the selected GDs' centroid (a better uplink for them);
+    otherwise fly the duty path (`ReferenceFollower`). The return rule still brings the UAV home;
+    it ignores d_max (the deviation penalty prices it)."""
+
+    follower: ReferenceFollower = field(default_factory=ReferenceFollower)
+
+    def heading(self, world: World, st: BatchState, *, explore: bool) -> np.ndarray:
+        duty = self.follower.heading(world, st, explore=explore)
+        sel = st.selected_BK
+        serving = sel.any(axis=1) & bool(world.schedule.in_window_N[min(st.slot, world.num_slots - 1)])
+        if not serving.any():
+            return duty
+        cnt = np.maximum(sel.sum(axis=1, keepdims=True), 1)
+        centroid = (sel[:, :, None] * world.gd_xy_K2[None]).sum(axis=1) / cnt
+        return np.where(serving, _heading_to(st.q_B2, centroid), duty)
 
 
 @dataclass

@@ -66,14 +66,19 @@ class ReferenceFrame:
         """(B, 2) q_ref[n + ahead] − q[n] (m), read from the observation (the slot clipped into
         the mission)."""
         n_slots = len(self.reference_N2)
-        slot = np.rint(obs_BD[:, 0].astype(np.float64) * n_slots).astype(np.int64) + ahead
-        q = obs_BD[:, 1:3].astype(np.float64) * self.half_2 + self.center_2
-        return self.reference_N2[np.clip(slot, 0, n_slots - 1)] - q
+        slot = (obs_BD[:, 0] * n_slots + 0.5).astype(np.int64) + ahead  # n/N ≥ 0: rounds to n
+        q = obs_BD[:, 1:3] * self.half_2 + self.center_2
+        return self.reference_N2[np.minimum(slot, n_slots - 1)] - q
+
+    def heading_inputs_np(self, obs_BD: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(β, f): the heading from q[n] toward q_ref[n+1] (B,) float64, and that offset
+        normalised by the area's half extent (B, 2) float32 — a residual actor's extra input."""
+        d = self.offsets_np(obs_BD, 1)
+        return np.arctan2(d[:, 1], d[:, 0]), (d / self.half_2).astype(np.float32)
 
     def base_heading_np(self, obs_BD: np.ndarray) -> np.ndarray:
         """(B,) heading from q[n] toward q_ref[n+1] (float64), read from the observation."""
-        d = self.offsets_np(obs_BD, 1)
-        return np.arctan2(d[:, 1], d[:, 0])
+        return self.heading_inputs_np(obs_BD)[0]
 
     def features_np(self, obs_BD: np.ndarray, aheads: tuple[int, ...]) -> np.ndarray:
         """(B, 2·len(aheads)) float32 offsets to the checkpoints n + ahead, normalised by the
@@ -116,10 +121,10 @@ class UAVActor(nn.Module):
         if self.frame is None:
             th = math.pi * torch.tanh(self.net(uav_obs_BD).squeeze(-1))
             return th, th
-        o = uav_obs_BD.detach().numpy()
-        x = torch.cat([uav_obs_BD, torch.from_numpy(self.frame.features_np(o, (1,)))], dim=-1)
+        base, feat = self.frame.heading_inputs_np(uav_obs_BD.detach().numpy())
+        x = torch.cat([uav_obs_BD, torch.from_numpy(feat)], dim=-1)
         delta = math.pi * torch.tanh(self.net(x).squeeze(-1))
-        th = torch.from_numpy(self.frame.base_heading_np(o)).to(delta.dtype) + delta
+        th = torch.from_numpy(base).to(delta.dtype) + delta
         return torch.atan2(torch.sin(th), torch.cos(th)), delta
 
 
@@ -270,6 +275,43 @@ class Critics(nn.Module):
             ]
         )
 
+    def score_subsets(
+        self,
+        obs_DO: torch.Tensor,
+        head_DH: torch.Tensor,
+        zom_DKW: torch.Tensor,
+        cand_CDK: torch.Tensor,
+        *,
+        masked: bool,
+    ) -> torch.Tensor:
+        """(C, D) Σ_g Q_g(o_d, [head_d, 1_S, 1_S ⊙ ẑ_ω,d]) for every candidate subset S = cand[c, d]
+        — what `forward` gives on the assembled actions, but with the first layer factorised:
+        its action part is a sum over the selected GDs of per-GD vectors (computed once per state),
+        so C candidates cost one (C, K) × (K, H) product per state instead of C full passes."""
+        d, k, w = zom_DKW.shape
+        h_dim = head_DH.shape[1]
+        full = torch.cat([head_DH, torch.zeros(d, k), zom_DKW.flatten(1) if not masked else torch.zeros(d, k * w)], 1)
+        total = torch.zeros(cand_CDK.shape[:2])
+        o = obs_DO.shape[1]
+        for net, (a, b) in zip(self.nets, self.slices):
+            first = net[0]
+            assert isinstance(first, nn.Linear)
+            wt = first.weight  # (H, O + b − a)
+            base = obs_DO @ wt[:, :o].T + first.bias + full[:, a:b] @ wt[:, o:].T  # (D, H)
+            # Per-GD contribution of selecting k: its ẑ_ξ column, plus its masked ẑ_ω block.
+            per_gd = torch.zeros(d, k, wt.shape[0])
+            xi_lo, xi_hi = max(a, h_dim), min(b, h_dim + k)
+            if xi_lo < xi_hi:
+                cols = wt[:, o + xi_lo - a : o + xi_hi - a]  # (H, ·)
+                per_gd[:, xi_lo - h_dim : xi_hi - h_dim] += cols.T.unsqueeze(0)
+            om_lo = max(a, h_dim + k)
+            if masked and om_lo < b:
+                blocks = wt[:, o + om_lo - a : o + b - a].T.reshape(k, w, -1)  # (K, W, H)
+                per_gd = per_gd + torch.einsum("dkw,kwh->dkh", zom_DKW, blocks)
+            h = base.unsqueeze(0) + torch.einsum("cdk,dkh->cdh", cand_CDK, per_gd)
+            total = total + net[1:](h).squeeze(-1)
+        return total
+
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """φ' ← τ φ + (1 − τ) φ' (in place)."""
@@ -312,9 +354,9 @@ class NumpyUAVActor:
     def __call__(self, uav_obs_BD: np.ndarray) -> np.ndarray:
         if self.frame is None:
             return np.float32(math.pi) * np.tanh(self.net(uav_obs_BD)[:, 0])
-        x = np.concatenate([uav_obs_BD, self.frame.features_np(uav_obs_BD, (1,))], axis=1)
-        delta = np.float32(math.pi) * np.tanh(self.net(x)[:, 0])
-        th = self.frame.base_heading_np(uav_obs_BD) + delta
+        base, feat = self.frame.heading_inputs_np(uav_obs_BD)
+        delta = np.float32(math.pi) * np.tanh(self.net(np.concatenate([uav_obs_BD, feat], axis=1))[:, 0])
+        th = base + delta
         return np.arctan2(np.sin(th), np.cos(th)).astype(np.float32)
 
 

@@ -4,6 +4,7 @@ table (tests never depend on the shipped table's contents unless they say so).""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
@@ -19,6 +20,10 @@ TINY_RUN_SCENARIO = [
 ]
 """`--set` overrides of a tiny run (K = 3, U = 2, N = 13 with N_sync = 4) shared by the trainer
 tests; each file appends its own train.* budget."""
+
+
+PAPER_UPDATE = Path(__file__).resolve().parents[1] / "configs" / "train" / "paper_update.yaml"
+"""The paper-exact update path (every learning switch at the paper's value)."""
 
 
 def small_scenario(**sections: object) -> ScenarioConfig:

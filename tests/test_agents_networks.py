@@ -25,7 +25,7 @@ from marl_uav.sim.observe import ObsLayout
 from marl_uav.training.config import load_run_config
 from marl_uav.training.trainer import build_learner
 
-from .conftest import TINY_RUN_SCENARIO
+from .conftest import PAPER_UPDATE, TINY_RUN_SCENARIO
 
 TINY = [*TINY_RUN_SCENARIO, "scenario.gds.count=5"]  # K = 5 here: later --set wins
 
@@ -40,9 +40,7 @@ def test_action_dim_is_one_plus_k_plus_sum_of_ratios(k: int, w: int) -> None:
 @pytest.mark.parametrize("paper", [True, False])
 @pytest.mark.parametrize("critic_input", ["observation", "state"])
 def test_critic_input_has_the_stated_dimension(critic_input: str, paper: bool) -> None:
-    cfg = load_run_config(
-        "configs/train/paper_update.yaml" if paper else None, [*TINY, f"train.critic_input={critic_input}"]
-    )
+    cfg = load_run_config(PAPER_UPDATE if paper else None, [*TINY, f"train.critic_input={critic_input}"])
     learner, world = build_learner(cfg)
     layout = ObsLayout.of(world)
     k, w = world.num_gds, len(world.ratios_W)
@@ -50,9 +48,9 @@ def test_critic_input_has_the_stated_dimension(critic_input: str, paper: bool) -
     first = learner.critics.nets[0][0]
     if paper:  # o ⊕ [θ, ẑ_ξ, ξ ⊙ ẑ_ω]
         assert first.in_features == obs_dim + 1 + k + k * w == obs_dim + action_dim(k, w)
-    else:  # o ⊕ phase (N_sync) ⊕ reference offsets (4) ⊕ [cos θ, sin θ, ẑ_ξ, ξ ⊙ ẑ_ω]
-        n_sync = world.cfg.timing.n_sync
-        assert first.in_features == obs_dim + n_sync + 4 + 2 + k + k * w == obs_dim + n_sync + 4 + action_dim(k, w, 2)
+    else:  # o ⊕ phase (N_sync) ⊕ reference offsets (4) ⊕ fingerprint ⊕ [cos θ, sin θ, ẑ_ξ, ξ ⊙ ẑ_ω]
+        extra = world.cfg.timing.n_sync + 4 + 1
+        assert first.in_features == obs_dim + extra + 2 + k + k * w == obs_dim + extra + action_dim(k, w, 2)
 
 
 def test_decentralised_critics_see_only_their_group() -> None:
@@ -131,16 +129,21 @@ def _batch(learner, world, rng: np.random.Generator, b: int = 6) -> dict[str, to
         "uav_obs": rng.uniform(size=(b, n, layout.uav_dim)).astype(f),
         "theta": rng.uniform(-3, 3, size=(b, n)).astype(f),
         "r_inf": -rng.uniform(size=(b, n)).astype(f),
+        "r_local": -rng.uniform(size=(b, n)).astype(f),
         "dev_km2": rng.uniform(size=(b, n)).astype(f),
         "zxi": zxi, "zom": zom, "xi": xi,
+        "fingerprint": rng.uniform(size=(b, 1)).astype(f),
     }  # fmt: skip
     return {key: torch.from_numpy(v) for key, v in data.items()}
 
 
 def test_masked_gradients_reach_only_selected_experts() -> None:
+    """With the paper's mask (the stored ξ) an expert never selected in the batch gets exactly
+    zero gradient. (With `consistent_decisions` the mask is each fresh sample's own top-U, so
+    the property holds per sample: tests/test_train_update.py pins that mask.)"""
     from marl_uav.training.collector import Exploration
 
-    cfg = load_run_config(None, TINY)
+    cfg = load_run_config(PAPER_UPDATE, TINY)
     learner, world = build_learner(cfg)
     batch = _batch(learner, world, np.random.default_rng(0))
     learner.update(batch, 0.05, Exploration(0.5, 0.5, 0.1))
@@ -169,3 +172,19 @@ def test_monolithic_network_is_not_masked() -> None:
     assert out_w is not None
     ratio_rows = out_w[k:].reshape(k, w, -1)
     assert all(torch.count_nonzero(ratio_rows[j]) > 0 for j in range(k))  # every GD's ratio logits learn
+
+
+@pytest.mark.parametrize("decentralised", [False, True])
+@pytest.mark.parametrize("masked", [True, False])
+def test_factorised_subset_scores_equal_the_critic_on_assembled_actions(decentralised: bool, masked: bool) -> None:
+    torch.manual_seed(0)
+    k, w, o, d, c = 5, 4, 7, 6, 3
+    critics = Critics(o, 16, k, w, decentralised=decentralised, heading_dim=2)
+    obs, head, om = torch.randn(d, o), torch.randn(d, 2), torch.rand(d, k, w)
+    cand = (torch.rand(c, d, k) > 0.5).float()
+    a = assemble_action(head.repeat(c, 1), cand.reshape(c * d, k), om.repeat(c, 1, 1), cand.reshape(c * d, k),
+                        masked=masked)  # fmt: skip
+    with torch.no_grad():
+        expected = critics(obs.repeat(c, 1), a).sum(0).view(c, d)
+        got = critics.score_subsets(obs, head, om, cand, masked=masked)
+    torch.testing.assert_close(got, expected)

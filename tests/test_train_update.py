@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,9 +23,8 @@ from marl_uav.training.config import RunConfig, load_run_config
 from marl_uav.training.diagnostics import DiagnosticStates, _row_corr, diagnose
 from marl_uav.training.trainer import build_learner
 
-from .conftest import TINY_RUN_SCENARIO
+from .conftest import PAPER_UPDATE, TINY_RUN_SCENARIO
 
-PAPER_UPDATE = Path(__file__).resolve().parents[1] / "configs" / "train" / "paper_update.yaml"
 EXPL = Exploration(0.5, 0.5, 0.1)
 
 
@@ -176,9 +174,9 @@ def test_gating_step_pulls_toward_the_subset_the_critic_rates_best(monkeypatch: 
     cfg = _cfg()
     learner, world = build_learner(cfg)
     batch = _batch(cfg)
-    k, h = world.num_gds, learner.heading_dim
-    value = torch.tensor([0.0, 3.0, 1.0])  # a linear critic: Q = Σ_k ẑ_ξ,k v_k → best {1, 2}
-    monkeypatch.setattr(learner, "critics", lambda obs, a: (a[:, h : h + k] * value).sum(-1, keepdim=True).T)
+    k = world.num_gds
+    value = torch.tensor([0.0, 3.0, 1.0])  # a linear critic: Q(S) = Σ_{k∈S} v_k → best {1, 2}
+    monkeypatch.setattr(learner.critics, "score_subsets", lambda obs, head, om, cand, masked: (cand * value).sum(-1))
     zx = torch.zeros(3, learner.index.num_periods, k, requires_grad=True)
     zo = torch.zeros(3 * learner.index.num_periods, k, learner.w)
     loss = learner._gating_step(learner.critic_inputs(batch), batch["theta"], zx, zo, EXPL)

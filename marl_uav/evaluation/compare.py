@@ -13,6 +13,7 @@ from agents.heuristics import (
     RandomHeading,
     RandomRouter,
     ReferenceFollower,
+    ServeSelected,
 )
 from marl_uav.evaluation.bounds import reference_points, with_headroom
 from marl_uav.evaluation.config import EvalConfig
@@ -23,9 +24,11 @@ from marl_uav.sim import World
 
 def heuristic_teams() -> dict[str, TeamPolicy]:
     """Policy-free baselines: the paper's greedy inference on the reference path (FT's flight with
-    GI's inference, no learning) and an all-random team."""
+    GI's inference, no learning), the same inference with a simple flying heuristic (toward the
+    selected GDs while they upload, `ServeSelected`) and an all-random team."""
     return {
         "reference_greedy": ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio()),
+        "serve_greedy": ComposedTeam(ServeSelected(), GreedyEntropyRouter(), MaxFeasibleRatio()),
         "random": ComposedTeam(RandomHeading(), RandomRouter(), RandomExperts()),
     }
 

@@ -28,7 +28,7 @@ def _cfg(options: BenchOptions, extra: list[str]) -> RunConfig:
 
 
 def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[float, tuple[float, ...]]:
-    from marl_uav.training.trainer import _Run, episode_seeds
+    from marl_uav.training.trainer import _Run, episode_seeds, with_fingerprint
 
     t = cfg.train
     torch.set_num_threads(max(1, t.threads))
@@ -38,19 +38,19 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
     from marl_uav.training.collector import collect_batched
 
     batch, _ = collect_batched(run.world, run.actors.frozen(), seeds[: t.batch_episodes], expl, run.noise,
-                               critic_state=t.critic_input == "state")  # fmt: skip
-    run.replay.add(batch)
+                               critic_state=t.critic_input == "state", relaxation=t.relaxation)  # fmt: skip
+    run.replay.add(with_fingerprint(batch, 0, cfg))
     e = t.batch_episodes
     e_per = t.episodes_per_collect
 
     def chunk() -> None:
         nonlocal e
         b, _ = collect_batched(run.world, run.actors.frozen(), seeds[e : e + e_per], expl, run.noise,
-                               critic_state=t.critic_input == "state")  # fmt: skip
-        run.replay.add(b)
+                               critic_state=t.critic_input == "state", relaxation=t.relaxation)  # fmt: skip
+        run.replay.add(with_fingerprint(b, e, cfg))
         for _ in range(e_per * t.updates_per_episode):
             run.learner.update(run.replay.get(run.replay.sample_indices(t.batch_episodes, run.replay_rng)),
-                               run.lam, expl)  # fmt: skip
+                               run.lam, expl, e / t.episodes)  # fmt: skip
         e = (e + e_per) % (len(seeds) - e_per)
 
     chunk()  # warm-up

@@ -135,6 +135,11 @@ class TrainConfig:
     pull the gating toward the best by cross-entropy, −Σ_{k∈S*} log softmax(z_ξ)_k."""
     gating_candidates: int = 64
     """Largest candidate set the gating step scores per decision state **(ours)**."""
+    gating_rows: int = 8192
+    """Most critic evaluations (decision states × candidates) one gating step makes **(ours)**:
+    beyond it the step scores a random subset of the mini-batch's decision states (from the
+    actor-noise stream), so its cost stays bounded at large K (K = 64: 64 candidates × 128
+    states instead of × 768). Below it (K = 4: 6 × 768) every state is scored."""
     heading_encoding: Literal["angle", "unit"] = "unit"
     """How the critic sees the heading: `angle` (paper) θ ∈ [−π, π], which jumps by 2π where the
     flight does not; `unit` **(ours)** (cos θ, sin θ)."""
@@ -258,6 +263,10 @@ class TrainConfig:
             raise ConfigError(f"train.heading_residual_penalty: must be >= 0, got {self.heading_residual_penalty}")
         if self.gating_candidates < 2:
             raise ConfigError(f"train.gating_candidates: must be >= 2, got {self.gating_candidates}")
+        if self.gating_rows < self.gating_candidates:
+            raise ConfigError(
+                f"train.gating_rows: {self.gating_rows} is below train.gating_candidates {self.gating_candidates}"
+            )
         for name in ("tau_actor", "tau_critic"):
             v = getattr(self, name)
             if not 0 < v <= 1:

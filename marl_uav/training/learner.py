@@ -284,8 +284,11 @@ class Learner:
         (B, J, K, W), (B, J, K); zeros before a period's decision."""
         ix = self.index
         zx, zo, xi = batch["zxi"], batch["zom"], batch["xi"]
+        held = ix.spread(zx)[:, js], ix.spread(zo)[:, js], ix.spread(xi)[:, js]
         if self.target_inference is None:  # heuristic inference: its executed decision
-            return ix.spread(zx)[:, js], ix.spread(zo)[:, js], ix.spread(xi)[:, js]
+            return held
+        if self.cfg.consistent_decisions and not bool(ix.is_decision_N[js].any()):
+            return held  # no bootstrap slot is a decision slot (period targets): nothing to decide
         b, p, k, w = xi.shape[0], ix.num_periods, self.k, self.w
         tzx, tzo = self.target_inference(batch["obs"][:, ix.decision_P].reshape(b * p, -1))
         t_xi = self._relax_xi(tzx, expl.tau_xi).view(b, p, k)
@@ -297,9 +300,9 @@ class Learner:
         t_sel = hard_top_k(tzx, self.u).view(b, p, k)
         d = ix.is_decision_N[js].view(1, -1, 1)
         return (
-            torch.where(d, ix.spread(t_xi)[:, js], ix.spread(zx)[:, js]),
-            torch.where(d.unsqueeze(-1), ix.spread(t_om)[:, js], ix.spread(zo)[:, js]),
-            torch.where(d, ix.spread(t_sel)[:, js], ix.spread(xi)[:, js]),
+            torch.where(d, ix.spread(t_xi)[:, js], held[0]),
+            torch.where(d.unsqueeze(-1), ix.spread(t_om)[:, js], held[1]),
+            torch.where(d, ix.spread(t_sel)[:, js], held[2]),
         )
 
     def live_decision(
@@ -329,45 +332,39 @@ class Learner:
     def _gating_step(
         self, cobs: torch.Tensor, theta_B: torch.Tensor, zx: torch.Tensor, zo: torch.Tensor, expl: Exploration
     ) -> torch.Tensor:
-        """Critic-guided gating loss at the B·P decision states (see `train.gating_step`)."""
+        """Critic-guided gating loss at the mini-batch's decision states (see `train.gating_step`)."""
         ix = self.index
         b = cobs.shape[0]
         k, w, p = self.k, self.w, ix.num_periods
-        valid = ix.has_decision_P.repeat(b)
-        obs_d = cobs[:, ix.decision_P].reshape(b * p, -1)[valid]
-        th_d = theta_B[:, ix.decision_P].reshape(b * p)[valid]
-        zx_d = zx.reshape(b * p, k)[valid]
-        om_d = torch.softmax(zo.detach().reshape(b * p, k, w)[valid] / expl.tau_omega, dim=-1)
+        rows = ix.has_decision_P.repeat(b).nonzero().squeeze(1)
+        c = len(self.candidates) if self.candidates is not None else self.cfg.gating_candidates
+        keep = max(1, self.cfg.gating_rows // c)
+        if len(rows) > keep:  # bound the cost at large K: score a random subset of the states
+            rows = rows[torch.randperm(len(rows), generator=self.noise_gen)[:keep]].sort().values
+        obs_d = cobs[:, ix.decision_P].reshape(b * p, -1)[rows]
+        th_d = theta_B[:, ix.decision_P].reshape(b * p)[rows]
+        zx_d = zx.reshape(b * p, k)[rows]
+        om_d = torch.softmax(zo.detach().reshape(b * p, k, w)[rows] / expl.tau_omega, dim=-1)
         d = obs_d.shape[0]
         with torch.no_grad():
             if self.candidates is not None:
                 cand = self.candidates.unsqueeze(1).expand(-1, d, -1)  # (C, D, K)
             else:
                 cand = self._swap_candidates(zx_d.detach())
-            c = cand.shape[0]
-            a = assemble_action(
-                self.head_features(th_d.repeat(c)),
-                cand.reshape(c * d, k),
-                om_d.repeat(c, 1, 1),
-                cand.reshape(c * d, k),
-                masked=self.masked,
-            )
-            q = self.critics(obs_d.repeat(c, 1), a).sum(dim=0).view(c, d)
+            head = self.head_features(th_d)
+            q = self.critics.score_subsets(obs_d, head.view(d, -1), om_d, cand, masked=self.masked)
             best = cand[q.argmax(dim=0), torch.arange(d)]  # (D, K)
         return -(best * torch.log_softmax(zx_d, dim=-1)).sum(dim=-1).mean()
 
     def _swap_candidates(self, zx_DK: torch.Tensor) -> torch.Tensor:
         """(C, D, K) the current top-U and C − 1 random one-swap neighbours of it (K large)."""
         d, k = zx_DK.shape
+        c = self.cfg.gating_candidates
         base = hard_top_k(zx_DK, self.u)
-        out = [base]
-        for _ in range(self.cfg.gating_candidates - 1):
-            r_in = torch.rand((d, k), generator=self.noise_gen) * base
-            r_out = torch.rand((d, k), generator=self.noise_gen) * (1 - base)
-            drop = torch.nn.functional.one_hot(r_in.argmax(dim=1), k).float()
-            add = torch.nn.functional.one_hot(r_out.argmax(dim=1), k).float()
-            out.append(base - drop + add)
-        return torch.stack(out)
+        r = torch.rand((2, c - 1, d, k), generator=self.noise_gen)
+        drop = torch.nn.functional.one_hot((r[0] * base).argmax(dim=-1), k).float()
+        add = torch.nn.functional.one_hot((r[1] * (1 - base)).argmax(dim=-1), k).float()
+        return torch.cat([base.unsqueeze(0), base - drop + add])
 
     # -- one update --------------------------------------------------------------------------------
     def update(

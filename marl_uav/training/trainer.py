@@ -65,7 +65,7 @@ from marl_uav.training.collector import Actors, EpisodeStats, Exploration, colle
 from marl_uav.training.config import RunConfig
 from marl_uav.training.diagnostics import DIAGNOSTIC_KEYS, DiagnosticStates, diagnose
 from marl_uav.training.learner import Learner
-from marl_uav.training.replay import EpisodeReplay
+from marl_uav.training.replay import EpisodeBatch, EpisodeReplay
 
 LOG = "log.csv"
 METRICS = "metrics.json"
@@ -168,6 +168,15 @@ def replay_shapes(cfg: RunConfig, world: World) -> dict[str, tuple[int, ...]]:
 def episode_seeds(cfg: RunConfig) -> np.ndarray:
     """Episode seeds (the data stream of each training episode); prefix-stable in `episodes`."""
     return stream(cfg.train.seed, "episodes").integers(0, 2**63 - 1, size=cfg.train.episodes)
+
+
+def with_fingerprint(batch: EpisodeBatch, first_episode: int, cfg: RunConfig) -> EpisodeBatch:
+    """The batch stamped with its episodes' training progress e / episodes when the critic
+    takes a fingerprint (`train.critic_fingerprint`), else unchanged."""
+    if not cfg.train.critic_fingerprint:
+        return batch
+    fp = (first_episode + np.arange(batch.size, dtype=np.float32)[:, None]) / cfg.train.episodes
+    return dataclasses.replace(batch, fingerprint=fp)
 
 
 def _after_chunk(done: int) -> None:
@@ -339,10 +348,7 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
                         critic_state=t.critic_input == "state",
                         relaxation=t.relaxation,
                     )
-                if t.critic_fingerprint:
-                    fp = (e0 + np.arange(count, dtype=np.float32)[:, None]) / t.episodes
-                    batch = dataclasses.replace(batch, fingerprint=fp)
-                run.replay.add(batch)
+                run.replay.add(with_fingerprint(batch, e0, cfg))
                 last_good = _last_good(stage, e0)
                 updated = False
                 for _ in range(count * t.updates_per_episode):
