@@ -149,10 +149,15 @@ class TrainConfig:
     starting near zero, so an untrained UAV flies its duty and learns to leave it only where the
     critic says that pays (`agents.networks.UAVActor`)."""
 
-    heading_residual_penalty: float = 0.0
+    heading_residual_penalty: float = 0.05
     """**(ours)** With `heading_head = residual`: the actor loss adds this weight times the mean
     squared turn δ (rad²) away from the duty path's direction, so the UAV leaves its duty only
-    where the critic's gradient says that pays more than the penalty. 0 = off."""
+    where the critic's gradient says that pays more than the penalty. 0 = off. Measured (one
+    seed, 1,500 episodes, validation split): without it GI's learned UAV drifted to d_dev ≈ 500 m
+    within 500 episodes and HDRL-MoE's to 60–190 m, on a scenario where flying buys the genie
+    ≤ 0.5 points, i.e. the critic's heading gradient is mostly noise that Adam follows at a fixed
+    step size; with 0.05 both stay on the duty path (d_dev 21 m) and accuracy is unchanged or
+    better (HDRL-MoE 86.17 vs 86.00 %). docs/training.md."""
 
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
