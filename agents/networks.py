@@ -294,6 +294,7 @@ class Critics(nn.Module):
         total = torch.zeros(cand_CDK.shape[:2])
         o = obs_DO.shape[1]
         for net, (a, b) in zip(self.nets, self.slices):
+            assert isinstance(net, nn.Sequential)
             first = net[0]
             assert isinstance(first, nn.Linear)
             wt = first.weight  # (H, O + b − a)

@@ -354,8 +354,8 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
                 for _ in range(count * t.updates_per_episode):
                     if len(run.replay) >= t.warmup_episodes:
                         idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
-                        progress = (e0 + count - 1) / t.episodes
-                        stats_u = run.learner.update(run.replay.get(idx), run.lam, expl, progress).as_dict()
+                        now = (e0 + count - 1) / t.episodes
+                        stats_u = run.learner.update(run.replay.get(idx), run.lam, expl, now).as_dict()
                         rundir.check_finite_update(stats_u, run.lam, e0, last_good)
                         updated = True
                 if t.constraint == "lagrangian":
