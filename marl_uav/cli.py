@@ -18,7 +18,7 @@ import sys
 # (module, attribute): each `register(subparsers)` adds one or more subcommands.
 _COMMANDS = (
     ("marl_uav.inference.cli", "register"),  # prepare, table, probe-ratios
-    ("marl_uav.envs.cli", "register"),  # scenario, bench
+    ("marl_uav.tools.cli", "register"),  # scenario, bench
     ("marl_uav.training.cli", "register"),  # train, evaluate, run
     ("marl_uav.experiments.cli", "register"),  # sweep, plot
 )

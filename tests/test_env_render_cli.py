@@ -68,9 +68,9 @@ def test_draw_scenario_for_paper_figures() -> None:
 
 
 def test_scenario_report_construction() -> None:
-    from marl_uav.envs.scenario_report import fly_toward, geometry_world, max_deviation, serve_reports
     from marl_uav.sim.feasibility import period_capacity
     from marl_uav.sim.geometry import path_deviation
+    from marl_uav.tools.scenario_report import fly_toward, geometry_world, max_deviation, serve_reports
 
     world = geometry_world(load_scenario(None, OV))
     reps = serve_reports(world)
@@ -120,7 +120,7 @@ def test_cli_bench_quick(tmp_path, capsys) -> None:
 
 
 def test_bench_sections_registry() -> None:
-    from marl_uav.envs import bench
+    from marl_uav.tools import bench
 
     bench.register_section("dummy", lambda opt: [bench.Row("dummy", "x", 1.0, "u")])
     try:

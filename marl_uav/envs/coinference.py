@@ -118,13 +118,14 @@ from pettingzoo.utils import BaseWrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import Episode, EpisodeViews, resolve_scenario
+from marl_uav.envs.episode import RENDER_MODES, Episode, EpisodeViews, resolve_scenario
+from marl_uav.envs.joint import CoInferenceJointEnv
+from marl_uav.envs.parallel import CoInferenceParallelEnv
 from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
 from marl_uav.inference.table import LogitTable
 from marl_uav.sim.schedule import ROUTER, UAV
 
 ENV_ID = "marl_uav/CoInference-v0"
-RENDER_MODES = ("human", "rgb_array")
 
 
 class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
@@ -335,15 +336,11 @@ def env(**kwargs: Any) -> AECEnv[str, np.ndarray, Any]:
 
 def parallel_env(**kwargs: Any) -> Any:
     """The parallel view (one step per slot); see `marl_uav.envs.parallel`."""
-    from marl_uav.envs.parallel import CoInferenceParallelEnv
-
     return CoInferenceParallelEnv(**kwargs)
 
 
 def joint_env(**kwargs: Any) -> Any:
     """The Gymnasium view with one centralised controller; see `marl_uav.envs.joint`."""
-    from marl_uav.envs.joint import CoInferenceJointEnv
-
     return CoInferenceJointEnv(**kwargs)
 
 

@@ -28,6 +28,9 @@ INFO_KEYS = (
 )
 """Keys of every agent's info dict, at every step (see the env card for their meaning)."""
 
+RENDER_MODES = ("human", "rgb_array")
+"""The render modes of every view (AEC, parallel, joint)."""
+
 
 def resolve_scenario(
     scenario: ScenarioConfig | None,

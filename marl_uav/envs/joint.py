@@ -27,8 +27,7 @@ import numpy as np
 from gymnasium import spaces
 
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.coinference import RENDER_MODES
-from marl_uav.envs.episode import Episode, EpisodeViews, resolve_scenario
+from marl_uav.envs.episode import RENDER_MODES, Episode, EpisodeViews, resolve_scenario
 from marl_uav.envs.spaces import F32, EnvSpaces, expert_bin
 from marl_uav.inference.table import LogitTable
 

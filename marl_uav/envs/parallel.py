@@ -29,8 +29,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.coinference import RENDER_MODES
-from marl_uav.envs.episode import Episode, EpisodeViews, resolve_scenario
+from marl_uav.envs.episode import RENDER_MODES, Episode, EpisodeViews, resolve_scenario
 from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
 from marl_uav.inference.table import LogitTable
 from marl_uav.sim.schedule import ROUTER, UAV, expert_name

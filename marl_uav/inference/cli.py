@@ -130,7 +130,8 @@ def _print_summary(prov: dict[str, Any], source: str) -> None:
 
 def _table(args: argparse.Namespace) -> int:
     from marl_uav.inference.build import table_metrics
-    from marl_uav.inference.table import LogitTable, resolve_table, shipped_table_path
+    from marl_uav.inference.resolve import resolve_table
+    from marl_uav.inference.table import LogitTable, shipped_table_path
 
     spec = args.path
     if spec == "synthetic":

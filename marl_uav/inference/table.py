@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from marl_uav.files import atomic_write
+
 TABLE_VERSION = 1
 SPLITS = ("drl_train", "val", "test")
 SHIPPED_TABLE = "fashion_mnist_table.npz"
@@ -169,10 +171,7 @@ class LogitTable:
             arrays[f"{name}/labels"] = s.labels_S.astype(np.int16 if self.num_classes < 32000 else np.int64)
             arrays[f"{name}/p_local"] = s.p_local_SC.astype(np.float16)
             arrays[f"{name}/p_uav"] = s.p_uav_SRC.astype(np.float16)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
-        tmp.replace(path)
-        return path
+        return atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))  # type: ignore[arg-type]
 
     @classmethod
     def load(cls, path: str | Path) -> LogitTable:
@@ -224,23 +223,3 @@ class LogitTable:
 def shipped_table_path() -> Path:
     """The default table that ships inside the package."""
     return Path(str(resources.files("marl_uav") / "data" / SHIPPED_TABLE))
-
-
-def resolve_table(spec: str, *, ratios: tuple[float, ...], samples: int = 2000, seed: int = 0) -> LogitTable:
-    """`shipped` | `synthetic` | path -> a validated table whose ratios match `ratios`."""
-    if spec == "synthetic":
-        from marl_uav.inference.synthetic import synthetic_table
-
-        table = synthetic_table(ratios=ratios, samples_per_split=samples, seed=seed)
-    elif spec == "shipped":
-        path = shipped_table_path()
-        if not path.is_file():
-            raise TableError(
-                f"the shipped logit table {path} is missing from this install; {HOW_TO_BUILD} "
-                "and pass it as data.table=PATH, or use data.table=synthetic for tests"
-            )
-        table = LogitTable.load(path)
-    else:
-        table = LogitTable.load(spec)
-    table.check_ratios(ratios)
-    return table

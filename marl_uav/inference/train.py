@@ -29,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from marl_uav.files import atomic_write
 from marl_uav.inference.compression import compress
 from marl_uav.inference.config import PrepareConfig
 from marl_uav.inference.datasets import ImageDataset, read_dataset, split_dataset
@@ -103,9 +104,7 @@ class PrepareResult:
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    tmp.replace(path)
+    atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
 def save_model(model: SplitResNet, path: Path, extra: dict[str, Any]) -> None:

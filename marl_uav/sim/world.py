@@ -8,7 +8,8 @@ from functools import cached_property
 import numpy as np
 
 from marl_uav.config import ScenarioConfig
-from marl_uav.inference.table import LogitTable, resolve_table
+from marl_uav.inference.resolve import resolve_table
+from marl_uav.inference.table import LogitTable
 from marl_uav.sim.channel import rate_from_distance
 from marl_uav.sim.data import Outcomes, gd_pools
 from marl_uav.sim.geometry import gd_positions, reference_path

@@ -1,4 +1,4 @@
-"""Training sections of `marl-uav bench` (registered on import by `marl_uav.envs.bench`).
+"""Training sections of `marl-uav bench` (registered with `marl_uav.tools.bench` on import).
 
 * `train` — steady-state HDRL-MoE training throughput (episodes/s, one collected episode plus one
   64-episode update each, the paper's loop) at K ∈ {4, 16, 64} with U = K/2, plus K = 4 with
@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from marl_uav.envs.bench import BenchOptions, Row, register_section
+from marl_uav.tools.bench import BenchOptions, Row, register_section
 from marl_uav.training.collector import Exploration
 from marl_uav.training.config import RunConfig, load_run_config
 

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -52,25 +50,13 @@ def register(subparsers: Any) -> None:
     b.set_defaults(func=_bench)
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    """`write(tmp_path)` then rename onto `path`, so a crash never leaves a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def _scenario(args: argparse.Namespace) -> int:
     from matplotlib.figure import Figure
 
     from marl_uav.config import load_scenario
     from marl_uav.envs.render import draw_scenario
-    from marl_uav.envs.scenario_report import detour_trajectory, geometry_world, report_text, serve_reports
+    from marl_uav.files import atomic_write
+    from marl_uav.tools.scenario_report import detour_trajectory, geometry_world, report_text, serve_reports
 
     cfg = load_scenario(args.config, args.overrides)
     world = geometry_world(cfg)
@@ -86,7 +72,7 @@ def _scenario(args: argparse.Namespace) -> int:
                   area=(a.x_min, a.x_max, a.y_min, a.y_max),
                   title=f"K = {cfg.num_gds}, seed {cfg.seed}, {cfg.path.kind} reference path")
     fig.tight_layout()
-    _atomic_write(out, lambda tmp: fig.savefig(tmp, format="png"))
+    atomic_write(out, lambda tmp: fig.savefig(tmp, format="png"))
     print(f"picture: {out}")
     return 0
 
@@ -94,7 +80,9 @@ def _scenario(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from marl_uav.envs.bench import DEFAULT_OVERRIDES, BenchOptions, format_rows, run
+    import marl_uav.training.bench  # noqa: F401  (registers the trainer's sections)
+    from marl_uav.files import write_text_atomic
+    from marl_uav.tools.bench import DEFAULT_OVERRIDES, BenchOptions, format_rows, run
 
     if args.repeats < 1:
         raise SystemExit("marl-uav bench: error: --repeats must be >= 1")
@@ -109,5 +97,5 @@ def _bench(args: argparse.Namespace) -> int:
     print(format_rows(rows))
     if args.json:
         payload = {"options": asdict(options), "rows": [asdict(r) for r in rows]}
-        _atomic_write(Path(args.json), lambda tmp: Path(tmp).write_text(json.dumps(payload, indent=2)))
+        write_text_atomic(Path(args.json), json.dumps(payload, indent=2))
     return 0

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from marl_uav.config import ScenarioConfig
+from marl_uav.inference.synthetic import synthetic_table
 from marl_uav.sim import advance, decide, reset
 from marl_uav.sim.feasibility import feasible_share, period_capacity
 from marl_uav.sim.geometry import path_deviation, path_length, reference_polyline
@@ -33,8 +34,6 @@ from marl_uav.sim.world import World
 def geometry_world(cfg: ScenarioConfig) -> World:
     """A World for geometry questions: a tiny synthetic logit table (the data never matter here,
     so `marl-uav scenario` works before any table is built)."""
-    from marl_uav.inference.synthetic import synthetic_table
-
     table = synthetic_table(ratios=cfg.offload.nonzero_ratios, samples_per_split=max(8, cfg.num_gds), seed=0)
     return World.build(cfg, table=table)
 

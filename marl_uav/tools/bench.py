@@ -2,10 +2,9 @@
 
 A bench is a list of *sections*; each section is a function `(BenchOptions) -> list[Row]`
 registered with `register_section(name, fn)`. `marl-uav bench` runs every registered section
-(or those named by `--section`); another module (e.g. training) adds its rows by registering a
-section — `SECTION_MODULES` lists modules imported (if present) so their sections register
-themselves. Every figure is the median over `repeats` timed runs, each of `budget_s` seconds
-(or a fixed amount of work in `quick` mode).
+(or those named by `--section`); this module registers `env`, `marl_uav.training.bench` registers
+the trainer's sections when imported (the command imports it). Every figure is the median over
+`repeats` timed runs, each of `budget_s` seconds (or a fixed amount of work in `quick` mode).
 
 The `env` section measures, in one process:
 * AEC agent-turns/s at K = 4 with random actions through `marl_uav.env()` (PettingZoo's standard
@@ -29,15 +28,12 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import import_module
 from typing import Any
 
 import numpy as np
 
 DEFAULT_OVERRIDES = ("data.table=synthetic",)
 """The bench never needs the real logit table: the data do not change the cost per slot."""
-SECTION_MODULES = ("marl_uav.training.bench",)
-"""Modules that register more sections when imported (skipped if not built yet)."""
 
 
 @dataclass(frozen=True)
@@ -72,18 +68,9 @@ def register_section(name: str, fn: Section) -> None:
     SECTIONS[name] = fn
 
 
-def load_sections() -> dict[str, Section]:
-    for mod in SECTION_MODULES:
-        try:
-            import_module(mod)
-        except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
-    return SECTIONS
-
-
 def run(options: BenchOptions, sections: list[str] | None = None) -> list[Row]:
-    available = load_sections()
+    """The rows of the registered sections named (default: all, in registration order)."""
+    available = SECTIONS
     names = list(available) if not sections else sections
     unknown = [s for s in names if s not in available]
     if unknown:
