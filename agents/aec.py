@@ -30,7 +30,7 @@ from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 
 
-def _rank_scores(scores_K: np.ndarray) -> np.ndarray:
+def rank_scores(scores_K: np.ndarray) -> np.ndarray:
     """Scores in [0, 1] with the same top-U (ties to the lower index, as sim `top_u`): the
     router's action space is Box(0, 1, (K,)) while a part's scores may be any reals."""
     k = len(scores_K)
@@ -49,7 +49,7 @@ class _Pending:
     ratio_idx_K: np.ndarray | None = None
 
 
-def _sim(env: Any) -> tuple[World, BatchState]:
+def sim_of(env: Any) -> tuple[World, BatchState]:
     u = env.unwrapped
     return u.world, u.sim_state
 
@@ -82,7 +82,7 @@ class PartAgent:
             reset(seed)
 
     def act(self, observation: np.ndarray, *, explore: bool) -> Any:
-        world, st = _sim(self.env)
+        world, st = sim_of(self.env)
         if self.agent_id == UAV:
             theta = np.asarray(self.part.heading(world, st, explore=explore), dtype=np.float64).reshape(-1)
             return theta[:1].copy()
@@ -90,15 +90,21 @@ class PartAgent:
             scores = np.asarray(self.part.scores(world, st, explore=explore), dtype=np.float64).reshape(-1)
             self.pending.slot = st.slot
             self.pending.selected_K = top_u(scores[None], world.cfg.offload.max_offload)[0]
-            return _rank_scores(scores)
+            self.pending.ratio_idx_K = None
+            return rank_scores(scores)
         k = int(self.agent_id.rsplit("_", 1)[1])
-        if self.pending.slot == st.slot and self.pending.selected_K is not None:
-            selected = self.pending.selected_K.copy()
+        p = self.pending
+        if p.slot == st.slot and p.selected_K is not None:
+            if p.ratio_idx_K is not None:  # the experts' part answered this period (once, as batched)
+                return int(p.ratio_idx_K[k])
+            selected = p.selected_K.copy()
         else:
             selected = np.zeros(world.num_gds, dtype=bool)
         selected[k] = True  # an expert acts only when its GD is selected
-        idx = self.part.ratio_indices(world, st, selected[None], explore=explore)
-        return int(np.asarray(idx).reshape(-1)[k])
+        idx = np.asarray(self.part.ratio_indices(world, st, selected[None], explore=explore)).reshape(-1)
+        if p.slot == st.slot and p.selected_K is not None:
+            p.ratio_idx_K = idx.copy()
+        return int(idx[k])
 
 
 @dataclass
@@ -111,12 +117,12 @@ class _TeamRouter:
         self.team.reset(seed)
 
     def act(self, observation: np.ndarray, *, explore: bool) -> Any:
-        world, st = _sim(self.env)
+        world, st = sim_of(self.env)
         sel, idx = self.team.decide(world, st, explore=explore)
         self.pending.slot, self.pending.selected_K, self.pending.ratio_idx_K = st.slot, sel[0], idx[0]
         # The team's picks first; if it picks fewer than U the env tops up with ω = 0 experts
         # (no attempt, the same outcome).
-        return _rank_scores(sel[0].astype(np.float64))
+        return rank_scores(sel[0].astype(np.float64))
 
 
 @dataclass
@@ -126,7 +132,7 @@ class _TeamExpert:
     pending: _Pending
 
     def act(self, observation: np.ndarray, *, explore: bool) -> Any:
-        _, st = _sim(self.env)
+        _, st = sim_of(self.env)
         if self.pending.slot != st.slot or self.pending.selected_K is None or self.pending.ratio_idx_K is None:
             raise RuntimeError(f"expert_{self.k}: acted before the team's router decided this period")
         return int(self.pending.ratio_idx_K[self.k]) if self.pending.selected_K[self.k] else 0
@@ -138,7 +144,7 @@ class _TeamUAV:
     team: TeamPolicy
 
     def act(self, observation: np.ndarray, *, explore: bool) -> Any:
-        world, st = _sim(self.env)
+        world, st = sim_of(self.env)
         return np.asarray(self.team.heading(world, st, explore=explore), dtype=np.float64).reshape(-1)[:1].copy()
 
 

@@ -1,8 +1,8 @@
-"""Learned actors as batched parts / teams and as PettingZoo `Agent`s.
+"""Learned actors as batched parts, and the exploring acting rule.
 
 Learned parts read only the simulator's observation vectors (`sim.observation`,
 `sim.uav_observation`), never privileged state. The exploration rule (paper §IV-C) lives here,
-once, and both the trainer's batched collector and the AEC adapters call it:
+once; `agents.team.TeamParts` applies it for the trainer's batched collector and its AEC agents:
 
 * decision slot: logits z_ξ (K), z_ω (K, W) from the inference actor; Gumbel noise g_ξ, g_ω
   (drawn in that order, for every GD); relaxed vectors ẑ = softmax((z + g) / τ); the hard
@@ -18,17 +18,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import torch
 
-from agents.base import ComposedTeam, TeamPolicy
 from agents.networks import InferenceActor, NumpyInference, NumpyUAVActor, UAVActor
 from marl_uav.sim.observe import observation, uav_observation
 from marl_uav.sim.offload import top_u
 from marl_uav.sim.rng import stream
-from marl_uav.sim.schedule import ROUTER, UAV, expert_name
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 
@@ -68,6 +65,15 @@ def _softmax(x: np.ndarray, tau: float) -> np.ndarray:
     return e / e.sum(axis=-1, keepdims=True)
 
 
+@dataclass(frozen=True)
+class Exploration:
+    """Annealed exploration settings of one collection: (τ_ξ, τ_ω, σ²)."""
+
+    tau_xi: float
+    tau_omega: float
+    noise_var: float
+
+
 @dataclass(frozen=True, eq=False)
 class ExploredDecision:
     """One decision slot's exploration outcome for B episodes."""
@@ -81,6 +87,23 @@ class ExploredDecision:
     """Relaxed ẑ_ω = softmax((z_ω + g_ω)/τ_ω) of every GD (masked by ξ where it is used)."""
 
 
+def explore_selection(
+    zxi_BK: np.ndarray, gxi_BK: np.ndarray, *, tau_xi: float, max_offload: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """A learned router's exploring selection: (top-U of z_ξ + g_ξ, relaxed ẑ_ξ)."""
+    pxi = zxi_BK.astype(np.float64) + gxi_BK
+    return top_u(pxi, max_offload), _softmax(pxi, tau_xi)
+
+
+def explore_ratios(
+    zom_BKW: np.ndarray, gom_BKW: np.ndarray, selected_BK: np.ndarray, *, tau_omega: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Learned experts' exploring ratios: (argmax of z_ω + g_ω where selected, else 0; relaxed ẑ_ω
+    of every GD)."""
+    pom = zom_BKW.astype(np.float64) + gom_BKW
+    return np.where(selected_BK, np.argmax(pom, axis=-1), 0), _softmax(pom, tau_omega)
+
+
 def explore_decision(
     zxi_BK: np.ndarray,
     zom_BKW: np.ndarray,
@@ -91,11 +114,10 @@ def explore_decision(
     tau_omega: float,
     max_offload: int,
 ) -> ExploredDecision:
-    pxi = zxi_BK.astype(np.float64) + gxi_BK
-    pom = zom_BKW.astype(np.float64) + gom_BKW
-    sel = top_u(pxi, max_offload)
-    idx = np.where(sel, np.argmax(pom, axis=-1), 0)
-    return ExploredDecision(sel, idx, _softmax(pxi, tau_xi), _softmax(pom, tau_omega))
+    """Learned router and experts together (`explore_selection` then `explore_ratios`)."""
+    sel, zxi = explore_selection(zxi_BK, gxi_BK, tau_xi=tau_xi, max_offload=max_offload)
+    idx, zom = explore_ratios(zom_BKW, gom_BKW, sel, tau_omega=tau_omega)
+    return ExploredDecision(sel, idx, zxi, zom)
 
 
 def greedy_decision(zxi_BK: np.ndarray, zom_BKW: np.ndarray, max_offload: int) -> tuple[np.ndarray, np.ndarray]:
@@ -164,123 +186,3 @@ class LearnedInference:
             self.scores(world, st, explore=explore)
         assert self._cache is not None
         return np.where(selected_BK, np.argmax(self._cache[2], axis=-1), 0)
-
-
-def learned_team(method: str, uav: UAVActor | None, inference: InferenceActor | None) -> TeamPolicy:
-    """The team a trained `method` acts with: learned parts, plus FT's reference follower or GI's
-    greedy router and max-feasible-ratio experts where the method prescribes them."""
-    from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
-
-    heading: Any = ReferenceFollower() if method == "ft" else LearnedHeading(_need(uav, "uav actor"))
-    if method == "gi":
-        return ComposedTeam(heading, GreedyEntropyRouter(), MaxFeasibleRatio())
-    inf = LearnedInference(_need(inference, "inference actor"))
-    return ComposedTeam(heading, inf, inf)
-
-
-def _need(x: Any, what: str) -> Any:
-    if x is None:
-        raise ValueError(f"this method needs a trained {what}")
-    return x
-
-
-# -- PettingZoo Agent adapters ---------------------------------------------------------------------
-@dataclass
-class DecisionStash:
-    """What the router adapter decided this period, for the expert adapters (and for a collector
-    that records the relaxed vectors)."""
-
-    decision: ExploredDecision | None = None
-    greedy_idx_K: np.ndarray | None = None
-
-
-@dataclass
-class RouterAgent:
-    """`router`: observation o[n] → priority scores in [0, 1]^K whose top-U (ties to the lower
-    index) is the learned selection. Runs the whole inference actor once and stashes the ratios
-    for the expert adapters."""
-
-    actor: InferenceActor | NumpyInference
-    max_offload: int
-    stash: DecisionStash
-    noise: ExplorationNoise | None = None
-    tau_xi: float = 1.0
-    tau_omega: float = 1.0
-
-    def act(self, observation: np.ndarray, *, explore: bool) -> np.ndarray:
-        zxi, zom = inference_logits(self.actor, np.asarray(observation)[None])
-        if explore:
-            if self.noise is None:
-                raise ValueError("RouterAgent: explore=True needs a noise source")
-            d = explore_decision(
-                zxi,
-                zom,
-                self.noise.gumbel(zxi.shape),
-                self.noise.gumbel(zom.shape),
-                tau_xi=self.tau_xi,
-                tau_omega=self.tau_omega,
-                max_offload=self.max_offload,
-            )
-            self.stash.decision, sel = d, d.selected_BK[0]
-        else:
-            sel, idx = greedy_decision(zxi, zom, self.max_offload)
-            self.stash.decision, self.stash.greedy_idx_K = None, idx[0]
-            sel = sel[0]
-        # Scores encoding the selection exactly: selected GDs high, in index order (top-U of
-        # these is the selection itself, whatever the tie rule).
-        k = len(sel)
-        return np.where(sel, 1.0 - np.arange(k) / (2 * k), 0.0).astype(np.float32)
-
-
-@dataclass
-class ExpertAgent:
-    """`expert_k`: the ratio index the router's inference pass chose for GD k."""
-
-    gd: int
-    stash: DecisionStash
-
-    def act(self, observation: np.ndarray, *, explore: bool) -> int:
-        if explore and self.stash.decision is not None:
-            return int(self.stash.decision.ratio_idx_BK[0, self.gd])
-        if self.stash.greedy_idx_K is None:
-            raise RuntimeError(f"expert_{self.gd} acted before the router")
-        return int(self.stash.greedy_idx_K[self.gd])
-
-
-@dataclass
-class UAVAgent:
-    """`uav`: UAV observation o ⊕ ξ ⊕ ω → heading Box([−π], [π])."""
-
-    actor: UAVActor | NumpyUAVActor
-    noise: ExplorationNoise | None = None
-    noise_var: float = 0.0
-
-    def act(self, observation: np.ndarray, *, explore: bool) -> np.ndarray:
-        th = heading_mean(self.actor, np.asarray(observation)[None])
-        if explore:
-            if self.noise is None:
-                raise ValueError("UAVAgent: explore=True needs a noise source")
-            th = th + math.sqrt(self.noise_var) * self.noise.normal(1)
-        return to_action_heading(th).astype(np.float32)
-
-
-def learned_agents(
-    uav: UAVActor | NumpyUAVActor,
-    inference: InferenceActor | NumpyInference,
-    *,
-    num_gds: int,
-    max_offload: int,
-    noise: ExplorationNoise | None = None,
-    tau_xi: float = 1.0,
-    tau_omega: float = 1.0,
-    noise_var: float = 0.0,
-) -> tuple[dict[str, Any], DecisionStash]:
-    """agent-id → Agent for the AEC env (all learned), and the stash the router fills."""
-    stash = DecisionStash()
-    agents: dict[str, Any] = {
-        ROUTER: RouterAgent(inference, max_offload, stash, noise, tau_xi, tau_omega),
-        UAV: UAVAgent(uav, noise, noise_var),
-    }
-    for k in range(num_gds):
-        agents[expert_name(k)] = ExpertAgent(k, stash)
-    return agents, stash

@@ -8,7 +8,12 @@ scenario:
   data:
     table: shipped        # the packaged Fashion-MNIST logit table (use `synthetic` for quick checks)
 train:
-  method: hdrl_moe
+  team:                 # the agent groups' parts (configs/train/*.yaml: the paper's other methods)
+    heading: learned
+    router: learned
+    experts: learned
+    inference_net: moe
+    critics: unified
   episodes: 5000
   seed: 0
   lr_actor: 0.0001

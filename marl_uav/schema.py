@@ -7,10 +7,14 @@ nothing about the scenario: `marl_uav.config` and the trainer's config use it.
 
 from __future__ import annotations
 
+import ast
+import copy
 import dataclasses
+import inspect
 import json
 import math
 import re
+import textwrap
 import types
 import typing
 from collections.abc import Mapping
@@ -18,6 +22,8 @@ from pathlib import Path
 from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
 import yaml
+
+from marl_uav.files import write_text_atomic
 
 T = TypeVar("T")
 _FIELD_PREFIX = re.compile(r"^[a-z_][a-z0-9_.\[\]]*: ")
@@ -193,8 +199,6 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Apply `--set a.b=v` overrides to a nested dict (copied, not mutated)."""
-    import copy
-
     out = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
@@ -264,18 +268,90 @@ def load(cls: type[T], path: str | Path | None = None, overrides: list[str] | No
 
 
 def dump_yaml(obj: Any, path: str | Path) -> None:
-    """Write a config as YAML, write-then-rename so a crash never leaves half a file."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(to_dict(obj), sort_keys=False))
-    tmp.replace(path)
+    """Write a config as YAML, atomically (a crash never leaves half a file)."""
+    write_text_atomic(path, yaml.safe_dump(to_dict(obj), sort_keys=False))
 
 
 def write_json_atomic(path: str | Path, data: Any) -> Path:
-    """Write `data` as JSON (no NaN), then rename into place: a crash never leaves half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
-    tmp.replace(path)
-    return path
+    """Write `data` as JSON (no NaN), atomically (a crash never leaves half a file)."""
+    return write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
+
+
+# -- documentation of the schema -----------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class FieldDoc:
+    """One config key: dotted path, type, default (None for a section) and its docstring."""
+
+    key: str
+    type: str
+    default: Any
+    doc: str
+    section: bool
+
+
+def field_docstrings(cls: type) -> dict[str, str]:
+    """The attribute docstrings (the string literal right after each field) of a dataclass and
+    its dataclass bases, by field name."""
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):  # no source (e.g. a frozen install): no docstrings
+            continue
+        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+        for node, nxt in zip(body, body[1:]):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)
+            ):
+                out[node.target.id] = inspect.cleandoc(nxt.value.value)
+    return out
+
+
+def describe_type(tp: Any) -> str:
+    """A field type as a user reads it: `int`, `one of a | b`, `list of float`, `X or null`."""
+    origin = get_origin(tp)
+    if origin is typing.Literal:
+        return "one of " + " | ".join(str(a) for a in get_args(tp))
+    if origin is typing.Union or origin is types.UnionType:
+        members = [a for a in get_args(tp) if a is not type(None)]
+        text = " or ".join(describe_type(a) for a in members)
+        return f"{text} or null" if len(members) < len(get_args(tp)) else text
+    if origin is tuple:
+        items = get_args(tp)
+        if len(items) == 2 and items[1] is Ellipsis:
+            return f"list of {describe_type(items[0])}"
+        return "list [" + ", ".join(describe_type(a) for a in items) + "]"
+    if dataclasses.is_dataclass(tp):
+        return "section"
+    return _type_name(tp)
+
+
+def describe_fields(cls: type, prefix: str = "") -> list[FieldDoc]:
+    """Every key of the dataclass schema `cls`, depth first (a section, then its keys)."""
+    hints = get_type_hints(cls)
+    docs = field_docstrings(cls)
+    default_obj: Any = None
+    try:
+        default_obj = cls()
+    except TypeError:  # required fields: no default instance
+        pass
+    out: list[FieldDoc] = []
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        key = f"{prefix}{f.name}"
+        tp = hints[f.name]
+        doc = docs.get(f.name, "")
+        if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+            out.append(FieldDoc(key, "section", None, doc or (inspect.getdoc(tp) or ""), True))
+            out.extend(describe_fields(tp, f"{key}."))
+            continue
+        default = getattr(default_obj, f.name) if default_obj is not None else dataclasses.MISSING
+        out.append(FieldDoc(key, describe_type(tp), to_dict(default), doc, False))
+    return out

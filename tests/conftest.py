@@ -20,6 +20,18 @@ TINY_RUN_SCENARIO = [
 """`--set` overrides of a tiny run (K = 3, U = 2, N = 13 with N_sync = 4) shared by the trainer
 tests; each file appends its own train.* budget."""
 
+TINY_TRAIN = [
+    *TINY_RUN_SCENARIO,
+    "train.episodes=6",
+    "train.warmup_episodes=2",
+    "train.batch_episodes=2",
+    "train.replay_episodes=4",
+    "train.checkpoint_every=3",
+    "train.tensorboard=false",
+    "eval.episodes=4",
+]
+"""A tiny training budget (6 episodes, updates from the third) on the tiny scenario."""
+
 
 def small_scenario(**sections: object) -> ScenarioConfig:
     """The default scenario with the synthetic table, plus section replacements."""

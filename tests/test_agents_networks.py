@@ -149,10 +149,30 @@ def test_masked_gradients_reach_only_selected_experts() -> None:
     assert gating is not None and torch.count_nonzero(gating) > 0
 
 
+@pytest.mark.parametrize(
+    ("team", "frozen", "learning"),
+    [
+        ("train.team.router=greedy_entropy", "gating", "experts"),
+        ("train.team.experts=max_feasible", "experts", "gating"),
+    ],
+)
+def test_a_heuristic_half_of_the_moe_gets_no_gradient(team: str, frozen: str, learning: str) -> None:
+    """Heuristic router + learned experts: the critic sees the stored one-hots of the heuristic's
+    selection, the experts learn masked by it, the gating gets no gradient (and vice versa)."""
+    from marl_uav.training.collector import Exploration
+
+    learner, world = build_learner(load_run_config(None, [*TINY, team]))
+    assert isinstance(learner.inference, MoEInference)
+    learner.update(_batch(learner, world, np.random.default_rng(0)), 0.05, Exploration(0.5, 0.5, 0.1))
+    assert all(p.grad is None for p in getattr(learner.inference, frozen).parameters())
+    grads = [p.grad for p in getattr(learner.inference, learning).parameters()]
+    assert all(g is not None for g in grads) and any(torch.count_nonzero(g) > 0 for g in grads if g is not None)
+
+
 def test_monolithic_network_is_not_masked() -> None:
     from marl_uav.training.collector import Exploration
 
-    cfg = load_run_config(None, [*TINY, "train.method=hdrl"])
+    cfg = load_run_config(None, [*TINY, "train.team.inference_net=monolithic"])
     learner, world = build_learner(cfg)
     assert isinstance(learner.inference, MonolithicInference) and not learner.masked
     batch = _batch(learner, world, np.random.default_rng(0))

@@ -42,7 +42,7 @@ def fake_load(run_dir: Path) -> tuple[Any, Any]:
     from marl_uav.training.config import load_run_config
 
     cfg = load_run_config(Path(run_dir) / "config.yaml")
-    if cfg.train.method == "ft":
+    if cfg.method == "ft":
         team = ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio())
     else:  # "gi" etc.: a seeded random flight with GI's inference
         team = ComposedTeam(RandomHeading(seed=cfg.train.seed), GreedyEntropyRouter(), RandomExperts())

@@ -1,6 +1,5 @@
 """Determinism of training: same seed ⇒ same parameters; kill-and-resume ⇒ the same parameters
-as an uninterrupted run; collecting through the PettingZoo AEC env trains the same as the
-batched sim; checkpoints load with weights_only=True; the replay's reward terms rebuild the sim's
+as an uninterrupted run; checkpoints load with weights_only=True; the replay's reward terms rebuild the sim's
 reward."""
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ from marl_uav.schema import ConfigError
 from marl_uav.sim.rng import stream
 from marl_uav.training import trainer as trainer_mod
 from marl_uav.training.checkpoint import CHECKPOINT
-from marl_uav.training.collector import Exploration, collect_aec, collect_batched
+from marl_uav.training.collector import Exploration, collect_batched
 from marl_uav.training.config import load_run_config
 from marl_uav.training.trainer import _Run, train
 
@@ -85,22 +84,6 @@ def test_checkpoint_loads_with_weights_only(tmp_path: Path) -> None:
     assert state["episode"] == 8
     assert {"learner", "replay", "rng", "lambda", "config"} <= set(state)
     assert torch.load(out / "policy.pt", weights_only=True).keys() == {"uav", "inference"}
-
-
-def test_aec_collection_equals_batched_and_trains_the_same(tmp_path: Path) -> None:
-    cfg = load_run_config(None, TINY)
-    run = _Run(cfg)
-    actors = run.actors.frozen()
-    expl = Exploration(0.3, 0.4, 0.1)
-    b1, s1 = collect_batched(run.world, actors, [123], expl, ExplorationNoise(stream(5, "x")), critic_state=True)
-    b2, s2 = collect_aec(run.world, actors, 123, expl, ExplorationNoise(stream(5, "x")), critic_state=True)
-    for name in ("obs", "uav_obs", "critic_obs", "theta", "r_inf", "dev_km2", "zxi", "zom", "xi"):
-        np.testing.assert_array_equal(getattr(b1, name), getattr(b2, name), err_msg=name)
-    np.testing.assert_array_equal(s1.accuracy_B, s2.accuracy_B)
-    np.testing.assert_array_equal(s1.d_dev_m_B, s2.d_dev_m_B)
-    a = _hash(train(cfg, tmp_path / "batched", progress=False))
-    b = _hash(train(load_run_config(None, [*TINY, "train.collector=aec"]), tmp_path / "aec", progress=False))
-    assert a == b
 
 
 def test_replay_reward_terms_rebuild_the_sim_reward() -> None:

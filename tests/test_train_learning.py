@@ -15,8 +15,8 @@ from pathlib import Path
 
 from marl_uav.evaluation import evaluate_team, evaluation_world, reference_points
 from marl_uav.evaluation.compare import heuristic_teams
-from marl_uav.training.checkpoint import load_policy
 from marl_uav.training.config import load_run_config
+from marl_uav.training.evaluate import load_policy
 from marl_uav.training.trainer import train
 
 SCENARIO = [
@@ -51,7 +51,7 @@ def test_hdrl_moe_learns_to_beat_local_only_and_random(tmp_path: Path) -> None:
     out = train(cfg, tmp_path / "learn", progress=False)
     elapsed = time.perf_counter() - t0
     cfg, team = load_policy(out)
-    world = evaluation_world(cfg.effective_scenario, cfg.eval)
+    world = evaluation_world(cfg.scenario, cfg.eval)
     n, seed = 200, cfg.eval.seed
     learned = evaluate_team(world, team, episodes=n, seed=seed).metrics["accuracy"]
     local = reference_points(world, episodes=n, seed=seed)["local_only"].metrics["accuracy"]

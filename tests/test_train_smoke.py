@@ -14,29 +14,20 @@ import pytest
 from marl_uav.cli import main
 from marl_uav.evaluation import evaluate_team, evaluation_world
 from marl_uav.schema import ConfigError
-from marl_uav.training.checkpoint import load_policy
-from marl_uav.training.config import METHODS, TrainConfig, load_run_config
+from marl_uav.training.config import PRESETS, TrainConfig, load_run_config
+from marl_uav.training.evaluate import load_policy
 from marl_uav.training.trainer import train
 
-from .conftest import TINY_RUN_SCENARIO
+from .conftest import TINY_TRAIN as TINY
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = [
-    *TINY_RUN_SCENARIO,
-    "train.episodes=6",
-    "train.warmup_episodes=2",
-    "train.batch_episodes=2",
-    "train.replay_episodes=4",
-    "train.checkpoint_every=3",
-    "train.tensorboard=false",
-    "eval.episodes=4",
-]
 RUN_FILES = {"config.yaml", "log.csv", "checkpoint.pt", "policy.pt", "metrics.json", "training_curve.png"}
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", PRESETS)
 def test_every_method_trains_and_loads(tmp_path: Path, method: str) -> None:
-    cfg = load_run_config(None, [*TINY, f"train.method={method}"])
+    cfg = load_run_config(None, TINY).with_method(method)
+    assert cfg.method == method
     out = train(cfg, tmp_path / method, progress=False)
     assert RUN_FILES <= {p.name for p in out.iterdir()}
     with (out / "log.csv").open() as fh:
@@ -45,13 +36,12 @@ def test_every_method_trains_and_loads(tmp_path: Path, method: str) -> None:
     assert all(np.isfinite(float(r["critic_loss"])) for r in rows[2:])
     loaded, team = load_policy(out)
     assert loaded == cfg
-    world = evaluation_world(loaded.effective_scenario, loaded.eval)
+    world = evaluation_world(loaded.scenario, loaded.eval)
     a = evaluate_team(world, team, episodes=4, seed=1).metrics
     b = evaluate_team(world, team, episodes=4, seed=1).metrics
     assert a == b  # deterministic use
     assert 0.0 <= a["accuracy"] <= 1.0
-    if method == "hdrl_ue":
-        assert not loaded.effective_scenario.observation.observe_entropy
+    assert loaded.scenario.observation.observe_entropy == (method != "hdrl_ue")
 
 
 def test_lagrangian_mode_adapts_lambda(tmp_path: Path) -> None:
@@ -81,7 +71,8 @@ def test_annealing_and_floor() -> None:
 @pytest.mark.parametrize(
     "override, field",
     [
-        ("train.method=ppo", "train.method"),
+        ("train.method=gi", "train.method was replaced by train.team"),
+        ("train.team.router=ppo", "train.team.router"),
         ("train.batch_episodes=2000", "train.batch_episodes"),
         ("train.no_such_key=1", "train.no_such_key"),
         ("train.decay=1.5", "train.decay"),
@@ -96,17 +87,20 @@ def test_bad_config_names_the_field(override: str, field: str) -> None:
 def test_aec_collector_limits() -> None:
     with pytest.raises(ConfigError, match="episodes_per_collect"):
         load_run_config(None, ["train.collector=aec", "train.episodes_per_collect=4"])
-    with pytest.raises(ConfigError, match="heuristic parts"):
-        load_run_config(None, ["train.collector=aec", "train.method=gi"])
+    gi = load_run_config(None, ["train.collector=aec"]).with_method("gi")  # heuristic parts drive the AEC env too
+    assert gi.method == "gi" and gi.train.collector == "aec"
 
 
 def test_shipped_run_configs_load() -> None:
     default = load_run_config(REPO / "configs" / "default.yaml")
-    assert default.train.method == "hdrl_moe" and default.train.episodes == 5000
+    assert default.method == "hdrl_moe" and default.train.episodes == 5000
     assert default.train == TrainConfig()  # the main job runs the documented defaults
     assert default == load_run_config(None)  # `marl-uav run` with or without --config: one scenario
     for path in sorted((REPO / "configs" / "train").glob("*.yaml")):
-        load_run_config(path)
+        cfg = load_run_config(path)
+        if path.stem in PRESETS:  # a preset file is its method's preset, nothing else
+            assert cfg == load_run_config(None).with_method(path.stem) and cfg.method == path.stem
+    assert set(PRESETS) <= {p.stem for p in (REPO / "configs" / "train").glob("*.yaml")}
 
 
 def test_train_and_evaluate_commands(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -141,29 +135,3 @@ def test_run_command_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert {"local_only", "genie", "ceiling"} <= set(metrics["bounds"])
     assert main(["evaluate", str(out)]) == 2  # the run's top directory holds no policy: a clean error
     assert "subdirectories" in capsys.readouterr().err
-
-
-def test_learned_agents_drive_the_aec_env_and_mix_with_heuristics(tmp_path: Path) -> None:
-    from agents.aec import part_agents, run_aec_episode
-    from agents.base import ComposedTeam
-    from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio
-    from agents.learned import LearnedHeading, learned_agents, learned_team
-    from marl_uav.envs.coinference import raw_env
-    from marl_uav.evaluation import rollout
-    from marl_uav.training.trainer import build_learner
-
-    cfg = load_run_config(None, TINY)
-    learner, world = build_learner(cfg)
-    assert learner.uav is not None and learner.inference is not None
-    k, u = world.num_gds, world.cfg.offload.max_offload
-    env = raw_env(scenario=world.cfg, table=world.table, split=world.split)
-    # All learned: the AEC episode flies exactly the batched team's path.
-    agents, _ = learned_agents(learner.uav, learner.inference, num_gds=k, max_offload=u)
-    ep = run_aec_episode(env, agents, seed=11)
-    batched = rollout(world, learned_team("hdrl_moe", learner.uav, learner.inference), [11])
-    np.testing.assert_array_equal(ep.trajectory_N2, batched.traj_BN2[0])
-    # Swap the inference agents for GI's heuristics: learned uav + greedy router + max ratio.
-    mixed = part_agents(env, LearnedHeading(learner.uav), GreedyEntropyRouter(), MaxFeasibleRatio())
-    ep2 = run_aec_episode(env, mixed, seed=11)
-    team = ComposedTeam(LearnedHeading(learner.uav), GreedyEntropyRouter(), MaxFeasibleRatio())
-    np.testing.assert_array_equal(ep2.trajectory_N2, rollout(world, team, [11]).traj_BN2[0])

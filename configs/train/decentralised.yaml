@@ -1,4 +1,9 @@
 # Ablation of the unified critic: each agent group (uav, router, experts) learns from its own
 # critic that sees only its own part of the joint action.
 train:
-  method: decentralised
+  team:
+    heading: learned
+    router: learned
+    experts: learned
+    inference_net: moe
+    critics: decentralised

@@ -1,4 +1,9 @@
 # GI: learned trajectory; top-U local-entropy router; each selected GD takes the largest ω its
 # current rate supports over the window.
 train:
-  method: gi
+  team:
+    heading: learned
+    router: greedy_entropy
+    experts: max_feasible
+    inference_net: moe
+    critics: unified

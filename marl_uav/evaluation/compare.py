@@ -5,15 +5,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from agents.base import ComposedTeam, TeamPolicy
-from agents.heuristics import (
-    GreedyEntropyRouter,
-    MaxFeasibleRatio,
-    RandomExperts,
-    RandomHeading,
-    RandomRouter,
-    ReferenceFollower,
-)
+from agents.base import TeamPolicy
+from agents.team import build_team
+from agents.team_spec import TeamSpec
 from marl_uav.evaluation.bounds import reference_points, with_headroom
 from marl_uav.evaluation.config import EvalConfig
 from marl_uav.evaluation.metrics import EvalResult, evaluate_team
@@ -24,10 +18,11 @@ from marl_uav.sim import World
 def heuristic_teams() -> dict[str, TeamPolicy]:
     """Policy-free baselines: the paper's greedy inference on the reference path (FT's flight with
     GI's inference, no learning) and an all-random team."""
-    return {
-        "reference_greedy": ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio()),
-        "random": ComposedTeam(RandomHeading(), RandomRouter(), RandomExperts()),
+    specs = {
+        "reference_greedy": TeamSpec(heading="reference_follower", router="greedy_entropy", experts="max_feasible"),
+        "random": TeamSpec(heading="random", router="random", experts="random"),
     }
+    return {name: build_team(spec, None, None).policy() for name, spec in specs.items()}
 
 
 @dataclass(frozen=True, eq=False)

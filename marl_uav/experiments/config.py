@@ -5,26 +5,30 @@ An experiment YAML under `configs/experiments/` holds values only (unknown keys 
     name: dmax_sweep
     description: Fig. 3 — accuracy vs d_max
     base: null                       # a run-config YAML (sections scenario/train/eval/run), or null
-    methods: [hdrl_moe, hdrl, hdrl_ue, ft, gi]
+    methods: [hdrl_moe, hdrl, hdrl_ue, ft, gi]   # presets (marl_uav.training.config.PRESETS)
     seeds: [0, 1, 2]                 # training seeds (train.seed)
     overrides: ["scenario.gds.count=4"]       # `--set` strings applied to every run
     grid:                            # the Cartesian product of the axes; each point is a group
       - key: scenario.reward.d_max_m
         values: [400, 600, 800, 1000]
 
+A method is a preset team; an ablation over parts is a grid axis over a team key, e.g.
+`{key: train.team.router, values: [learned, greedy_entropy, random]}` (the grid applies after
+the preset).
+
 A relative `base` is resolved against the experiment file's folder.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from marl_uav.schema import ConfigError, load
-
-KNOWN_METHODS = ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
+from marl_uav.training.config import PRESETS
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,7 +62,8 @@ class ExperimentConfig:
     base: str | None = None
     """Run-config YAML the runs start from (None = the paper's defaults)."""
     methods: tuple[str, ...]
-    """Trainer method names (`train.method`)."""
+    """Preset teams (`marl_uav.training.config.PRESETS`: hdrl_moe, hdrl, hdrl_ue, ft, gi,
+    decentralised); each run starts from its preset's overrides."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Training seeds (`train.seed`); results are mean ± std over them."""
     overrides: tuple[str, ...] = ()
@@ -71,9 +76,9 @@ class ExperimentConfig:
             raise ConfigError(f"name: expected a non-empty name without '/', got {self.name!r}")
         if not self.methods:
             raise ConfigError("methods: name at least one method")
-        bad = [m for m in self.methods if m not in KNOWN_METHODS]
+        bad = [m for m in self.methods if m not in PRESETS]
         if bad:
-            raise ConfigError(f"methods: unknown method(s) {bad}; known: {list(KNOWN_METHODS)}")
+            raise ConfigError(f"methods: unknown method(s) {bad}; known: {list(PRESETS)}")
         if len(set(self.methods)) != len(self.methods):
             raise ConfigError(f"methods: duplicates in {list(self.methods)}")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
@@ -84,9 +89,9 @@ class ExperimentConfig:
         for o in self.overrides:
             if "=" not in o:
                 raise ConfigError(f"overrides: {o!r} is not section.key=value")
-        for reserved in ("train.method", "train.seed"):
-            if reserved in keys or any(o.split("=", 1)[0].strip() == reserved for o in self.overrides):
-                raise ConfigError(f"overrides/grid: {reserved} is set by methods/seeds, not by overrides")
+        reserved = "train.seed"
+        if reserved in keys or any(o.split("=", 1)[0].strip() == reserved for o in self.overrides):
+            raise ConfigError(f"overrides/grid: {reserved} is set by seeds, not by overrides")
 
     def grid_points(self) -> list[dict[str, Any]]:
         """Every grid point as {key: value}, in axis order (one empty point without a grid)."""
@@ -107,7 +112,5 @@ def load_experiment(path: str | Path, overrides: list[str] | None = None) -> tup
             base = (path.parent / base).resolve()
         if not base.is_file():
             raise ConfigError(f"base: run config {base} does not exist")
-        from dataclasses import replace
-
-        exp = replace(exp, base=str(base))
+        exp = dataclasses.replace(exp, base=str(base))
     return exp, path

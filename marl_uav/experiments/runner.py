@@ -11,9 +11,9 @@ Layout of a sweep directory (`--out`, default `runs/<experiment name>`):
                               over seeds), per-run metrics, and the exact command
     results.md                the same tables in markdown
 
-Each run: build its RunConfig (`load_run_config(base, overrides + grid point + method + seed)`),
-`train(cfg, run_dir/train, resume=True)`, `load_policy`, `evaluate_team` on the test split
-(`cfg.eval`), `reference_points` with the policy's own trajectories, headroom. Runs go to a
+Each run: build its RunConfig (`load_run_config(base, method preset + overrides + grid point +
+seed)`), `train(cfg, run_dir/train, resume=True)`, then `evaluate_run` (the run's team on the
+test split `cfg.eval`, the reference points and the genie on its own paths, headroom). Runs go to a
 local process pool (`workers`, spawn start method) or to Ray (`backend="ray"`). The train and
 load functions are injectable so tests (and users with their own trainers) need not run the
 real trainer.
@@ -31,12 +31,15 @@ from typing import Any
 
 import numpy as np
 
-from marl_uav.evaluation.bounds import reference_points, with_headroom
-from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
+from marl_uav.evaluation.bounds import with_headroom
 from marl_uav.evaluation.table import ComparisonTable
 from marl_uav.experiments.config import ExperimentConfig
+from marl_uav.files import atomic_write, write_text_atomic
 from marl_uav.outputs import check_creatable, removed_on_failure
 from marl_uav.schema import ConfigError, dump_yaml, to_dict, write_json_atomic
+from marl_uav.training.config import PRESETS, load_run_config
+from marl_uav.training.evaluate import LoadFn, evaluate_run, load_policy
+from marl_uav.training.trainer import train
 
 RESULT = "result.json"
 RESULTS_JSON = "results.json"
@@ -48,27 +51,19 @@ KEEP = (RESULT, "checkpoint.pt", "checkpoint.prev.pt")
 
 TrainFn = Callable[..., Path]
 """`train(cfg, out_dir, *, resume, progress) -> run dir` (the trainer's signature)."""
-LoadFn = Callable[[Path], tuple[Any, Any]]
-"""`load_policy(run_dir) -> (RunConfig, TeamPolicy)`."""
 ConfigFn = Callable[[str | None, list[str]], Any]
 """`load_run_config(path, overrides) -> RunConfig`."""
 
 
 def default_train(cfg: Any, out_dir: Path, *, resume: bool = True, progress: bool = False) -> Path:
-    from marl_uav.training.trainer import train
-
     return train(cfg, out_dir, resume=resume, progress=progress)
 
 
 def default_load(run_dir: Path) -> tuple[Any, Any]:
-    from marl_uav.training.checkpoint import load_policy
-
     return load_policy(run_dir)
 
 
 def default_config(path: str | None, overrides: list[str]) -> Any:
-    from marl_uav.training.config import load_run_config
-
     return load_run_config(path, overrides)
 
 
@@ -115,7 +110,7 @@ def plan_runs(exp: ExperimentConfig, extra_overrides: Sequence[str] = ()) -> lis
         grid = [f"{k}={_yaml_value(v)}" for k, v in point.items()]
         for method in exp.methods:
             for seed in exp.seeds:
-                ov = (*exp.overrides, *grid, f"train.method={method}", f"train.seed={seed}", *extra_overrides)
+                ov = (*PRESETS[method], *exp.overrides, *grid, f"train.seed={seed}", *extra_overrides)
                 runs.append(RunSpec(method=method, seed=seed, point=point, overrides=ov, base=exp.base))
     return runs
 
@@ -154,11 +149,8 @@ def _run_one(spec: RunSpec, run_dir: Path, cfg: Any, t0: float, train_fn: TrainF
     run_dir.mkdir(parents=True, exist_ok=True)
     trained = Path(train_fn(cfg, run_dir / "train", resume=True, progress=False))
     t_train = time.perf_counter() - t0
-    cfg_loaded, team = load_fn(trained)
-    ev = cfg_loaded.eval
-    world = evaluation_world(cfg_loaded.effective_scenario, ev)
-    res = evaluate_team(world, team, episodes=ev.episodes, seed=ev.seed)
-    bounds = reference_points(world, episodes=ev.episodes, seed=ev.seed, policy_trajectories=res.trajectories_BN2)
+    ev = evaluate_run(trained, load=load_fn)
+    world, bounds = ev.world, ev.bounds
     record = {
         "run_id": spec.run_id,
         "method": spec.method,
@@ -168,15 +160,18 @@ def _run_one(spec: RunSpec, run_dir: Path, cfg: Any, t0: float, train_fn: TrainF
         "overrides": list(spec.overrides),
         "base": spec.base,
         "train_dir": str(trained),
-        "metrics": with_headroom(res.metrics, bounds),
+        "metrics": ev.metrics,
         "bounds": {name: with_headroom(b.metrics, bounds) for name, b in bounds.items()},
-        "config": to_dict(cfg_loaded),
+        "config": to_dict(ev.cfg),
         "train_s": t_train,
         "eval_s": time.perf_counter() - t0 - t_train,
     }
-    tmp = run_dir / (TRAJECTORIES + ".tmp.npz")
-    np.savez_compressed(tmp, policy=res.trajectories_BN2, reference=world.ref_xy_N2, gd_xy=world.gd_xy_K2)
-    tmp.replace(run_dir / TRAJECTORIES)
+    atomic_write(
+        run_dir / TRAJECTORIES,
+        lambda tmp: np.savez_compressed(
+            tmp, policy=ev.result.trajectories_BN2, reference=world.ref_xy_N2, gd_xy=world.gd_xy_K2
+        ),
+    )
     write_json_atomic(done, record)
     return record
 
@@ -329,7 +324,5 @@ def write_results(
     md += [f"{len(records)} of {expected} runs finished; mean ± std over seeds {list(exp.seeds)}.", ""]
     for point in exp.grid_points():
         md += [tables[grid_label(point)].to_markdown(), ""]
-    tmp = sweep_dir / (RESULTS_MD + ".tmp")
-    tmp.write_text("\n".join(md))
-    tmp.replace(sweep_dir / RESULTS_MD)
+    write_text_atomic(sweep_dir / RESULTS_MD, "\n".join(md))
     return path

@@ -4,14 +4,14 @@ A checkpoint is everything needed to continue bit-identically (CPU): networks, t
 optimisers, the replay, the RNG streams (numpy exploration and replay generators, the torch
 actor-noise generator), the episode counter (annealing is a function of it) and λ. It holds only
 tensors and plain Python values, so `torch.load(path, weights_only=True)` reads it. Files are
-written to `NAME.tmp` and renamed, so a kill never leaves half a checkpoint; the previous
-checkpoint is kept beside the latest (`checkpoint.prev.pt`), and a latest that cannot be read
-(truncated, damaged) falls back to it.
+written atomically (`marl_uav.files.atomic_write`), so a kill never leaves half a checkpoint; the
+previous checkpoint is kept beside the latest (`checkpoint.prev.pt`), and a latest that cannot be
+read (truncated, damaged) falls back to it.
 
 Every file read here that is missing, truncated, damaged, not ours or refused by the weights-only
 unpickler raises `CheckpointError` naming the file (never torch's advice to load it unsafely).
 
-`load_policy(run_dir)` rebuilds the trained team for deterministic use (explore=False).
+`marl_uav.training.evaluate.load_policy(run_dir)` rebuilds the trained team from a run directory.
 """
 
 from __future__ import annotations
@@ -24,10 +24,7 @@ from typing import Any
 
 import torch
 
-from agents.base import TeamPolicy
-from agents.learned import learned_team
-from marl_uav.schema import ConfigError, from_dict, read_yaml
-from marl_uav.training.config import RunConfig
+from marl_uav.files import atomic_write
 
 CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"
@@ -38,9 +35,7 @@ FORMAT_VERSION = 1
 
 
 def save_atomic(obj: Any, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
 class CheckpointError(ValueError):
@@ -51,7 +46,7 @@ class CheckpointError(ValueError):
 CHECKPOINT_KEYS = ("format_version", "episode", "lambda", "config", "learner", "replay", "rng")
 
 
-def _first_line(exc: BaseException) -> str:
+def first_line(exc: BaseException) -> str:
     """The first sentence of an exception's message (torch's run on for lines)."""
     lines = str(exc).strip().splitlines()
     return (lines[0].split(". ")[0] if lines else type(exc).__name__)[:160]
@@ -70,7 +65,7 @@ def read_torch_file(path: Path, what: str) -> dict[str, Any]:
             "never writes (it is loaded with weights_only=True); it is not a marl_uav file"
         ) from None
     except Exception as exc:  # noqa: BLE001 - zip, EOF, OS errors: all one clear message
-        raise CheckpointError(f"{what} {path}: cannot be read (truncated or damaged?): {_first_line(exc)}") from None
+        raise CheckpointError(f"{what} {path}: cannot be read (truncated or damaged?): {first_line(exc)}") from None
     if not isinstance(state, dict):
         raise CheckpointError(f"{what} {path}: expected a dict of tensors, got {type(state).__name__}")
     return state
@@ -113,51 +108,3 @@ def load_latest_checkpoint(run_dir: Path) -> tuple[dict[str, Any], Path]:
             raise exc from None
         print(f"warning: {exc}; using the previous checkpoint {prev} (episode {state['episode']})", file=sys.stderr)
         return state, prev
-
-
-def load_run_dir_config(run_dir: str | Path) -> RunConfig:
-    path = Path(run_dir) / CONFIG
-    if not Path(run_dir).is_dir():
-        raise ConfigError(f"{run_dir} is not a run directory (not a directory)")
-    if not path.is_file():
-        raise ConfigError(f"{run_dir} is not a run directory: no {CONFIG}")
-    data = read_yaml(path)
-    try:
-        return from_dict(RunConfig, data)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-
-
-def load_policy(run_dir: str | Path) -> tuple[RunConfig, TeamPolicy]:
-    """The trained team of a run directory (the final `policy.pt`, else the latest checkpoint)."""
-    from marl_uav.training.trainer import build_learner
-
-    run_dir = Path(run_dir)
-    cfg = load_run_dir_config(run_dir)
-    policy_path = run_dir / POLICY
-    if not policy_path.exists() and not (run_dir / CHECKPOINT).is_file() and not (run_dir / PREVIOUS).is_file():
-        raise ConfigError(
-            f"{run_dir} holds no trained policy ({POLICY} or {CHECKPOINT}); for a `marl-uav run` directory "
-            "evaluate one of its method subdirectories"
-        )
-    learner, _ = build_learner(cfg)
-    if policy_path.exists():
-        state = read_torch_file(policy_path, "policy")
-        source = policy_path
-        parts = {name: m for name in ("uav", "inference") if (m := getattr(learner, name)) is not None}
-    else:
-        ckpt, source = load_latest_checkpoint(run_dir)
-        state, parts = ckpt["learner"], learner.modules()
-    for name, m in parts.items():
-        if name not in state:
-            raise CheckpointError(f"{source}: holds no {name!r} network; it does not match {run_dir / CONFIG}")
-        try:
-            m.load_state_dict(state[name])
-        except (RuntimeError, TypeError, KeyError, AttributeError) as exc:
-            raise CheckpointError(
-                f"{source}: the {name!r} network does not match {run_dir / CONFIG}: {_first_line(exc)}"
-            ) from None
-    for m in (learner.uav, learner.inference):
-        if m is not None:
-            m.eval()
-    return cfg, learned_team(cfg.train.method, learner.uav, learner.inference)

@@ -1,15 +1,16 @@
 """`marl-uav train`, `marl-uav evaluate` and `marl-uav run` (the main job).
 
-* `train --config RUN.yaml [--set section.key=value …] --out DIR [--resume]` — one method;
-* `evaluate DIR [--json]` — the trained policy of DIR on the fixed test episodes, beside the
-  bounds; adds `evaluation` to DIR/metrics.json;
+* `train --config RUN.yaml [--set section.key=value …] --out DIR [--resume]` — one team
+  (`train.team`; a team without a learned part is written as is, untrained);
+* `evaluate DIR [--json]` — the team of DIR on the fixed test episodes, beside the bounds
+  (`marl_uav.training.evaluate.evaluate_run`); adds `evaluation` to DIR/metrics.json;
 * `run [--config …] [--set …] [--out DIR] [--resume]` — train every `run.methods` entry
   (default hdrl_moe, ft, gi) with the same budget, evaluate them beside the heuristic baselines
   and the reference points (local-only, ceiling, genie, genie on a path), print the table, write
   DIR/metrics.json, DIR/comparison.md, DIR/trajectories.png and DIR/training_curve.png.
 
 Each subcommand returns an exit code; ConfigError / TableError become clean errors in
-`marl_uav.cli`.
+`marl_uav.cli`. Registering imports nothing heavy; each command imports what it runs.
 """
 
 from __future__ import annotations
@@ -20,11 +21,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from marl_uav.schema import ConfigError, dump_yaml
+from marl_uav.schema import dump_yaml
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("train", help="train one method (HDRL-MoE or a variant) into a run directory")
+    p = subparsers.add_parser(
+        "train", help="train one team (HDRL-MoE, a preset or any mix of parts) into a run directory"
+    )
     _config_args(p)
     p.add_argument("--out", required=True, type=Path, help="run directory (created)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
@@ -45,6 +48,48 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_run)
 
 
+    p = subparsers.add_parser(
+        "config",
+        help="list every run-config key with its type, default and documentation",
+        description="Every key of the run config (sections scenario, train, eval, run) as `--set` and the "
+        "YAML files spell it, with its type, its default and its docstring. KEY: one key, or a section "
+        "(e.g. train.team) for the keys under it.",
+    )
+    p.add_argument("key", nargs="?", default=None, help="a dotted key or section, e.g. train.team.router")
+    p.set_defaults(func=_config)
+
+
+def config_text(key: str | None = None) -> str:
+    """What `marl-uav config [KEY]` prints (see its help)."""
+    from marl_uav.schema import ConfigError, describe_fields
+    from marl_uav.training.config import RunConfig
+
+    docs = describe_fields(RunConfig)
+    if key is not None:
+        picked = [d for d in docs if d.key == key or d.key.startswith(f"{key}.")]
+        if not picked:
+            near = sorted({d.key.rsplit(".", 1)[0] for d in docs if d.section or "." not in d.key})
+            raise ConfigError(f"config: no key {key!r}; sections: {', '.join(near)}")
+        docs = picked
+    lines = []
+    for d in docs:
+        head = f"{d.key}  [section]" if d.section else f"{d.key}  ({d.type}; default: {_yaml_value(d.default)})"
+        lines.append(head)
+        lines.extend(f"    {line}" for line in d.doc.splitlines())
+    return "\n".join(lines)
+
+
+def _yaml_value(value: Any) -> str:
+    import yaml
+
+    return str(yaml.safe_dump(value, default_flow_style=True, width=10**6)).strip().removesuffix("...").strip()
+
+
+def _config(args: argparse.Namespace) -> int:
+    print(config_text(args.key))
+    return 0
+
+
 def _config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--config",
@@ -63,46 +108,33 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 
 def _train(args: argparse.Namespace) -> int:
     from marl_uav.training.config import load_run_config
-    from marl_uav.training.trainer import train
+    from marl_uav.training.trainer import METRICS, train
 
     cfg = load_run_config(args.config, args.set)
     out = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
-    summary = json.loads((out / "metrics.json").read_text())["training"]
+    summary = json.loads((out / METRICS).read_text())["training"]
+    if not summary["trained"]:
+        print(
+            f"{cfg.method} has no learned part: nothing to train → {out} (evaluate it with `marl-uav evaluate {out}`)"
+        )
+        return 0
     print(
-        f"trained {cfg.train.method} for {cfg.train.episodes} episodes → {out} "
+        f"trained {cfg.method} for {cfg.train.episodes} episodes → {out} "
         f"({summary['episodes_per_s']:.1f} episodes/s this session)"
     )
     return 0
 
 
-def evaluate_run_dir(run_dir: Path, *, episodes: int | None = None) -> dict[str, Any]:
-    """Metrics of DIR's trained team with headroom, and the reference points, on the test split."""
-    from marl_uav.evaluation import evaluate_team, evaluation_world, reference_points, with_headroom
-    from marl_uav.training.checkpoint import load_policy
-
-    if episodes is not None and episodes < 1:
-        raise ConfigError(f"--episodes: must be >= 1, got {episodes}")
-    cfg, team = load_policy(run_dir)
-    n = episodes or cfg.eval.episodes
-    world = evaluation_world(cfg.effective_scenario, cfg.eval)
-    res = evaluate_team(world, team, episodes=n, seed=cfg.eval.seed)
-    base_world = world if cfg.effective_scenario == cfg.scenario else evaluation_world(cfg.scenario, cfg.eval)
-    bounds = reference_points(base_world, episodes=n, seed=cfg.eval.seed, policy_trajectories=res.trajectories_BN2)
-    return {
-        "method": cfg.train.method,
-        "episodes": n,
-        "seed": cfg.eval.seed,
-        "metrics": with_headroom(res.metrics, bounds),
-        "bounds": {name: b.metrics for name, b in bounds.items()},
-    }
-
-
 def _evaluate(args: argparse.Namespace) -> int:
     from marl_uav.evaluation import ComparisonTable
-    from marl_uav.training.trainer import _merge_metrics
+    from marl_uav.schema import ConfigError
+    from marl_uav.training.evaluate import evaluate_run
+    from marl_uav.training.trainer import merge_metrics
 
-    ev = evaluate_run_dir(args.run_dir, episodes=args.episodes)
-    _merge_metrics(args.run_dir, {"evaluation": ev})
+    if args.episodes is not None and args.episodes < 1:
+        raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
+    ev = evaluate_run(args.run_dir, episodes=args.episodes).record()
+    merge_metrics(args.run_dir, {"evaluation": ev})
     if args.json:
         print(json.dumps(ev, indent=2, default=float))
         return 0
@@ -129,22 +161,24 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
-    """Train each of cfg.run.methods with the same budget, evaluate them beside the heuristic
-    baselines and the bounds on the same fixed test episodes, write the table and the plots."""
+    """Train each of cfg.run.methods with the same budget, evaluate them (`evaluate_run`) beside
+    the heuristic baselines and the reference points — computed once — on the same fixed test
+    episodes, write the table and the plots."""
     from marl_uav.evaluation import ComparisonTable, evaluate_team, evaluation_world, reference_points, with_headroom
     from marl_uav.evaluation.compare import heuristic_teams
+    from marl_uav.files import write_text_atomic
     from marl_uav.outputs import check_creatable
     from marl_uav.schema import write_json_atomic
-    from marl_uav.training.checkpoint import load_policy
+    from marl_uav.training.evaluate import evaluate_run
     from marl_uav.training.plots import plot_training_curve, plot_trajectories
-    from marl_uav.training.trainer import train
+    from marl_uav.training.trainer import LOG, METRICS, train
 
     out = Path(out)
     check_creatable(out)
     ep, seed = cfg.eval.episodes, cfg.eval.seed
     base_world = evaluation_world(cfg.scenario, cfg.eval)
     for method in cfg.run.methods:  # each method's test world (table, split, K) builds before a file is written
-        evaluation_world(cfg.with_method(method).effective_scenario, cfg.eval)
+        evaluation_world(cfg.with_method(method).scenario, cfg.eval)
     bounds = reference_points(base_world, episodes=ep, seed=seed)
     out.mkdir(parents=True, exist_ok=True)
     dump_yaml(cfg, out / "config.yaml")
@@ -156,30 +190,22 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     methods: dict[str, Any] = {}
     trajectories, labels, logs = [], [], {}
     for method in cfg.run.methods:
-        mcfg = cfg.with_method(method)
         run_dir = out / method
-        train(mcfg, run_dir, resume=resume, progress=progress)
-        mcfg, team = load_policy(run_dir)
-        world = (
-            base_world
-            if mcfg.effective_scenario == cfg.scenario
-            else evaluation_world(mcfg.effective_scenario, cfg.eval)
-        )
-        res = evaluate_team(world, team, episodes=ep, seed=seed)
-        own = reference_points(base_world, episodes=ep, seed=seed, policy_trajectories=res.trajectories_BN2)
-        metrics = with_headroom(res.metrics, bounds)
-        table.add(method, metrics)
-        table.add(f"genie_policy_path:{method}", with_headroom(own["genie_policy_path"].metrics, bounds), kind="bound")
-        training = json.loads((run_dir / "metrics.json").read_text()).get("training", {})
+        train(cfg.with_method(method), run_dir, resume=resume, progress=progress)
+        ev = evaluate_run(run_dir, shared=bounds)
+        own = ev.bounds["genie_policy_path"]
+        table.add(method, ev.metrics)
+        table.add(f"genie_policy_path:{method}", with_headroom(own.metrics, bounds), kind="bound")
+        training = json.loads((run_dir / METRICS).read_text()).get("training", {})
         methods[method] = {
-            "metrics": metrics,
-            "genie_policy_path": own["genie_policy_path"].metrics,
+            "metrics": ev.metrics,
+            "genie_policy_path": own.metrics,
             "training": training,
             "run_dir": str(run_dir),
         }
-        trajectories.append(res.trajectories_BN2[0])
+        trajectories.append(ev.result.trajectories_BN2[0])
         labels.append(method)
-        logs[method] = run_dir / "log.csv"
+        logs[method] = run_dir / LOG
     for name, team in heuristic_teams().items():
         res = evaluate_team(base_world, team, episodes=ep, seed=seed)
         table.add(name, with_headroom(res.metrics, bounds), kind="method")
@@ -187,9 +213,9 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     for name in ("local_only", "genie_reference_path", "genie", "ceiling"):
         table.add(name, with_headroom(bounds[name].metrics, bounds), kind="bound")
     markdown = table.to_markdown()
-    (out / "comparison.md").write_text(markdown)
+    write_text_atomic(out / "comparison.md", markdown)
     write_json_atomic(
-        out / "metrics.json",
+        out / METRICS,
         {
             "table": table.to_dict(),
             "methods": methods,

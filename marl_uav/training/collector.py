@@ -1,56 +1,35 @@
 """Experience collection: roll out E episodes with exploration and return them as whole-episode
 arrays for the replay.
 
-Two paths, one acting rule (`agents.learned`):
+Two paths, one acting rule (`agents.team.TeamParts`, built from the run's team spec):
 * `collect_batched` — the fast path: E episodes in lockstep through the pure numpy simulator;
-* `collect_aec` — one episode through the PettingZoo AEC env, driven by `Agent` adapters (a
-  mapping agent-id → Agent). Same seed and parameters ⇒ the same arrays as the batched path with
-  E = 1 (tested), so the trainer can show it trains the same through the public env.
+* `collect_aec` — one episode through the PettingZoo AEC env, driven agent by agent by the
+  team's `Agent`s (`TeamParts.agents`). Same seed and parameters ⇒ the same arrays as the batched
+  path with E = 1 (tested, for every part), so the trainer trains the same through the public env.
 
-The noise comes from one numpy generator in a fixed order (see `ExplorationNoise`).
+The replay records what the critic sees: the relaxed ẑ_ξ / ẑ_ω of a learned router / learned
+experts, the hard choices of a heuristic part as one-hots; θ as flown. The noise comes from one
+numpy generator in a fixed order (see `agents.team`).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from agents.base import ExpertPart, HeadingPart, RouterPart
-from agents.learned import (
-    ExplorationNoise,
-    explore_decision,
-    heading_mean,
-    inference_logits,
-    learned_agents,
-    to_action_heading,
-)
-from agents.networks import (
-    InferenceActor,
-    MoEInference,
-    MonolithicInference,
-    NumpyInference,
-    NumpyUAVActor,
-    UAVActor,
-)
+from agents.learned import Exploration, ExplorationNoise
+from agents.team import TeamParts
+from marl_uav.envs.coinference import raw_env
 from marl_uav.sim import advance, decide, global_state, observation, reset, uav_observation
 from marl_uav.sim.core import M2_PER_KM2
 from marl_uav.sim.geometry import path_deviation
-from marl_uav.sim.offload import top_u
 from marl_uav.sim.schedule import UAV
 from marl_uav.sim.world import World
 from marl_uav.training.replay import EpisodeBatch
 
-
-@dataclass(frozen=True)
-class Exploration:
-    """Annealed exploration settings of one collection: (τ_ξ, τ_ω, σ²)."""
-
-    tau_xi: float
-    tau_omega: float
-    noise_var: float
+__all__ = ["EpisodeStats", "Exploration", "collect_aec", "collect_batched"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,33 +46,6 @@ class EpisodeStats:
     """Share of (GD, period) tasks with an upload attempt (ξ = 1, ω > 0)."""
     upload_ok_share_B: np.ndarray
     """Successes / attempts (NaN-free: 0 when no attempt)."""
-
-
-@dataclass
-class Actors:
-    """What acts while collecting: learned networks, or heuristic parts where a method
-    prescribes them (FT's heading, GI's router and experts)."""
-
-    uav: UAVActor | NumpyUAVActor | None
-    inference: InferenceActor | NumpyInference | None
-    heading_part: HeadingPart | None = None
-    router_part: RouterPart | None = None
-    expert_part: ExpertPart | None = None
-
-    def frozen(self) -> Actors:
-        """The same actors with the networks replaced by numpy snapshots (fast small-batch acting;
-        take one per collection, after the last update)."""
-        return Actors(
-            uav=NumpyUAVActor(self.uav) if isinstance(self.uav, UAVActor) else self.uav,
-            inference=(
-                NumpyInference(self.inference)
-                if isinstance(self.inference, (MoEInference, MonolithicInference))
-                else self.inference
-            ),
-            heading_part=self.heading_part,
-            router_part=self.router_part,
-            expert_part=self.expert_part,
-        )
 
 
 class _Recorder:
@@ -140,58 +92,35 @@ class _Recorder:
         )
 
 
-def _one_hot(idx_BK: np.ndarray, w: int) -> np.ndarray:
-    return (idx_BK[..., None] == np.arange(w)).astype(np.float32)
-
-
 def collect_batched(
     world: World,
-    actors: Actors,
+    team: TeamParts,
     seeds: Sequence[int],
     expl: Exploration,
     noise: ExplorationNoise,
     *,
     critic_state: bool,
 ) -> tuple[EpisodeBatch, EpisodeStats]:
-    """Roll out len(seeds) episodes in lockstep with exploration."""
+    """Roll out len(seeds) episodes in lockstep with exploration (random parts reseeded with
+    the first episode's seed)."""
     st = reset(world, seeds)
-    b, k, w = st.batch, world.num_gds, len(world.ratios_W)
-    u = world.cfg.offload.max_offload
+    team.reset(int(seeds[0]))
+    b, k = st.batch, world.num_gds
     sch = world.schedule
     o0 = observation(world, st)
     dims = (o0.shape[1], o0.shape[1] + 2 * k, global_state(world, st).shape[1] if critic_state else None)
     rec = _Recorder(world, b, dims)
-    sigma = math.sqrt(expl.noise_var)
     for n in range(world.num_slots):
         o = o0 if n == 0 else observation(world, st)
         if sch.is_decision_N[n]:
             p = sch.period_of(n)
-            if actors.inference is not None:
-                zxi, zom = inference_logits(actors.inference, o)
-                d = explore_decision(
-                    zxi,
-                    zom,
-                    noise.gumbel((b, k)),
-                    noise.gumbel((b, k, w)),
-                    tau_xi=expl.tau_xi,
-                    tau_omega=expl.tau_omega,
-                    max_offload=u,
-                )
-                sel, idx = d.selected_BK, d.ratio_idx_BK
-                rec.zxi[:, p], rec.zom[:, p] = d.zxi_BK, d.zom_BKW
-            else:
-                assert actors.router_part is not None and actors.expert_part is not None
-                sel = top_u(actors.router_part.scores(world, st, explore=False), u)
-                idx = np.where(sel, actors.expert_part.ratio_indices(world, st, sel, explore=False), 0)
-                rec.zxi[:, p], rec.zom[:, p] = sel, _one_hot(idx, w)
+            logits = team.logits(o)
+            sel, rec.zxi[:, p] = team.explore_selection(world, st, logits, noise, expl)
+            idx, rec.zom[:, p] = team.explore_ratios(world, st, logits, sel, noise, expl)
             rec.xi[:, p] = sel
             decide(world, st, sel, idx)
         uo = uav_observation(world, st, o)
-        if actors.uav is not None:
-            th = to_action_heading(heading_mean(actors.uav, uo) + sigma * noise.normal(b))
-        else:
-            assert actors.heading_part is not None
-            th = to_action_heading(actors.heading_part.heading(world, st, explore=False))
+        th = team.explore_heading(world, st, uo, noise, expl)
         if rec.critic_obs is not None:
             rec.critic_obs[:, n] = global_state(world, st)
         res = advance(world, st, th)
@@ -207,32 +136,21 @@ def collect_batched(
 
 def collect_aec(
     world: World,
-    actors: Actors,
+    team: TeamParts,
     seed: int,
     expl: Exploration,
     noise: ExplorationNoise,
     *,
     critic_state: bool,
 ) -> tuple[EpisodeBatch, EpisodeStats]:
-    """Roll out one episode through the PettingZoo AEC env (`marl_uav.raw_env`) with the learned
-    `Agent` adapters; records the same arrays as `collect_batched`."""
-    from marl_uav.envs.coinference import raw_env
-
-    if actors.uav is None or actors.inference is None:
-        raise ValueError("collect_aec drives learned agents only (methods hdrl_moe, hdrl, hdrl_ue, decentralised)")
+    """Roll out one episode through the PettingZoo AEC env (`marl_uav.raw_env`), each agent id
+    acting through the team's `Agent` (`TeamParts.agents`); records the same arrays as
+    `collect_batched`."""
     k = world.num_gds
     env = raw_env(scenario=world.cfg, table=world.table, split=world.split)
-    agents, stash = learned_agents(
-        actors.uav,
-        actors.inference,
-        num_gds=k,
-        max_offload=world.cfg.offload.max_offload,
-        noise=noise,
-        tau_xi=expl.tau_xi,
-        tau_omega=expl.tau_omega,
-        noise_var=expl.noise_var,
-    )
+    agents, stash = team.agents(env, noise, expl)
     env.reset(seed=int(seed))
+    team.reset(int(seed))
     uw = env.unwrapped
     o0 = uw.observe("router")
     dims = (o0.shape[0], o0.shape[0] + 2 * k, uw.state().shape[0] if critic_state else None)
@@ -252,9 +170,10 @@ def collect_aec(
             if rec.critic_obs is not None:
                 rec.critic_obs[0, n] = uw.state()
             if sch.is_decision_N[n]:
-                p, d = sch.period_of(n), stash.decision
-                assert d is not None
-                rec.zxi[0, p], rec.zom[0, p], rec.xi[0, p] = d.zxi_BK[0], d.zom_BKW[0], d.selected_BK[0]
+                p = sch.period_of(n)
+                assert stash.slot == n and stash.zxi_BK is not None and stash.zom_BKW is not None
+                assert stash.selected_BK is not None
+                rec.zxi[0, p], rec.zom[0, p], rec.xi[0, p] = stash.zxi_BK[0], stash.zom_BKW[0], stash.selected_BK[0]
         env.step(action)
         if agent == UAV:
             info = uw.infos[UAV]

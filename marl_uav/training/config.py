@@ -3,7 +3,9 @@
 `TrainConfig` defaults are the paper's Table II (η_a = 1e-4, η_c = 1e-3, τ_a = τ_c = 1e-3,
 τ_ξ[0] = τ_ω[0] = 0.5, σ²[0] = 0.1, κ = 0.995, batch 64 episodes, replay 1000 episodes, 5000
 episodes, Adam, γ = 1). Values the paper leaves open are marked **(ours)** with the reason.
-Variants (HDRL, HDRL-UE, FT, GI, decentralised critics) are `method`, not forked code.
+A method is a team (`train.team`, `agents.team_spec.TeamSpec`): which part drives the uav, the
+router and the experts, which inference network and which critics. The paper's methods are the
+presets `PRESETS` (also `configs/train/*.yaml`); `RunConfig.with_method(name)` applies one.
 
 YAML files (`configs/default.yaml`, `configs/train/*.yaml`) hold values only; unknown keys are
 errors naming the field; `--set train.episodes=50` overrides. Never mutate a config: use
@@ -12,29 +14,47 @@ errors naming the field; `--set train.episodes=50` overrides. Never mutate a con
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
+from agents.team_spec import TeamSpec
 from marl_uav.config import ScenarioConfig
 from marl_uav.evaluation.config import EvalConfig
-from marl_uav.schema import ConfigError, check_finite, load
+from marl_uav.schema import ConfigError, apply_overrides, check_finite, from_dict, read_yaml, to_dict
 
 Method = Literal["hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised"]
 METHODS: tuple[str, ...] = ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
+
+
+def _team(**parts: str) -> tuple[str, ...]:
+    full = {"heading": "learned", "router": "learned", "experts": "learned", "inference_net": "moe",
+            "critics": "unified", **parts}  # fmt: skip
+    return tuple(f"train.team.{k}={v}" for k, v in full.items())
+
+
+PRESETS: dict[str, tuple[str, ...]] = {
+    "hdrl_moe": _team(),
+    "hdrl": _team(inference_net="monolithic"),
+    "hdrl_ue": (*_team(), "scenario.observation.observe_entropy=false"),
+    "ft": _team(heading="reference_follower"),
+    "gi": _team(router="greedy_entropy", experts="max_feasible"),
+    "decentralised": _team(critics="decentralised"),
+}
+"""The paper's methods as `--set` overrides of a run config (`with_method`; the same values as
+`configs/train/<name>.yaml`): HDRL-MoE (all learned, MoE, unified critic), HDRL (monolithic
+inference network), HDRL-UE (HDRL-MoE without the local entropies in the observation), FT (the
+UAV follows the reference path), GI (learned trajectory, greedy-entropy router, max-feasible
+experts), decentralised (one critic per agent group)."""
 
 
 @dataclass(frozen=True, kw_only=True)
 class TrainConfig:
     """HDRL-MoE trainer settings (paper Algorithm 1, Table II)."""
 
-    method: Method = "hdrl_moe"
-    """Which learner: `hdrl_moe` (gating + K experts, masked gradients, unified critic), `hdrl`
-    (one monolithic inference network, no gating, no masking), `hdrl_ue` (hdrl_moe without the
-    local entropies in the observation), `ft` (UAV follows the reference path; inference actors
-    learned), `gi` (learned trajectory; greedy top-U entropy router, max-feasible-ratio experts),
-    `decentralised` (hdrl_moe with one critic per agent group: uav, router, experts)."""
+    team: TeamSpec = field(default_factory=TeamSpec)
+    """Which part drives each agent group, the inference network and the critics (default: the
+    all-learned HDRL-MoE team). The learned parts train; a team without one is evaluated as is."""
     episodes: int = 5000
     """Training episodes (paper: 5000)."""
     seed: int = 0
@@ -75,8 +95,8 @@ class TrainConfig:
     ξ ⊙ ẑ_ω is the stored hard ξ and carries no gradient. `straight_through` **(ours)**: the mask's
     forward value is still the stored hard ξ (experts stay exactly masked), but its gradient
     flows to the gating as if it were ẑ_ξ, so the gating also learns from what the critic says
-    about activating each GD's expert block (FT, 2000 episodes: 95.5 % test accuracy vs 92.7 %
-    with `relaxed`; one seed; docs/training.md)."""
+    about activating each GD's expert block (measured: docs/results/trainer_settings.md). Needs
+    a learned router (train.team.router=learned)."""
 
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
@@ -104,15 +124,15 @@ class TrainConfig:
     small sub-problem (the paper's point of the MoE split); 32 keeps K = 64 experts affordable
     (the grouped hidden layer costs B·P·K·h² per pass)."""
     critic_hidden: int = 64
-    """Hidden width of the critic MLP(s) (two hidden layers, ReLU) **(ours)**: 64 measured 2.6×
-    faster per update than 128 on this 2-core machine (17 vs 44 ms for 64 episodes × 48 slots)."""
+    """Hidden width of the critic MLP(s) (two hidden layers, ReLU) **(ours)**: the paper gives no
+    size; 64 is the faster of the widths measured (docs/results/trainer_settings.md)."""
     critic_input: Literal["observation", "state"] = "observation"
     """What the critic sees beside ã: `observation` = the global o[n] (paper) or `state` = the
     sim's global state (o ⊕ ξ ⊕ ω ⊕ rates / r_max ⊕ delivered bits / D)."""
     threads: int = 1
-    """torch intra-op threads. 1 measured fastest for these small MLPs on 2 cores. Results are
-    reproducible only for the same value: more threads split torch's sums differently (1 vs 2
-    diverge from episode 66 of the default run, docs/training.md); 0 = torch's default, which
+    """torch intra-op threads; 1 is the fastest measured for these small MLPs
+    (docs/results/trainer_settings.md). Results are reproducible only for the same value: more
+    threads split torch's sums differently (docs/training.md); 0 = torch's default, which
     depends on the machine's core count."""
 
     # -- constraint ---------------------------------------------------------------------------------
@@ -187,29 +207,30 @@ class TrainConfig:
             raise ConfigError(
                 f"train.batch_episodes: {self.batch_episodes} exceeds train.replay_episodes {self.replay_episodes}"
             )
-        if self.collector == "aec" and self.method in ("ft", "gi"):
+        if self.gating_gradient == "straight_through" and not self.team.learns_router:
             raise ConfigError(
-                f"train.collector: aec drives learned agents only; {self.method} uses heuristic parts (use batched)"
+                "train.gating_gradient: straight_through trains the gating network, but train.team.router="
+                f"{self.team.router} is a heuristic; use gating_gradient=relaxed or router=learned"
             )
         if self.collector == "aec" and self.episodes_per_collect != 1:
             raise ConfigError("train.collector: aec collects one episode at a time; set train.episodes_per_collect=1")
 
-    # Derived, never stored twice.
+    # Derived from the team, never stored twice (the learner builds its networks from these).
     @property
     def learns_heading(self) -> bool:
-        return self.method != "ft"
+        return self.team.learns_heading
 
     @property
     def learns_inference(self) -> bool:
-        return self.method != "gi"
+        return self.team.learns_inference
 
     @property
     def monolithic(self) -> bool:
-        return self.method == "hdrl"
+        return self.team.inference_net == "monolithic"
 
     @property
     def decentralised_critics(self) -> bool:
-        return self.method == "decentralised"
+        return self.team.critics == "decentralised"
 
     def temperatures(self, episode: int) -> tuple[float, float, float]:
         """(τ_ξ, τ_ω, σ²) at `episode` (0-based): κ^e times the initial values, floored."""
@@ -226,8 +247,8 @@ class RunSection:
     """What `marl-uav run` does around training."""
 
     methods: tuple[Method, ...] = ("hdrl_moe", "ft", "gi")
-    """Methods trained (same budget, same seed) and compared by `marl-uav run`; the first one's
-    trajectory is plotted against the reference path."""
+    """Presets (`PRESETS`) trained (same budget, same seed) and compared by `marl-uav run`; the
+    first one's trajectory is plotted against the reference path."""
 
     def __post_init__(self) -> None:
         if not self.methods:
@@ -243,24 +264,56 @@ class RunConfig:
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     """The scenario (paper §V-A defaults); `scenario.data.split` is the training split."""
     train: TrainConfig = field(default_factory=TrainConfig)
+    """The trainer: the team (`train.team`), Table II's hyper-parameters, the collection path."""
     eval: EvalConfig = field(default_factory=EvalConfig)
+    """The fixed test episodes every method and bound is evaluated on."""
     run: RunSection = field(default_factory=RunSection)
-
-    @property
-    def effective_scenario(self) -> ScenarioConfig:
-        """The scenario the learner sees: HDRL-UE switches the entropies off."""
-        s = self.scenario
-        if self.train.method == "hdrl_ue" and s.observation.observe_entropy:
-            return dataclasses.replace(s, observation=dataclasses.replace(s.observation, observe_entropy=False))
-        return s
+    """What `marl-uav run` trains and compares."""
 
     def with_method(self, method: str) -> RunConfig:
-        if method not in METHODS:
-            raise ConfigError(f"train.method: {method!r} is not one of {list(METHODS)}")
-        return dataclasses.replace(self, train=dataclasses.replace(self.train, method=method))  # type: ignore[arg-type]
+        """This config with the preset `method`'s team (and, for hdrl_ue, its observation)."""
+        if method not in PRESETS:
+            raise ConfigError(f"method: {method!r} is not one of {list(PRESETS)}")
+        return from_dict(RunConfig, apply_overrides(to_dict(self), list(PRESETS[method])))
+
+    @property
+    def method(self) -> str:
+        """The preset this config trains (`hdrl_ue` before `hdrl_moe`: without the entropies an
+        HDRL-MoE team is HDRL-UE), else `team:` and the team's fields that differ from HDRL-MoE."""
+        for name in ("hdrl_ue", "hdrl_moe", "hdrl", "ft", "gi", "decentralised"):
+            try:
+                if self.with_method(name) == self:
+                    return name
+            except ConfigError:  # a preset this config's other settings rule out
+                continue
+        return f"team:{self.train.team.describe()}"
+
+
+LEGACY_HINT = (
+    "train.method was replaced by train.team: use --config configs/train/<method>.yaml or "
+    "--set train.team.<part>=… (`marl-uav config train.team` lists the parts)"
+)
 
 
 def load_run_config(path: str | Path | None = None, overrides: list[str] | None = None) -> RunConfig:
     """Load a run YAML (values only; sections `scenario`, `train`, `eval`, `run`) with
     `--set section.key=value` overrides. path=None: the paper's defaults."""
-    return load(RunConfig, path, overrides)
+    data = apply_overrides(read_yaml(path) if path is not None else {}, overrides or [])
+    if isinstance(data.get("train"), dict) and "method" in data["train"]:
+        raise ConfigError(f"{path or '--set'}: {LEGACY_HINT}")
+    return from_dict(RunConfig, data)
+
+
+def upgrade_saved_config(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """A run directory's saved config as today's schema: one written before the team spec holds
+    `train.method`, which becomes that preset's team (and, for hdrl_ue, its observation)."""
+    train = data.get("train")
+    if not isinstance(train, dict) or "method" not in train:
+        return data
+    method = train["method"]
+    if method not in PRESETS:
+        raise ConfigError(f"{where}: train.method {method!r} is not one of {list(PRESETS)}; {LEGACY_HINT}")
+    old = {**data, "train": {k: v for k, v in train.items() if k != "method"}}
+    if "team" in train:
+        raise ConfigError(f"{where}: holds both train.method and train.team; delete train.method")
+    return apply_overrides(old, list(PRESETS[method]))

@@ -16,9 +16,11 @@
 * soft target updates with τ_a, τ_c.
 
 Rewards are recomputed here as r = r_inf − λ·dev_km² with the λ passed in (fixed or Lagrangian).
-Variants: `hdrl` uses the monolithic inference network and no mask; `ft` has no UAV actor (θ is
-the stored reference-follower heading, also at n+1); `gi` has no inference actor (the critic sees
-the greedy heuristic's hard decisions as one-hots); `decentralised` has one critic per group.
+Teams (`train.team`): a monolithic inference network has no mask; a heuristic heading means no
+UAV actor (θ is the stored heading, also at n+1); a heuristic router (experts) puts the stored
+one-hots of its hard decisions in place of ẑ_ξ (ẑ_ω), so the critic sees what acted and the
+other half of the MoE learns alone (masked by the stored ξ as always); with both heuristic there
+is no inference actor; `critics: decentralised` has one critic per group.
 """
 
 from __future__ import annotations
@@ -155,6 +157,7 @@ class Learner:
                 zx, zo = self.target_inference(dec_obs)
                 zx = torch.softmax(zx / expl.tau_xi, dim=-1).view(b, p, k)
                 zo = torch.softmax(zo / expl.tau_omega, dim=-1).view(b, p, k, w)
+                zx, zo = self._heuristic_parts(batch, zx, zo)
             else:
                 zx, zo = batch["zxi"], batch["zom"]
             a1 = assemble_action(
@@ -191,6 +194,7 @@ class Learner:
                         # Forward value = the stored hard ξ (experts stay masked); backward also
                         # reaches the gating through the mask: ∂Q/∂ξ_k = Σ_j ∂Q/∂(ξẑ_ω)_kj · ẑ_ω,kj.
                         mask_N = ix.spread(batch["xi"] + zx - zx.detach())
+                    zx, zo = self._heuristic_parts(batch, zx, zo)
                 else:
                     zx, zo = batch["zxi"], batch["zom"]
                 a_live = assemble_action(
@@ -220,6 +224,14 @@ class Learner:
             q_mean=float(q.detach().mean()),
             target_mean=float(y.mean()),
         )
+
+    def _heuristic_parts(
+        self, batch: dict[str, torch.Tensor], zx: torch.Tensor, zo: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A heuristic router's (experts') stored one-hots in place of the network's ẑ_ξ (ẑ_ω):
+        the critic sees what acted, and the unused half of the network gets no gradient."""
+        team = self.cfg.team
+        return (zx if team.learns_router else batch["zxi"], zo if team.learns_experts else batch["zom"])
 
     # -- parameters, checkpoints -------------------------------------------------------------------
     def modules(self) -> dict[str, nn.Module]:

@@ -27,6 +27,7 @@ from typing import Any
 
 import torch
 
+from marl_uav.files import atomic_write
 from marl_uav.outputs import check_creatable
 from marl_uav.schema import ConfigError
 from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS, save_checkpoint
@@ -116,12 +117,14 @@ def read_log(path: Path, upto: int) -> list[dict[str, str]]:
 def cut_log(path: Path, upto: int, fields: tuple[str, ...]) -> None:
     """Rewrite `log.csv` as its header and the complete rows before episode `upto` (atomic)."""
     rows = [r for r in read_log(path, upto) if set(r) == set(fields)]
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+
+    def write(tmp: Path) -> None:
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    atomic_write(path, write)
 
 
 _HINT = "lower train.lr_actor / train.lr_critic or change the seed, then train a new --out"

@@ -25,9 +25,13 @@ good checkpoint intact; on resume `log.csv` is cut back to the checkpoint's epis
 
 The loop runs with subnormal floats flushed to zero (`torch.set_flush_denormal`, x86 FTZ/DAZ):
 the replay holds Gumbel-softmax relaxations and Adam moments that decay below 1.2e-38, and
-subnormal arithmetic made a 5,000-episode HDRL-MoE run slow down as it went (48 → 32
-episodes/s; 146.5 s in all vs 104.9 s flushed). On that run the trained parameters and every
-logged value are bit-identical either way (docs/training.md).
+subnormal arithmetic slows a long run down as it goes; the trained parameters and every logged
+value are bit-identical either way (measured: docs/results/trainer_settings.md).
+
+What acts is the run's team (`train.team`) through `agents.team.build_team`: the learner's
+networks for the learned parts, heuristic parts for the others. A team without a learned part
+is not trained: the run directory gets its config, an empty policy and a training summary that
+says so, and `marl-uav evaluate` evaluates it like any other.
 """
 
 from __future__ import annotations
@@ -46,6 +50,10 @@ import torch
 from tqdm import tqdm
 
 from agents.learned import ExplorationNoise
+from agents.team import TeamParts, build_team
+from marl_uav.evaluation import evaluation_world
+from marl_uav.files import write_text_atomic
+from marl_uav.outputs import check_creatable
 from marl_uav.schema import ConfigError, dump_yaml, to_dict
 from marl_uav.sim.observe import ObsLayout
 from marl_uav.sim.rng import stream
@@ -59,8 +67,8 @@ from marl_uav.training.checkpoint import (
     load_latest_checkpoint,
     save_atomic,
 )
-from marl_uav.training.collector import Actors, EpisodeStats, Exploration, collect_aec, collect_batched
-from marl_uav.training.config import RunConfig
+from marl_uav.training.collector import EpisodeStats, Exploration, collect_aec, collect_batched
+from marl_uav.training.config import RunConfig, upgrade_saved_config
 from marl_uav.training.learner import Learner
 from marl_uav.training.replay import EpisodeReplay
 
@@ -88,8 +96,8 @@ LOG_FIELDS = (
 
 
 def build_world(cfg: RunConfig, split: str | None = None) -> World:
-    """The world a method trains (or is evaluated) in: HDRL-UE's scenario hides the entropies."""
-    return World.build(cfg.effective_scenario, split=split or cfg.scenario.data.split)
+    """The world a run trains in (its scenario on the training split)."""
+    return World.build(cfg.scenario, split=split or cfg.scenario.data.split)
 
 
 def build_learner(cfg: RunConfig, world: World | None = None) -> tuple[Learner, World]:
@@ -107,17 +115,9 @@ def build_learner(cfg: RunConfig, world: World | None = None) -> tuple[Learner, 
     return learner, world
 
 
-def build_actors(cfg: RunConfig, learner: Learner) -> Actors:
-    from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
-
-    m = cfg.train.method
-    return Actors(
-        uav=learner.uav,
-        inference=learner.inference,
-        heading_part=ReferenceFollower() if m == "ft" else None,
-        router_part=GreedyEntropyRouter() if m == "gi" else None,
-        expert_part=MaxFeasibleRatio() if m == "gi" else None,
-    )
+def build_actors(cfg: RunConfig, learner: Learner) -> TeamParts:
+    """The team that acts: the learner's networks for the learned parts, heuristics elsewhere."""
+    return build_team(cfg.train.team, learner.uav, learner.inference)
 
 
 def replay_shapes(cfg: RunConfig, world: World) -> dict[str, tuple[int, ...]]:
@@ -221,9 +221,11 @@ def flush_denormals() -> Iterator[None]:
 
 
 def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True) -> Path:
-    """Train `cfg.train.method` on `cfg.scenario`; returns the run directory."""
+    """Train the learned parts of `cfg.train.team` on `cfg.scenario`; returns the run directory."""
     t = cfg.train
     out = Path(out_dir)
+    if not t.team.learns_anything:
+        return _untrained(cfg, out, resume=resume)
     rundir.check_out_dir(out)
     if t.threads > 0:
         torch.set_num_threads(t.threads)
@@ -235,7 +237,7 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
                 f"{out} already holds a training run; pass --resume to continue it or choose another --out"
             )
         state, ckpt_path = load_latest_checkpoint(out)
-        _check_resumable(state["config"], cfg, ckpt_path)
+        _check_resumable(upgrade_saved_config(state["config"], str(ckpt_path)), cfg, ckpt_path)
         try:
             run.load_state_dict(state)
         except (KeyError, TypeError, ValueError, RuntimeError) as exc:
@@ -248,9 +250,7 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
 
 def _check_evaluable(cfg: RunConfig) -> None:
     """`evaluate` will need the eval split with enough samples for K: fail now, not after training."""
-    from marl_uav.evaluation import evaluation_world
-
-    evaluation_world(cfg.effective_scenario, cfg.eval)
+    evaluation_world(cfg.scenario, cfg.eval)
 
 
 def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: bool) -> Path:
@@ -266,7 +266,7 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
         total=t.episodes,
         initial=run.done,
         disable=not progress,
-        desc=f"train {t.method}",
+        desc=f"train {cfg.method}",
         unit="ep",
         dynamic_ncols=True,
     )
@@ -348,7 +348,8 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
     save_atomic(run.policy_state(), out / POLICY)
     trained = run.done - start_done
     summary = {
-        "method": t.method,
+        "method": cfg.method,
+        "trained": True,
         "episodes": t.episodes,
         "episodes_this_session": trained,
         "wall_s_this_session": wall,
@@ -358,13 +359,31 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
         "parameter_hash": run.learner.parameter_hash(),
     }
     summary.update(_last_means(out / LOG))
-    _merge_metrics(out, {"training": summary})
+    merge_metrics(out, {"training": summary})
     try:
         from marl_uav.training.plots import plot_training_curve
 
-        plot_training_curve(out / LOG, out / "training_curve.png", title=t.method)
+        plot_training_curve(out / LOG, out / "training_curve.png", title=cfg.method)
     except Exception as exc:  # a plot must never lose a finished run
         print(f"warning: training curve not plotted: {exc}")
+    return out
+
+
+def _untrained(cfg: RunConfig, out: Path, *, resume: bool) -> Path:
+    """The run directory of a team without a learned part: its config, an empty policy and a
+    summary saying nothing was trained (`load_policy` and `marl-uav evaluate` read it as usual).
+    `--out` must be new or empty, or (with resume) such a directory already."""
+    check_creatable(out)
+    redo = resume and (out / POLICY).is_file() and not rundir.holds_run(out)
+    if out.is_dir() and any(out.iterdir()) and not redo:
+        raise ConfigError(
+            f"--out {out} exists and is not empty; choose a new or empty --out (--resume rewrites an untrained run)"
+        )
+    _check_evaluable(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    dump_yaml(cfg, out / CONFIG)
+    save_atomic({}, out / POLICY)
+    merge_metrics(out, {"training": {"method": cfg.method, "trained": False, "episodes": 0}})
     return out
 
 
@@ -407,16 +426,14 @@ def _last_means(log_path: Path, last: int = 100) -> dict[str, float]:
     return {f"last{last}_{k}": float(np.mean([float(r[k]) for r in rows])) for k in keys}
 
 
-def _merge_metrics(out: Path, update: dict[str, Any]) -> None:
+def merge_metrics(out: Path, update: dict[str, Any]) -> None:
     path = out / METRICS
     try:
         data = json.loads(path.read_text()) if path.is_file() else {}
     except ValueError as exc:  # torn or edited by hand: say so instead of a JSON traceback
         raise ConfigError(f"{path}: not valid JSON ({exc}); delete it to have it rewritten") from None
     data.update(update)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=float))
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(data, indent=2, default=float))
 
 
 def _tensorboard(out: Path) -> Any:
