@@ -160,6 +160,24 @@ def test_shipped_experiment_files_load(name: str) -> None:
         assert "scenario.reward.d_max_m=800" in exp.overrides and "scenario.offload.max_offload=2" in exp.overrides
 
 
+def test_methods_are_presets_and_a_grid_ablates_parts() -> None:
+    from marl_uav.training.config import load_run_config
+
+    exp = _exp(methods=("hdrl_moe", "hdrl_ue", "gi"), seeds=(0,),
+               grid=(GridAxis(key="train.team.experts", values=("learned", "fixed_max")),))  # fmt: skip
+    runs = plan_runs(exp)
+    cfgs = {(r.method, r.point["train.team.experts"]): load_run_config(r.base, list(r.overrides)) for r in runs}
+    assert len(cfgs) == 6
+    # The grid applies after the preset: it swaps the experts of every method.
+    assert cfgs[("hdrl_moe", "learned")].method == "hdrl_moe"
+    assert cfgs[("hdrl_ue", "learned")].method == "hdrl_ue"
+    assert cfgs[("gi", "learned")].train.team.router == "greedy_entropy"
+    assert cfgs[("gi", "learned")].train.team.experts == "learned"
+    assert cfgs[("hdrl_moe", "fixed_max")].method == "team:experts=fixed_max"
+    ue = cfgs[("hdrl_ue", "fixed_max")]
+    assert ue.train.team.experts == "fixed_max" and not ue.scenario.observation.observe_entropy
+
+
 def test_cli_dry_run_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     f = tmp_path / "exp.yaml"
     f.write_text(yaml.safe_dump({"name": "tiny", "methods": ["ft"], "seeds": [0, 1], "overrides": list(FAST),
