@@ -126,6 +126,8 @@ def test_mixed_team_commands(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     none = ["train.team.heading=random", "train.team.router=random", "train.team.experts=random"]
     assert main(["train", "--out", str(out2), "--no-progress"] + [a for s in [*TINY, *none] for a in ("--set", s)]) == 0
     assert "nothing to train" in capsys.readouterr().out
+    assert main(["train", "--out", str(out2), "--no-progress"] + [a for s in [*TINY, *none] for a in ("--set", s)]) == 2
+    assert "--resume" in capsys.readouterr().err  # an untrained run directory is not overwritten either
     assert main(["evaluate", str(out2), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["method"] == "team:heading=random,router=random,experts=random"
 
