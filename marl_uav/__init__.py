@@ -2,7 +2,9 @@
 
 `marl_uav.env()` / `marl_uav.raw_env` (AEC), `marl_uav.parallel_env()` (one step per slot) and
 `marl_uav.joint_env()` (Gymnasium, one centralised controller) are views of one simulator,
-`marl_uav.sim`. Nothing heavy happens at import time.
+`marl_uav.sim`. `import marl_uav` registers the ids `marl_uav/CoInference-v0` (PettingZoo, AEC
+and parallel) and `marl_uav/CoInferenceJoint-v0` (Gymnasium): it imports PettingZoo's and
+Gymnasium's registries (~0.3 s), never torch or matplotlib; the envs themselves load lazily.
 """
 
 from __future__ import annotations
@@ -15,9 +17,18 @@ __all__ = ["env", "raw_env", "parallel_env", "joint_env", "__version__"]
 
 
 def __getattr__(name: str) -> Any:
-    # Lazy: importing marl_uav must not import pettingzoo/gymnasium (or torch).
+    # Lazy: the env modules (and the sim, numpy-heavy) load on first use.
     if name in ("env", "raw_env", "parallel_env", "joint_env"):
         from marl_uav.envs import coinference
 
         return getattr(coinference, name)
     raise AttributeError(f"module 'marl_uav' has no attribute {name!r}")
+
+
+def _register() -> None:
+    from marl_uav.envs import register_envs
+
+    register_envs()
+
+
+_register()

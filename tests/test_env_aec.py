@@ -130,6 +130,63 @@ def test_router_reward_is_summed_since_its_last_turn() -> None:
     assert raw.infos["router"]["slots_since_last_turn"] == raw.world.num_slots - router_turns[-1][0]
 
 
+@pytest.mark.parametrize("shape", ["K5_U1", "Nsync5_Nlocal2"])
+def test_is_due_and_return_since_last_turn_infos(shape: str) -> None:
+    env = marl_uav.env(overrides=overrides(shape))
+    env.reset(seed=6)
+    for agent in env.agent_iter():
+        _, reward, term, _, info = env.last()
+        infos = env.unwrapped.infos
+        # return_since_last_turn is, for every agent at every step, what last() gives it at its turn
+        for a in env.agents:
+            assert infos[a]["return_since_last_turn"] == env.unwrapped._cumulative_rewards[a], a
+        assert info["return_since_last_turn"] == reward
+        if term:
+            assert not any(infos[a]["is_due"] for a in env.agents)
+            env.step(None)
+            continue
+        assert info["is_due"], agent  # the acting agent is due
+        queue = env.unwrapped._queue[env.unwrapped._qi :]
+        assert {a for a in env.agents if infos[a]["is_due"]} == {"uav", *queue}
+        env.step(env.action_space(agent).sample())
+
+
+@pytest.mark.parametrize("box", [False, True])
+def test_reward_at_turn_delivers_each_agents_return_in_its_own_step(box: bool) -> None:
+    """reward_at_turn=True: the reward an agent gets in the step of its own action is what last()
+    gives it at that turn in the default mode; api_test holds; nothing is lost."""
+    from pettingzoo.test import api_test
+
+    ov = overrides("Nsync5_Nlocal2")
+    api_test(marl_uav.env(overrides=ov, reward_at_turn=True, box_actions=box), num_cycles=300)
+    std = marl_uav.env(overrides=ov, box_actions=box)
+    rat = marl_uav.env(overrides=ov, reward_at_turn=True, box_actions=box)
+    std.reset(seed=3)
+    rat.reset(seed=3)
+    total = dict.fromkeys(std.possible_agents, 0.0)
+    team = 0.0
+    for agent in std.agent_iter():
+        assert rat.agent_selection == agent
+        _, r_std, term, _, _ = std.last()
+        if term:
+            std.step(None)
+            rat.step(None)
+            continue
+        action = std.action_space(agent).sample()
+        std.step(action)
+        rat.step(action)
+        # the uav's own step advances the world: it gets r[n] at once, in both modes; the router and
+        # the experts get, in their own step, the return last() shows them at that turn
+        want = std.unwrapped.rewards["uav"] if agent == "uav" else r_std
+        assert rat.unwrapped.rewards[agent] == pytest.approx(want, rel=1e-12, abs=1e-15), agent
+        if agent == "uav":
+            team += std.unwrapped.rewards["uav"]
+        for a, r in rat.unwrapped.rewards.items():
+            total[a] += r
+    for a, t in total.items():
+        assert t == pytest.approx(team, rel=1e-12, abs=1e-12), a
+
+
 def test_infos_have_fixed_keys_shapes_and_dtypes() -> None:
     env = marl_uav.env(overrides=overrides("K5_U1"))
     env.reset(seed=2)
@@ -145,8 +202,9 @@ def test_infos_have_fixed_keys_shapes_and_dtypes() -> None:
                 assert inf[key].shape == (k,) and inf[key].dtype == bool
             for key in ("slot", "slots_since_last_turn"):
                 assert isinstance(inf[key], int)
-            for key in ("deviation_sq", "reward_inference", "reward_deviation"):
+            for key in ("deviation_sq", "reward_inference", "reward_deviation", "return_since_last_turn"):
                 assert isinstance(inf[key], float)
+            assert isinstance(inf["is_due"], bool)
         if info["slot"] >= 0 and env.unwrapped.world.schedule.is_period_end_N[info["slot"]]:
             seen_end = True
             assert info["reward_inference"] < 0
@@ -212,7 +270,7 @@ def test_observe_entropy_false_zeroes_entropies(how: str) -> None:
     assert np.all(off.observe("router")[3:6] == 0)
     assert np.array_equal(on.observe("router")[:3], off.observe("router")[:3])
     assert np.all(marl_uav.parallel_env(overrides=overrides("K3_U2"), observe_entropy=False)
-                  .reset(seed=0)[0]["router"][3:6] == 0)
+                  .reset(seed=0)[0]["router"][4:7] == 0)  # the parallel view's index 0 is is_due
 
 
 def test_introspection() -> None:
@@ -278,7 +336,22 @@ def test_registered_ids() -> None:
     assert isinstance(envs.make(envs.AEC_ID, overrides=overrides("K3_U2")).unwrapped, CoInferenceEnv)
 
 
-def test_import_marl_uav_stays_light() -> None:
-    code = ("import sys, marl_uav; bad = [m for m in ('pettingzoo', 'gymnasium', 'torch', 'matplotlib') "
-            "if m in sys.modules]; assert not bad, bad")
+def test_import_marl_uav_registers_the_ids_and_stays_light() -> None:
+    code = ("import sys, marl_uav; bad = [m for m in ('torch', 'matplotlib', 'marl_uav.sim') if m in sys.modules]; "
+            "assert not bad, bad; import gymnasium, pettingzoo; "
+            "assert 'marl_uav/CoInference-v0' in pettingzoo.aec_registry; "
+            "assert 'marl_uav/CoInference-v0' in pettingzoo.parallel_registry; "
+            "assert 'marl_uav/CoInferenceJoint-v0' in gymnasium.registry; "
+            "e = pettingzoo.make('parallel', 'marl_uav/CoInference-v0', overrides=['data.table=synthetic']); "
+            "assert e.possible_agents[0] == 'uav'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_max_cycles_is_refused_with_the_way_to_set_the_length() -> None:
+    import pettingzoo
+
+    for kind in ("aec", "parallel"):
+        with pytest.raises(ValueError, match=r"max_cycles=30: not supported.*flight.num_slots=N"):
+            pettingzoo.make(kind, "marl_uav/CoInference-v0", max_cycles=30, overrides=overrides("K3_U2"))
+    with pytest.raises(ValueError, match="max_cycles"):
+        marl_uav.joint_env(overrides=overrides("K3_U2"), max_cycles=5)

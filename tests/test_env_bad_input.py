@@ -70,8 +70,15 @@ def test_expert_index_out_of_range_and_wrong_type() -> None:
 
 def test_box_expert_outside_unit_interval() -> None:
     env = raw_at("router", box_actions=True)
-    env.step(np.array([0.9, 0.1, 0.8], np.float32))
-    expect(env, np.array([1.2], np.float32), r"^expert_0:", r"Box\(0.0, 1.0, \(1,\)", r"\[0, 1\]")
+    env.step(np.array([0.9, -0.9, 0.8], np.float32))
+    expect(env, np.array([1.2], np.float32), r"^expert_0:", r"Box\(-1.0, 1.0, \(1,\)", r"\[-1, 1\]")
+    expect(env, np.array([np.nan], np.float32), r"^expert_0:", r"\[-1, 1\]")
+
+
+def test_box_heading_outside_unit_interval() -> None:
+    env = raw_at("uav", box_actions=True)
+    expect(env, np.array([np.float32(np.pi)]), r"^uav:", r"Box\(-1.0, 1.0", r"outside \[-1, 1\]", "theta = pi")
+    expect(env, np.array([np.nan], np.float32), r"^uav:", "NaN")
 
 
 def test_action_for_an_agent_whose_turn_it_is_not() -> None:

@@ -21,12 +21,24 @@ def cfg(request):
 
 
 def script(cfg, seed: int):
-    """Per slot: heading (float32), router scores (K float32), ratio index per GD."""
+    """Per slot: heading value a in [-1, 1] (float32; the box views' action, theta = pi * a), router
+    scores (K float32), ratio index per GD."""
     rng = np.random.default_rng(1000 + seed)
     n, k, w = cfg.flight.num_slots, cfg.num_gds, cfg.num_ratios
-    theta = rng.uniform(-np.pi, np.pi, n).astype(np.float32)
-    theta[::7] = np.float32(np.pi)  # the bound itself is a valid heading
-    return theta, rng.random((n, k)).astype(np.float32), rng.integers(0, w, (n, k))
+    a = rng.uniform(-1, 1, n).astype(np.float32)
+    a[::7] = np.float32(1.0)  # the bound itself is a valid heading
+    a[3::7] = np.float32(-1.0)
+    return a, rng.random((n, k)).astype(np.float32), rng.integers(0, w, (n, k))
+
+
+def heading(a) -> np.ndarray:
+    """theta = pi * a in float64, the radian action of the Discrete views (what the box views compute)."""
+    return np.pi * np.asarray(a, dtype=np.float64)
+
+
+def box_expert(i, w):
+    """The centre of ratio bin i among w equal bins of [-1, 1]."""
+    return np.float32(2 * (i + 0.5) / w - 1)
 
 
 def record(info, reward):
@@ -47,24 +59,26 @@ def run_aec(cfg, seed, box):
             continue
         n = env.unwrapped.sim_state.slot
         if agent == "uav":
-            env.step(theta[n : n + 1])
+            env.step(theta[n : n + 1] if box else heading(theta[n : n + 1]))
             out.append(record(env.unwrapped.infos["uav"], env.unwrapped.rewards["uav"]))
         elif agent == "router":
             env.step(scores[n])
         else:
             k = int(agent.split("_")[1])
-            env.step(np.array([(idx[n, k] + 0.5) / w], dtype=np.float32) if box else int(idx[n, k]))
+            env.step(np.array([box_expert(idx[n, k], w)], dtype=np.float32) if box else int(idx[n, k]))
     return out, env.unwrapped.sim_state.traj_BN2[0].copy()
 
 
-def run_parallel(cfg, seed):
+def run_parallel(cfg, seed, box=False, due_only=False):
     theta, scores, idx = script(cfg, seed)
-    env = marl_uav.parallel_env(scenario=cfg)
+    w = cfg.num_ratios
+    env = marl_uav.parallel_env(scenario=cfg, box_actions=box, due_only=due_only)
     env.reset(seed=seed)
     out, n = [], 0
     while env.agents:
-        actions = {"uav": theta[n : n + 1], "router": scores[n]}
-        actions.update({f"expert_{k}": int(idx[n, k]) for k in range(cfg.num_gds)})
+        actions = {"uav": theta[n : n + 1] if box else heading(theta[n : n + 1]), "router": scores[n]}
+        actions.update({f"expert_{k}": np.array([box_expert(idx[n, k], w)]) if box else int(idx[n, k])
+                        for k in range(cfg.num_gds)})
         _, rew, _, _, infos = env.step(actions)
         out.append(record(infos["uav"], rew["uav"]))
         n += 1
@@ -78,7 +92,7 @@ def run_joint(cfg, seed):
     w = cfg.num_ratios
     out = []
     for n in range(cfg.flight.num_slots):
-        a = np.concatenate([theta[n : n + 1], scores[n], ((idx[n] + 0.5) / w).astype(np.float32)])
+        a = np.concatenate([theta[n : n + 1], scores[n], box_expert(idx[n], w).astype(np.float32)])
         _, r, _, _, info = env.step(a)
         out.append(record(info, r))
     return out, env.unwrapped.sim_state.traj_BN2[0].copy()
@@ -94,7 +108,7 @@ def run_batched(cfg):
             scores = np.stack([sc[1][n] for sc in scripts]).astype(np.float64)
             idx = np.stack([sc[2][n] for sc in scripts])
             decide(world, st, top_u(scores, cfg.offload.max_offload), idx)
-        theta = np.array([sc[0][n] for sc in scripts], dtype=np.float64)
+        theta = heading([sc[0][n] for sc in scripts])
         per_slot.append(advance(world, st, theta))
     return per_slot, st.traj_BN2
 
@@ -106,6 +120,8 @@ def test_all_views_agree_bit_for_bit(cfg) -> None:
             "aec": run_aec(cfg, seed, box=False),
             "aec_box": run_aec(cfg, seed, box=True),
             "parallel": run_parallel(cfg, seed),
+            "parallel_box": run_parallel(cfg, seed, box=True),
+            "parallel_due_only": run_parallel(cfg, seed, due_only=True),
             "joint": run_joint(cfg, seed),
         }
         for name, (rows, traj) in views.items():

@@ -37,9 +37,9 @@ def test_is_due_flag_and_episode_end() -> None:
     sch = env.world.schedule
     n = 0
     while env.agents:
-        assert obs["uav"][-1] == 1.0
+        assert obs["uav"][0] == 1.0 and infos["uav"]["is_due"]
         for a in env.agents[1:]:
-            assert obs[a][-1] == float(sch.is_decision(n)), (a, n)
+            assert obs[a][0] == float(sch.is_decision(n)) == float(infos[a]["is_due"]), (a, n)
         assert set(infos) == set(env.agents)
         actions = {a: env.action_space(a).sample() for a in env.agents}
         if not sch.is_decision(n):
@@ -53,61 +53,122 @@ def test_is_due_flag_and_episode_end() -> None:
         env.step({})
 
 
+@pytest.mark.parametrize("box", [False, True])
+def test_parallel_due_only_returns_the_due_agents_and_loses_no_reward(box: bool) -> None:
+    # (PettingZoo's parallel_api_test samples an action for every live agent from its observation,
+    # so it cannot drive a due_only env; this test checks the same contract by hand)
+    env = marl_uav.parallel_env(overrides=NS5, due_only=True, box_actions=box)
+    sch = env.world.schedule
+    obs, infos = env.reset(seed=1)
+    assert sorted(obs) == sorted(env.possible_agents)  # reset returns every agent (PettingZoo's contract)
+    got = dict.fromkeys(env.possible_agents, 0.0)
+    team, asked, n = 0.0, dict.fromkeys(env.possible_agents, 0), 0
+    while env.agents:
+        due = env.possible_agents if sch.is_decision(n) else ["uav"]
+        if n > 0:
+            assert sorted(obs) == sorted(infos) == sorted(due), n
+        assert all(obs[a][0] == 1.0 and infos[a]["is_due"] for a in due)
+        for a in due:
+            asked[a] += 1
+        # only the due agents act (the others are not even in the dict)
+        obs, rew, term, trunc, infos = env.step({a: env.action_space(a).sample() for a in due})
+        n += 1
+        team += rew["uav"]
+        for a, r in rew.items():
+            got[a] += r
+            assert r == infos[a]["return_since_last_turn"]
+        assert set(term) == set(env.possible_agents)
+    # every agent is returned at the end; each one's rewards add up to the episode return
+    assert sorted(rew) == sorted(env.possible_agents)
+    for a in env.possible_agents:
+        assert got[a] == pytest.approx(team, rel=1e-12, abs=1e-12), a
+    assert asked["uav"] == sch.num_slots and asked["router"] == int(np.sum(sch.is_decision_N))
+
+
 def test_box_actions_spaces_and_binning() -> None:
     env = marl_uav.raw_env(overrides=K3, box_actions=True)
     w = len(env.scenario.offload.ratios)
     for a in env.possible_agents:
-        assert isinstance(env.action_space(a), BoundedBox)
-    assert env.action_space("expert_0").shape == (1,)
-    assert [expert_bin(x, w) for x in (0.0, 0.249, 0.25, 0.5, 0.74, 0.75, 1.0)] == [0, 0, 1, 2, 2, 3, 3]
+        sp = env.action_space(a)
+        assert isinstance(sp, BoundedBox) and np.all(sp.low == -1) and np.all(sp.high == 1), a
+    assert env.action_space("expert_0").shape == (1,) and env.action_space("router").shape == (3,)
+    assert [expert_bin(x, w) for x in (-1.0, -0.51, -0.5, 0.0, 0.49, 0.5, 1.0)] == [0, 0, 1, 2, 2, 3, 3]
+    # every observation entry of every agent (and the state) is declared on one common range
+    lows = {float(v) for a in env.possible_agents for v in env.observation_space(a).low} | set(
+        env.state_space.low.tolist())
+    highs = {float(v) for a in env.possible_agents for v in env.observation_space(a).high} | set(
+        env.state_space.high.tolist())
+    assert len(lows) == len(highs) == 1 and lows.pop() <= 0.0 and highs.pop() >= 1.0
+    # theta = pi * a: a = 0.5 heads along +y, exactly as theta = pi / 2 does in the Discrete view
+    box, rad = marl_uav.raw_env(overrides=K3, box_actions=True), marl_uav.raw_env(overrides=K3)
+    box.reset(seed=0)
+    rad.reset(seed=0)
+    box.step(np.array([0.5], np.float32))
+    rad.step(np.array([np.pi * 0.5]))
+    assert np.array_equal(box.infos["uav"]["uav_xy"], rad.infos["uav"]["uav_xy"])
+    assert np.array_equal(box.sim_state.q_B2, rad.sim_state.q_B2)
 
 
-def test_supersuit_vector_chain() -> None:
+def supersuit_chain(n_envs: int = 2, **kw):
     import supersuit as ss
 
-    def chain(clip: bool):
-        pe = marl_uav.parallel_env(overrides=K3, box_actions=True)
-        pe = ss.pad_observations_v0(pe)
-        if clip:  # explicit per-agent clipping, for policies that emit the padded (union) box
-            pe = ss.clip_actions_v0(pe)
-        pe = ss.pad_action_space_v0(pe)
-        ve = ss.pettingzoo_env_to_vec_env_v1(pe)
-        return ve, ss.concat_vec_envs_v1(ve, 2, num_cpus=0, base_class="gymnasium")
+    pe = marl_uav.parallel_env(overrides=K3, box_actions=True, **kw)
+    pe = ss.pad_observations_v0(pe)
+    pe = ss.pad_action_space_v0(pe)
+    pe = ss.agent_indicator_v0(pe)
+    return pe, ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(pe), n_envs, num_cpus=0, base_class="gymnasium")
 
-    # the chain exactly as the spec states it, driven with each agent's own valid actions
-    single, ve = chain(clip=False)
+
+def test_supersuit_vector_chain_needs_no_clip_or_normalise_wrapper() -> None:
+    from pettingzoo.test import parallel_api_test
+
+    pe, ve = supersuit_chain()
+    parallel_api_test(pe, num_cycles=200)  # the padded, indicated env is still a valid parallel env
     obs, _ = ve.reset(seed=0)
-    n_agents = single.num_envs
-    assert obs.shape == (2 * n_agents, single.observation_space.shape[0])
-    raw = marl_uav.raw_env(overrides=K3, box_actions=True)
-    spaces = [raw.action_space(a) for a in raw.possible_agents]
-    width = ve.action_space.shape[0]
-    rng = np.random.default_rng(0)
+    n_agents = len(pe.possible_agents)
+    assert obs.shape == (2 * n_agents, ve.observation_space.shape[0]) and ve.num_envs == 2 * n_agents
+    assert np.all(ve.action_space.low == -1) and np.all(ve.action_space.high == 1)
+    assert np.all(obs[:, 0] == obs[:, 0].astype(bool))  # is_due stays at index 0
     for _ in range(60):  # crosses an episode end (48 slots): the vec env resets itself
-        acts = np.zeros((2 * n_agents, width), dtype=np.float32)
-        for i in range(2 * n_agents):
-            sp = spaces[i % n_agents]
-            acts[i, : sp.shape[0]] = rng.uniform(sp.low, sp.high)
-        obs, rew, term, trunc, _ = ve.step(acts)
-        assert np.all(np.isfinite(obs)) and rew.shape == (2 * n_agents,)
-    # with clip_actions_v0, samples of the padded space work too
-    _, ve = chain(clip=True)
-    ve.reset(seed=1)
-    for _ in range(10):
-        ve.step(np.stack([ve.action_space.sample() for _ in range(ve.num_envs)]))
+        # samples of the padded space are valid for every agent: no clip wrapper
+        obs, rew, term, trunc, _ = ve.step(np.stack([ve.action_space.sample() for _ in range(ve.num_envs)]))
+        assert rew.shape == (2 * n_agents,)
+        # the agent indicator and the padding stay inside the declared observation space
+        assert all(ve.observation_space.contains(o) for o in obs)
 
 
-def test_joint_env_passes_gymnasium_checker() -> None:
+def test_joint_env_passes_gymnasium_and_sb3_checkers_without_warnings(monkeypatch: pytest.MonkeyPatch) -> None:
+    import gymnasium
     from gymnasium.utils.env_checker import check_env
 
-    check_env(marl_uav.joint_env(overrides=K3), skip_render_check=False)
-    check_env(marl_uav.joint_env(overrides=NS5))
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # the render check opens a (dummy) human window too
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for ov in (K3, NS5):  # via gymnasium.make, so the checker can build every render mode from the spec
+            check_env(gymnasium.make("marl_uav/CoInferenceJoint-v0", overrides=ov, render_mode="rgb_array").unwrapped)
+    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3.check_env(marl_uav.joint_env(overrides=K3), warn=True)
+
+
+def test_render_accepts_a_positional_mode() -> None:
+    env = marl_uav.parallel_env(overrides=K3, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render("rgb_array")  # the old call RLlib's wrappers make
+    assert frame.shape[2] == 3 and frame.dtype == np.uint8
+    raw = marl_uav.raw_env(overrides=K3)  # no render_mode: the positional mode renders this frame
+    raw.reset(seed=0)
+    assert raw.render("rgb_array").shape == frame.shape
+    with pytest.raises(ValueError, match="render: expected a mode"):
+        raw.render("ansi")
 
 
 def test_joint_action_layout_and_episode() -> None:
     env = marl_uav.joint_env(overrides=K3)
     k = 3
     assert env.action_space.shape == (1 + 2 * k,)
+    assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     steps, done = 0, False
@@ -122,6 +183,8 @@ def test_joint_action_layout_and_episode() -> None:
                 sel = st.selected_BK[0]
                 assert sel.sum() == env.unwrapped.scenario.offload.max_offload
                 assert np.array_equal(sel, np.isin(np.arange(k), np.argsort(-a[1 : 1 + k], kind="stable")[:2]))
+                want = [expert_bin(float(x), 4) for x in a[1 + k :]]
+                assert np.array_equal(st.ratio_idx_BK[0][sel], np.asarray(want)[sel])
         assert not trunc
     assert steps == env.unwrapped.world.num_slots
     with pytest.raises(ValueError, match="mission is over"):

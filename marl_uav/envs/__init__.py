@@ -1,6 +1,6 @@
 """PettingZoo / Gymnasium views of the simulator: AEC (`coinference`), parallel, joint (Gymnasium).
 
-Importing this package registers the versioned ids (importing `marl_uav` alone does not):
+Importing this package (and so `import marl_uav`) registers the versioned ids:
 
 * `pettingzoo.make("aec", "marl_uav/CoInference-v0", **kw)` — the AEC env with PettingZoo's
   standard wrapper (`marl_uav.env`);

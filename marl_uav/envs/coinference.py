@@ -2,10 +2,11 @@
 
 | | |
 |---|---|
-| id | `marl_uav/CoInference-v0` (`pettingzoo.make("aec", "marl_uav/CoInference-v0")` after `import marl_uav.envs`) |
+| id | `marl_uav/CoInference-v0` (`pettingzoo.make("aec", "marl_uav/CoInference-v0")` after `import marl_uav`) |
 | import | `marl_uav.env()` (with PettingZoo's `OrderEnforcingWrapper`), `marl_uav.raw_env(...)` |
 | agents | `uav`, `router`, `expert_0` … `expert_{K-1}` (fixed for the episode) |
 | actions | `uav` Box([-π], [π]) heading (rad); `router` Box(0, 1, (K,)) priority scores; `expert_k` Discrete(\\|Ω\\|) |
+| box view | `box_actions=True`: every action Box(−1, 1), observations on one range (see Arguments) |
 | observations | flat float32 Box: `uav` o ⊕ ξ ⊕ ω; `router`, `expert_k` o |
 | state | `state()` / `state_space`: uav observation ⊕ rates / r_max ⊕ delivered bits / D |
 | parallel API | no (`metadata["is_parallelizable"] = False`); use `marl_uav.parallel_env()` |
@@ -41,6 +42,22 @@ agent when the slot advances (i.e. in the `uav`'s step). With PettingZoo's stand
 turn: `uav` gets r[n−1]; `router` and the experts get the sum over the slots since they last
 acted (N_sync slots between two decisions). Steps that do not advance the world give 0.
 
+Libraries that read the per-step reward of the acting agent's own step (TorchRL's AEC wrapper,
+Tianshou) see 0 for the router and experts in this mode. Two remedies: (1) every agent's info
+carries `return_since_last_turn`, the return it has earned since its own last turn counting the
+step just played (= `_cumulative_rewards`, i.e. what `last()` gives it at its next turn);
+(2) `raw_env(reward_at_turn=True)` delivers rewards in the agent's own step instead: in its own
+step each agent gets the return it earned since its previous own step, this step included (the
+uav, whose step advances the world, gets r[n] at once as before; the router gets the return of
+the N_sync slots since its previous decision, which is what `last()` shows it at that turn in the
+default mode), and at the final slot every agent gets what is left. The standard bookkeeping
+runs on that rewards dict, so `api_test` passes and every agent's rewards still add up to the
+episode return; but `last()` then shows the reward delivered in the agent's previous own step,
+so the router's return for decision k appears at turn k+1 in `last()` (one decision late for
+last()-based libraries such as RLlib) and at turn k+1's step for per-step ones: the default stays
+the standard mode. (Choice, documented: a per-step library cannot see the consequence of a
+decision in the step that makes it; the return is only known N_sync slots later.)
+
 ## Termination
 After slot N every agent is terminated (the mission cycle is over; no truncation, no time limit
 wrapper needed); every agent then steps `None` once, in `possible_agents` order, as PettingZoo
@@ -53,20 +70,34 @@ the last slot the world advanced (they are refreshed when it advances):
 `slot` (int, −1 after reset), `uav_xy` (2,) float (m, the position during that slot),
 `deviation_sq` (m², ‖q[n] − q_ref[n]‖²), `rate_bps` (K,) float (the uplink rate at q[n]),
 `offloaded`, `upload_ok`, `correct` (K,) bool (filled at a period's last slot, else False),
-`reward_inference`, `reward_deviation` (the two reward terms; their sum is the reward), and
-`slots_since_last_turn` (int, slot advances since this agent last acted, or since reset).
+`reward_inference`, `reward_deviation` (the two reward terms; their sum is the reward),
+`slots_since_last_turn` (int, slot advances since this agent last acted, or since reset), and,
+updated at every step, `is_due` (bool: the agent acts before the world next advances, as far as
+known now: the uav always, the router at a decision slot until it acts, an expert once the
+router has selected its GD until it acts; all False after the end) and
+`return_since_last_turn` (float, see Rewards; with `reward_at_turn` the return not yet delivered).
+The lead trainer's `collect_aec` reads `reward_inference`, `deviation_sq`, `correct`,
+`offloaded` and `upload_ok` from `infos["uav"]`.
 
 ## Arguments
 `raw_env(scenario=None, *, config_path=None, overrides=None, split=None, table=None,
-box_actions=False, render_mode=None, observe_entropy=None)`:
+box_actions=False, render_mode=None, observe_entropy=None, reward_at_turn=False, max_cycles=None)`:
 - `scenario`: a resolved `ScenarioConfig`; or `config_path` (YAML, values only) and/or
   `overrides` (`["offload.max_offload=1", ...]`, `--set` syntax); none = the paper's defaults.
   Bad values raise `ConfigError` naming the field.
 - `split`: the logit-table split episodes draw from (default `data.split`).
 - `table`: a `LogitTable` to use instead of resolving `data.table`.
-- `box_actions`: all agents get Box actions: `expert_k` Box(0, 1, (1,)), value x → ratio index
-  ⌊x·|Ω|⌋ (x = 1 → the last), i.e. |Ω| equal bins of [0, 1] (for SuperSuit padding and
-  libraries that need homogeneous spaces).
+- `box_actions`: the normalised box view: every action is Box(−1, 1): `uav` (1,) with heading
+  θ = π·a; `router` (K,) priority scores (ranking only); `expert_k` (1,), value x → ratio index by
+  |Ω| equal bins of [−1, 1] (`expert_bin`: ⌊(x+1)/2·|Ω|⌋, x = 1 → the last). Every observation
+  entry (and the state) is declared on one common range [L, H] (L = min(0, all lows), H = max(1,
+  all highs), `spaces.common_range`; the values are those of the default view). So SuperSuit's
+  `pad_observations_v0 → pad_action_space_v0 → agent_indicator_v0 → pettingzoo_env_to_vec_env_v1
+  → concat_vec_envs_v1` needs no clip or normalise wrapper, and SB3's checker does not warn.
+- `reward_at_turn`: deliver each agent's return in its own step (see Rewards).
+- `max_cycles`: refused (`ValueError` with the way to change the length): a mission is
+  `flight.num_slots` slots by construction and the agents act at different rates, so there is no
+  common cycle to cap; `pettingzoo.make(..., max_cycles=…)` gets the same error.
 - `render_mode`: `"rgb_array"` (an (H, W, 3) uint8 frame) or `"human"` (a pygame window;
   headless, it warns once and draws nothing).
 - `observe_entropy`: if given, replaces `observation.observe_entropy` (False = HDRL-UE: the
@@ -77,10 +108,8 @@ that forwards the per-turn reads in one hop; same checks). The Box spaces are `B
 `gymnasium.spaces.Box` whose `sample()` draws the same values as Gymnasium's from the same
 generator, ~6× faster.
 
-SuperSuit: with `box_actions=True`, `pad_action_space_v0` makes every agent's action space the
-union Box [−π, π]^d; the env still checks each agent's action against its own space, so a
-shared policy must emit each agent's range — or add `supersuit.clip_actions_v0` before padding
-to clip explicitly (both chains are tested).
+Rendering: `render()` renders in `render_mode`; `render(mode)` (the positional call RLlib's
+wrappers make) renders that frame in `mode`.
 
 `reset(seed=s)` rebuilds the episode from the sim's `reset(world, [s])` (the seed drives the
 data stream; the GD placement is the scenario seed's) and seeds every action space (s + i for the
@@ -103,7 +132,10 @@ non-negative integer (Python or numpy, not bool), in every view and in the sim.
 agent's turn.
 
 ## Version history
-- v0 (marl_uav 0.1.0): first release.
+- v0 (marl_uav 0.1.0): first release. Later in 0.1.0 (unreleased): the box view normalised to
+  Box(−1, 1) actions and one observation range (was θ in [−π, π], scores and experts in [0, 1]);
+  `is_due` and `return_since_last_turn` infos; `reward_at_turn`; `max_cycles` refused;
+  `render(mode)`; `import marl_uav` registers the ids.
 """
 
 from __future__ import annotations
@@ -118,7 +150,7 @@ from pettingzoo.utils import BaseWrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import Episode, EpisodeViews, resolve_scenario
+from marl_uav.envs.episode import Episode, EpisodeViews, reject_max_cycles, resolve_scenario
 from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
 from marl_uav.inference.table import LogitTable
 from marl_uav.sim.schedule import ROUTER, UAV
@@ -148,14 +180,18 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         box_actions: bool = False,
         render_mode: str | None = None,
         observe_entropy: bool | None = None,
+        reward_at_turn: bool = False,
+        max_cycles: int | None = None,
     ) -> None:
         super().__init__()
+        reject_max_cycles(max_cycles)
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
         cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
         self._ep = Episode(cfg, table=table, split=split)
         self._spaces = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=bool(box_actions))
         self.box_actions = bool(box_actions)
+        self.reward_at_turn = bool(reward_at_turn)
         self.render_mode = render_mode
         self.possible_agents = list(self._spaces.agents)
         self.agents: list[str] = []
@@ -187,7 +223,7 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         self.terminations = dict.fromkeys(agents, False)
         self.truncations = dict.fromkeys(agents, False)
         self._last_turn = dict.fromkeys(agents, 0)
-        self.infos = {a: {**ep.info, "slots_since_last_turn": 0} for a in agents}
+        self._pending = dict.fromkeys(agents, 0.0)  # return earned since each agent's own last turn
         self._rewarded = False
         self._finished = False
         self._selected = np.zeros(ep.num_gds, dtype=bool)
@@ -195,6 +231,9 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         self._queue: list[str] = [ROUTER] if ep.is_decision() else [UAV]
         self._qi = 0
         self.agent_selection = self._queue[0]
+        due = self._due_now()
+        self.infos = {a: {**ep.info, "slots_since_last_turn": 0, "is_due": a in due, "return_since_last_turn": 0.0}
+                      for a in agents}
         if self._renderer is not None:
             self._renderer.reset()
 
@@ -226,53 +265,86 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         # Check the action before anything changes: a rejected action leaves rewards, infos and
         # the sim state as they were, so a caller may catch the ValueError and retry.
         if agent == UAV:
-            theta = check_heading(agent, action, self.action_spaces[UAV])
+            theta = check_heading(agent, action, self.action_spaces[UAV], self.box_actions)
         elif agent == ROUTER:
             scores = check_scores(agent, action, self.action_spaces[ROUTER], ep.num_gds)
         else:
             space, w = self.action_spaces[agent], self._spaces.num_ratios
             ratio_idx = check_expert(agent, action, space, w, self.box_actions)
-        if self._rewarded:  # the last step advanced the world: its rewards are delivered
+        if self._rewarded:  # the last step delivered rewards: clear them
             for a in self.rewards:
                 self.rewards[a] = 0.0
             self._rewarded = False
         self._cumulative_rewards[agent] = 0.0
+        pending = self._pending
         if agent == UAV:
             n = ep.slot
             self._last_turn[UAV] = n
             res = ep.advance(theta)
             r = float(res.reward_B[0])
-            rewards, cum = self.rewards, self._cumulative_rewards
-            for a in rewards:
-                rewards[a] = r
-                cum[a] += r
-            self._rewarded = True
-            n1 = n + 1
-            base, last = ep.info, self._last_turn
-            self.infos = {a: {**base, "slots_since_last_turn": n1 - last[a]} for a in self.agents}
+            for a in pending:
+                pending[a] += r
             if res.done:
                 self._finished = True
                 for a in self.terminations:
                     self.terminations[a] = True
                 self.agent_selection = self.agents[0]
-            elif ep.decision_slots[n1]:
-                self._queue, self._qi = [ROUTER], 0
-                self.agent_selection = ROUTER
+                due: set[str] = set()
             else:
-                self._queue, self._qi = [UAV], 0
-                self.agent_selection = UAV
-        elif agent == ROUTER:
+                if ep.decision_slots[n + 1]:
+                    self._queue, self._qi = [ROUTER], 0
+                    self.agent_selection = ROUTER
+                else:
+                    self._queue, self._qi = [UAV], 0
+                    self.agent_selection = UAV
+                due = self._due_now()
+            rewards, cum = self.rewards, self._cumulative_rewards
+            if not self.reward_at_turn:  # the team reward to every agent, now
+                for a in rewards:
+                    rewards[a] = r
+                    cum[a] += r
+            else:  # to the uav now (its own step); to everyone at the end
+                for a in (rewards if res.done else (UAV,)):
+                    rewards[a] = pending[a]
+                    cum[a] += pending[a]
+                    pending[a] = 0.0
+            self._rewarded = True
+            n1 = n + 1
+            base, last = ep.info, self._last_turn
+            self.infos = {a: {**base, "slots_since_last_turn": n1 - last[a], "is_due": a in due,
+                              "return_since_last_turn": pending[a] if self.reward_at_turn else cum[a]}
+                          for a in self.agents}
+            return
+        if self.reward_at_turn:  # this agent's return since its last turn, delivered in its own step
+            r = pending[agent]
+            pending[agent] = 0.0
+            self.rewards[agent] = r
+            self._cumulative_rewards[agent] += r
+            self._rewarded = True
+        else:
+            pending[agent] = 0.0
+        if agent == ROUTER:
             self._last_turn[ROUTER] = ep.slot
             self._selected = ep.select(scores)
             self._ratio_idx = np.zeros(ep.num_gds, dtype=np.int64)
             self._queue = ep.world.schedule.turn_order(ep.slot, self._selected)
             self._qi = 1
-            self._next_in_queue()
+            changed = self._queue[1:-1]  # the selected experts become due
         else:
             self._ratio_idx[self._expert_k[agent]] = ratio_idx
             self._last_turn[agent] = ep.slot
             self._qi += 1
-            self._next_in_queue()
+            changed = []
+        self._next_in_queue()
+        infos = self.infos
+        infos[agent] = {**infos[agent], "is_due": False, "return_since_last_turn": 0.0}
+        for a in changed:
+            infos[a] = {**infos[a], "is_due": True}
+
+    def _due_now(self) -> set[str]:
+        """Agents that act before the world next advances, as far as known now (an expert is due
+        once the router has selected its GD)."""
+        return {UAV, *self._queue[self._qi:]}
 
     def _next_in_queue(self) -> None:
         nxt = self._queue[self._qi]

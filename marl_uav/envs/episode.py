@@ -24,9 +24,20 @@ from marl_uav.sim.world import World
 
 INFO_KEYS = (
     "slot", "uav_xy", "deviation_sq", "rate_bps", "offloaded", "upload_ok", "correct",
-    "reward_inference", "reward_deviation", "slots_since_last_turn",
+    "reward_inference", "reward_deviation", "slots_since_last_turn", "is_due", "return_since_last_turn",
 )
 """Keys of every agent's info dict, at every step (see the env card for their meaning)."""
+
+
+def reject_max_cycles(max_cycles: int | None) -> None:
+    """The documented rule for `max_cycles` (which `pettingzoo.make(..., max_cycles=…)` passes):
+    a mission is N slots long by construction, so any value is refused with the way to change N."""
+    if max_cycles is not None:
+        raise ValueError(
+            f"max_cycles={max_cycles!r}: not supported: a mission ends after flight.num_slots slots by construction "
+            "(the agents act at different rates, so there is no common cycle); set the length with "
+            "overrides=['flight.num_slots=N'] instead"
+        )
 
 
 def resolve_scenario(
@@ -202,8 +213,13 @@ class EpisodeViews:
         """The seed of the current episode (drives its data stream)."""
         return self._ep.seed
 
-    def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """Render in `render_mode`; a positional `mode` (the pre-Gymnasium-0.26 call that some
+        wrappers, e.g. RLlib's, still make) renders this frame in that mode instead."""
+        if mode is not None and mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render: expected a mode in {self.metadata['render_modes']} or None, got {mode!r}")
+        mode = mode if mode is not None else self.render_mode
+        if mode is None:
             import gymnasium
 
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
@@ -212,7 +228,7 @@ class EpisodeViews:
 
         if self._renderer is None:
             self._renderer = EpisodeRenderer(self._ep, fps=int(self.metadata.get("render_fps", 4)))
-        if self.render_mode == "rgb_array":
+        if mode == "rgb_array":
             return self._renderer.rgb_array()
         self._renderer.show()
         return None

@@ -3,23 +3,24 @@
 For SB3/CleanRL-style single-agent baselines against HDRL-MoE. One `step` per slot.
 
 * Observation: the global state (`state()` of the AEC env: uav observation ⊕ rates / r_max ⊕
-  delivered bits / D), float32 Box from the config.
-* Action: one float32 Box of 1 + 2K entries, all decisions at once:
-  `[θ, s_1..s_K, x_1..x_K]` — the heading θ ∈ [−π, π] (rad, used every slot); router priority
-  scores s ∈ [0, 1] (top-U, ties to the lower index) and expert values x ∈ [0, 1] (ratio index
-  ⌊x·|Ω|⌋, x = 1 → the last), used only at a decision slot (for the selected GDs) and ignored
-  otherwise — but always checked against the Box, so a policy's output stays valid.
+  delivered bits / D), a float32 Box whose entries share one range (the box view's
+  `common_range`, from the config).
+* Action: one float32 Box(−1, 1) of 1 + 2K entries, all decisions at once:
+  `[a, s_1..s_K, x_1..x_K]` — the heading θ = π·a (rad, used every slot); router priority
+  scores s (top-U, ties to the lower index) and expert values x (ratio index by |Ω| equal bins
+  of [−1, 1], `expert_bin`), used only at a decision slot (for the selected GDs) and ignored
+  otherwise — but always checked against the Box, so a policy's output stays valid. Passes
+  Gymnasium's and SB3's env checkers with no warning.
 * Reward: the team reward r[n]; `terminated` after slot N; never truncated.
 * Info: the AEC env's info keys (without `slots_since_last_turn`), plus `is_decision` (bool:
   whether the *next* step's scores and expert values will be used).
 
-Registered as `marl_uav/CoInferenceJoint-v0` (`gymnasium.make` after `import marl_uav.envs`).
+Registered as `marl_uav/CoInferenceJoint-v0` (`gymnasium.make` after `import marl_uav`).
 The constructor takes the AEC env's arguments except `box_actions` (the action is a Box anyway).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium
@@ -28,12 +29,12 @@ from gymnasium import spaces
 
 from marl_uav.config import ScenarioConfig
 from marl_uav.envs.coinference import RENDER_MODES
-from marl_uav.envs.episode import Episode, EpisodeViews, resolve_scenario
-from marl_uav.envs.spaces import F32, EnvSpaces, expert_bin
+from marl_uav.envs.episode import Episode, EpisodeViews, reject_max_cycles, resolve_scenario
+from marl_uav.envs.spaces import F32, EnvSpaces, expert_bin, heading_of
 from marl_uav.inference.table import LogitTable
 
 
-class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
+class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):  # type: ignore[misc]  # render(mode)
     """The joint env; see the module docstring."""
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
@@ -48,7 +49,9 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
         table: LogitTable | None = None,
         render_mode: str | None = None,
         observe_entropy: bool | None = None,
+        max_cycles: int | None = None,
     ) -> None:
+        reject_max_cycles(max_cycles)
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
         cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
@@ -58,14 +61,8 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
         self._k = k
         self._num_ratios = sp.num_ratios
         self.observation_space = sp.state
-        self.action_space = spaces.Box(
-            np.concatenate([[-math.pi], np.zeros(2 * k)]).astype(F32),
-            np.concatenate([[math.pi], np.ones(2 * k)]).astype(F32),
-            dtype=F32,
-        )
-        self._space_text = f"Box([-pi, {k} x 0, {k} x 0], [pi, {k} x 1, {k} x 1], ({1 + 2 * k},), float32)"
-        self._low = self.action_space.low.astype(np.float64)
-        self._high = self.action_space.high.astype(np.float64)
+        self.action_space = spaces.Box(-np.ones(1 + 2 * k, dtype=F32), np.ones(1 + 2 * k, dtype=F32), dtype=F32)
+        self._space_text = f"Box(-1, 1, ({1 + 2 * k},), float32)"
         self.render_mode = render_mode
         self._renderer: Any = None
 
@@ -99,18 +96,18 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):
                 f"{k} expert values]), got shape {shape}{dtype}: {action!r}"
             )
         a = a.astype(np.float64, copy=False)
-        bad = ~((a >= self._low) & (a <= self._high))  # True for NaN too
+        bad = ~((a >= -1.0) & (a <= 1.0))  # True for NaN too
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             part = "heading" if i == 0 else (f"router score {i - 1}" if i <= k else f"expert value {i - 1 - k}")
             raise ValueError(
                 f"joint action: expected an action in {self._space_text}; entry {i} ({part}) = {float(a[i])!r} is NaN, "
-                f"infinite or outside [{self._low[i]:.7g}, {self._high[i]:.7g}]"
+                "infinite or outside [-1, 1]"
             )
         if ep.is_decision():
             selected = ep.select(a[1 : 1 + k])
             w = self._num_ratios
             idx = np.array([expert_bin(float(x), w) for x in a[1 + k :]], dtype=np.int64)
             ep.decide(selected, np.where(selected, idx, 0))
-        res = ep.advance(float(a[0]))
+        res = ep.advance(heading_of(float(a[0])))
         return ep.state(), float(res.reward_B[0]), bool(res.done), False, self._info()

@@ -34,11 +34,25 @@ def agent_names(num_gds: int) -> tuple[str, ...]:
 
 
 def expert_bin(value: float, num_ratios: int) -> int:
-    """Box-action expert value x ∈ [0, 1] → index into Ω: bin ⌊x·|Ω|⌋, with x = 1 in the last bin.
+    """Box-action expert value x ∈ [−1, 1] → index into Ω: bin ⌊(x + 1)/2·|Ω|⌋, x = 1 in the last bin.
 
-    |Ω| equal bins of [0, 1]: for Ω = {0, 0.2, 0.4, 0.55}, [0, .25) → 0, [.25, .5) → 1,
-    [.5, .75) → 2, [.75, 1] → 3."""
-    return min(int(value * num_ratios), num_ratios - 1)
+    |Ω| equal bins of [−1, 1]: for Ω = {0, 0.2, 0.4, 0.55}, [−1, −.5) → 0, [−.5, 0) → 1,
+    [0, .5) → 2, [.5, 1] → 3."""
+    return min(int((value + 1.0) * 0.5 * num_ratios), num_ratios - 1)
+
+
+def heading_of(value: float) -> float:
+    """Box-action heading value a ∈ [−1, 1] → θ = π·a (rad)."""
+    return math.pi * value
+
+
+def common_range(*boxes: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
+    """One (low, high) for every entry of every given vector: low = min(0, all lows), high =
+    max(1, all highs). The box view declares every observation on this range, so SuperSuit's
+    padding (zeros) and agent indicator (the space's high) stay inside the declared space."""
+    lo = min(0.0, *(float(np.min(b[0])) for b in boxes))
+    hi = max(1.0, *(float(np.max(b[1])) for b in boxes))
+    return lo, hi
 
 
 class BoundedBox(spaces.Box):
@@ -81,32 +95,46 @@ class EnvSpaces:
 
     @classmethod
     def build(cls, world: World, layout: ObsLayout, *, box_actions: bool, due_flag: bool = False) -> EnvSpaces:
-        """`due_flag` appends one [0, 1] entry (the parallel env's `is_due`) to every observation."""
+        """`due_flag` puts one [0, 1] entry (the parallel env's `is_due`) first in every observation
+        (index 0 for every agent, also after SuperSuit's padding). `box_actions` gives every
+        agent a Box(−1, 1) action and declares every observation (and the state) on one common
+        range (`common_range`); the values themselves are the same as without it."""
         k = world.num_gds
         names = agent_names(k)
+        uav_lo, uav_hi = layout.uav_low, layout.uav_high
+        obs_lo, obs_hi = layout.obs_low, layout.obs_high
+        st_lo, st_hi = layout.state_low, layout.state_high
+        flag_lo, flag_hi = 0.0, 1.0
+        if box_actions:
+            lo, hi = common_range((uav_lo, uav_hi), (obs_lo, obs_hi), (st_lo, st_hi))
+            uav_lo, uav_hi = np.full_like(uav_lo, lo), np.full_like(uav_hi, hi)
+            obs_lo, obs_hi = np.full_like(obs_lo, lo), np.full_like(obs_hi, hi)
+            st_lo, st_hi = np.full_like(st_lo, lo), np.full_like(st_hi, hi)
+            flag_lo, flag_hi = lo, hi  # lo <= 0 and hi >= 1: the flag's {0, 1} fits
 
         def with_flag(low: np.ndarray, high: np.ndarray) -> spaces.Box:
             if due_flag:
-                low, high = np.append(low, 0.0), np.append(high, 1.0)
+                low, high = np.concatenate([[flag_lo], low]), np.concatenate([[flag_hi], high])
             return _box(low, high)
 
-        obs: dict[str, spaces.Box] = {UAV: with_flag(layout.uav_low, layout.uav_high)}
-        shared = with_flag(layout.obs_low, layout.obs_high)
-        act: dict[str, spaces.Space[Any]] = {
-            UAV: _box(np.array([-math.pi]), np.array([math.pi])),
-            ROUTER: _box(np.zeros(k), np.ones(k)),
-        }
+        obs: dict[str, spaces.Box] = {UAV: with_flag(uav_lo, uav_hi)}
+        shared = with_flag(obs_lo, obs_hi)
         w = len(world.ratios_W)
+        act: dict[str, spaces.Space[Any]]
+        if box_actions:
+            act = {UAV: _box(-np.ones(1), np.ones(1)), ROUTER: _box(-np.ones(k), np.ones(k))}
+        else:
+            act = {UAV: _box(np.array([-math.pi]), np.array([math.pi])), ROUTER: _box(np.zeros(k), np.ones(k))}
         for name in names[2:]:
             # Each agent gets its own (equal) space object so each can be seeded on its own.
             obs[name] = _box(shared.low, shared.high)
-            act[name] = _box(np.zeros(1), np.ones(1)) if box_actions else spaces.Discrete(w)
+            act[name] = _box(-np.ones(1), np.ones(1)) if box_actions else spaces.Discrete(w)
         obs[ROUTER] = shared
         return cls(
             agents=names,
             observation=obs,
             action=act,
-            state=_box(layout.state_low, layout.state_high),
+            state=_box(st_lo, st_hi),
             box_actions=box_actions,
             num_ratios=w,
         )
@@ -116,8 +144,9 @@ def _bad(agent: str, space: spaces.Space[Any], what: str, action: Any) -> ValueE
     return ValueError(f"{agent}: expected an action in {space} ({what}), got {action!r}")
 
 
-def check_heading(agent: str, action: Any, space: spaces.Space[Any]) -> float:
-    """A heading θ in [−π, π] (rad) of shape (1,) (a bare number is accepted too) → float."""
+def check_heading(agent: str, action: Any, space: spaces.Space[Any], box: bool = False) -> float:
+    """A heading θ in [−π, π] (rad) of shape (1,) (a bare number is accepted too) → float; with
+    `box`, a value a in [−1, 1] → θ = π·a."""
     if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
         x = action[0]
     else:
@@ -126,9 +155,16 @@ def check_heading(agent: str, action: Any, space: spaces.Space[Any]) -> float:
             shape = None if a is None else a.shape
             raise _bad(agent, space, f"a heading of shape (1,), got shape {shape}", action)
         if a.dtype.kind not in "fiu":
-            raise _bad(agent, space, f"a real-valued heading (rad), got dtype {a.dtype}", action)
+            what = "heading value (theta = pi * value)" if box else "heading (rad)"
+            raise _bad(agent, space, f"a real-valued {what}, got dtype {a.dtype}", action)
         x = a.reshape(-1)[0]
     theta = float(x)
+    if box:
+        if not -1.0 <= theta <= 1.0:  # False for NaN too
+            kind = "NaN" if theta != theta else ("infinite" if math.isinf(theta) else "outside [-1, 1]")
+            raise _bad(agent, space, f"a finite heading value in [-1, 1] (theta = pi * value); this one is {kind}",
+                       action)
+        return heading_of(theta)
     if not HEADING_LOW <= theta <= HEADING_HIGH:  # False for NaN too
         kind = "NaN" if theta != theta else ("infinite" if math.isinf(theta) else "outside [-pi, pi]")
         raise _bad(agent, space, f"a finite heading in [-pi, pi] rad; this one is {kind}", action)
@@ -136,7 +172,8 @@ def check_heading(agent: str, action: Any, space: spaces.Space[Any]) -> float:
 
 
 def check_scores(agent: str, action: Any, space: spaces.Space[Any], num_gds: int) -> np.ndarray:
-    """Router priority scores, shape (K,), finite → float64 (K,). Only their ranking matters."""
+    """Router priority scores, shape (K,), finite → float64 (K,). Only their ranking matters (so
+    the box view's [−1, 1] scores are used as they are)."""
     a = np.asarray(action) if action is not None else None
     if a is None or a.shape != (num_gds,):
         shape = None if a is None else a.shape
@@ -151,17 +188,17 @@ def check_scores(agent: str, action: Any, space: spaces.Space[Any], num_gds: int
 
 def check_expert(agent: str, action: Any, space: spaces.Space[Any], num_ratios: int, box: bool) -> int:
     """An expert's ratio choice → index into Ω. Discrete: an integer in [0, |Ω|); box: a value in
-    [0, 1] of shape (1,), binned by `expert_bin`."""
+    [−1, 1] of shape (1,), binned by `expert_bin`."""
     if box:
         a = np.asarray(action) if action is not None else None
         if a is None or a.shape not in ((1,), ()):
             shape = None if a is None else a.shape
             raise _bad(agent, space, f"a value of shape (1,), got shape {shape}", action)
         if a.dtype.kind not in "fiu":
-            raise _bad(agent, space, f"a real value in [0, 1], got dtype {a.dtype}", action)
+            raise _bad(agent, space, f"a real value in [-1, 1], got dtype {a.dtype}", action)
         x = float(a.reshape(-1)[0])
-        if not 0.0 <= x <= 1.0:
-            raise _bad(agent, space, "a finite value in [0, 1] mapped to the ratio bins", action)
+        if not -1.0 <= x <= 1.0:
+            raise _bad(agent, space, "a finite value in [-1, 1] mapped to the ratio bins", action)
         return expert_bin(x, num_ratios)
     if isinstance(action, (bool, np.bool_)):
         raise _bad(agent, space, f"an integer ratio index in [0, {num_ratios})", action)
