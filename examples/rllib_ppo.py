@@ -1,0 +1,59 @@
+"""RLlib PPO on the AEC env: three policies (uav, router, one expert policy shared by the experts).
+
+RLlib's `PettingZooEnv` wrapper reads `last()`, so the router and the experts get the return
+summed since their own last turn (the env's default reward mode) and RLlib samples one router
+step per period. Mixed spaces (Box headings and scores, Discrete expert ratios) are fine for
+RLlib; no box view needed.
+
+    python -m examples.rllib_ppo --iterations 20
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
+
+
+def policy_of(agent_id: str, *args: Any, **kwargs: Any) -> str:
+    return "expert" if agent_id.startswith("expert_") else agent_id
+
+
+def main(iterations: int = 20, seed: int = 0, overrides: list[str] | None = None,
+         batch: int = 2000) -> dict[str, Any]:
+    import ray
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.env.wrappers.pettingzoo_env import PettingZooEnv
+    from ray.tune.registry import register_env
+
+    import marl_uav
+
+    register_env("marl_uav_aec", lambda cfg: PettingZooEnv(marl_uav.env(overrides=cfg.get("overrides"))))
+    ray.init(num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        config = (
+            PPOConfig()
+            .environment("marl_uav_aec", env_config={"overrides": overrides})
+            .multi_agent(policies={"uav", "router", "expert"}, policy_mapping_fn=policy_of)
+            .env_runners(num_env_runners=0, rollout_fragment_length="auto")
+            .training(train_batch_size_per_learner=batch, minibatch_size=min(128, batch), num_epochs=1)
+            .debugging(seed=seed)
+        )
+        algo = config.build_algo()
+        results = [algo.train() for _ in range(iterations)]
+        algo.stop()
+    finally:
+        ray.shutdown()
+    return {"results": results, "iterations": iterations}
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--iterations", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--synthetic", action="store_true", help="use the synthetic logit table")
+    a = p.parse_args()
+    out = main(a.iterations, a.seed, SYNTHETIC if a.synthetic else None)
+    for i, r in enumerate(out["results"]):
+        print(i, r.get("env_runners", {}).get("episode_return_mean"))

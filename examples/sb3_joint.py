@@ -1,0 +1,41 @@
+"""SB3 TD3 and SAC on the joint view: one centralised controller (a Gymnasium env).
+
+`gymnasium.make("marl_uav/CoInferenceJoint-v0")` after `import marl_uav`; the action is one
+Box(-1, 1) (heading, router scores, expert values), so SB3 needs no wrapper.
+
+    python -m examples.sb3_joint --algo sac --steps 20000
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
+
+
+def main(steps: int = 20_000, seed: int = 0, algo: str = "sac", overrides: list[str] | None = None) -> dict[str, Any]:
+    import gymnasium
+    from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    import marl_uav  # noqa: F401  (registers the ids)
+
+    cls = {"sac": SAC, "td3": TD3}[algo]
+    env = Monitor(gymnasium.make("marl_uav/CoInferenceJoint-v0", overrides=overrides))
+    model = cls("MlpPolicy", env, learning_starts=min(100, steps // 2), seed=seed, verbose=0)
+    model.learn(total_timesteps=steps)
+    ret, _ = evaluate_policy(model, env, n_eval_episodes=2)
+    return {"model": model, "timesteps": model.num_timesteps, "mean_return": float(ret)}
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--algo", choices=["sac", "td3"], default="sac")
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--synthetic", action="store_true", help="use the synthetic logit table")
+    a = p.parse_args()
+    out = main(a.steps, a.seed, a.algo, SYNTHETIC if a.synthetic else None)
+    print(f"{a.algo}: {out['timesteps']} steps, mean return over 2 episodes {out['mean_return']:.4f}")
