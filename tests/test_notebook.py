@@ -1,0 +1,56 @@
+"""analysis/results.ipynb executes headless (nbclient, the `analysis` extra) on a fresh clone: its
+default input is the committed real sweep docs/results/dmax_check.json; papermill parameters
+point it elsewhere. Any cell error fails the test."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+NOTEBOOK = ROOT / "analysis" / "results.ipynb"
+
+
+def _outputs(nb) -> str:
+    return "\n".join(
+        o.get("text", "") if o.get("output_type") == "stream" else str(o.get("data", {}).get("text/plain", ""))
+        for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+
+
+def test_notebook_has_a_papermill_parameters_cell_and_no_outputs() -> None:
+    nbformat = pytest.importorskip("nbformat")
+    nb = nbformat.read(NOTEBOOK, as_version=4)
+    tagged = [c for c in nb.cells if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1 and "RESULTS" in tagged[0].source
+    assert "docs/results/dmax_check.json" in tagged[0].source
+    assert (ROOT / "docs" / "results" / "dmax_check.json").is_file()
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")  # committed clean
+
+
+def test_notebook_executes_on_the_committed_sweep(monkeypatch: pytest.MonkeyPatch) -> None:
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    monkeypatch.delenv("MARL_UAV_RESULTS", raising=False)
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")  # CI exports Agg
+    nb = nbformat.read(NOTEBOOK, as_version=4)
+    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
+                                     resources={"metadata": {"path": str(NOTEBOOK.parent)}})
+    client.execute()  # raises CellExecutionError on any cell error
+    text = _outputs(nb)
+    assert "dmax_check" in text and "12 of 12 runs finished" in text
+    assert any(o.get("output_type") == "display_data" and "image/png" in o.get("data", {})
+               for c in nb.cells for o in c.get("outputs", []))  # the figures were drawn
+
+
+def test_notebook_takes_papermill_parameters(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    pm = pytest.importorskip("papermill")
+    nbformat = pytest.importorskip("nbformat")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    out = tmp_path / "out.ipynb"
+    table = ROOT / "docs" / "results" / "default_table.json"  # another committed sweep, no grid axis
+    pm.execute_notebook(str(NOTEBOOK), str(out), parameters={"RESULTS": str(table)}, cwd=str(NOTEBOOK.parent),
+                        kernel_name="python3", progress_bar=False)
+    text = _outputs(nbformat.read(out, as_version=4))
+    assert "default_table" in text and "this sweep has no grid axis" in text
