@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,8 @@ def _command(args: argparse.Namespace) -> list[str]:
         cmd += ["--workers", str(args.workers)]
     if args.backend != "local":
         cmd += ["--backend", args.backend]
+    if args.cpus_per_run != 1.0:
+        cmd += ["--cpus-per-run", f"{args.cpus_per_run:g}"]
     return cmd
 
 
@@ -33,10 +36,18 @@ def _sweep(args: argparse.Namespace) -> int:
             print(spec.run_id, " ".join(spec.overrides))
         return 0
     command = shlex.join(_command(args))
-    results = run_sweep(
-        exp, out, workers=args.workers, backend=args.backend, extra_overrides=args.set, command=command,
-        progress=not args.no_progress,
-    )  # fmt: skip
+    try:
+        results = run_sweep(
+            exp, out, workers=args.workers, backend=args.backend, extra_overrides=args.set, command=command,
+            progress=not args.no_progress, cpus_per_run=args.cpus_per_run,
+        )  # fmt: skip
+    except RuntimeError as exc:
+        from marl_uav.experiments.ray_backend import SweepFailed
+
+        if not isinstance(exc, SweepFailed):
+            raise
+        print(f"marl-uav sweep: error: {exc}", file=sys.stderr)
+        return 1
     print(f"results: {results} and {results.with_suffix('.md')}")
     print(results.with_suffix(".md").read_text())
     return 0
@@ -60,8 +71,12 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--config", required=True, help="experiment YAML, e.g. configs/experiments/default_table.yaml")
     p.add_argument("--out", default=None, help="sweep directory (default runs/<experiment name>)")
-    p.add_argument("--workers", type=int, default=1, help="parallel runs on the local process pool (default 1)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray")
+    p.add_argument("--workers", type=int, default=1,
+                   help="parallel runs: local processes, or Ray tasks in flight (default 1)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local process pool or Ray (a local instance, or the cluster RAY_ADDRESS names)")
+    p.add_argument("--cpus-per-run", type=float, default=1.0,
+                   help="Ray: CPUs each run's task reserves (default 1)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="run-config override for every run, applied last (e.g. train.episodes=20)")  # fmt: skip
     p.add_argument("--dry-run", action="store_true", help="list the runs and their overrides, run nothing")

@@ -14,7 +14,8 @@ Layout of a sweep directory (`--out`, default `runs/<experiment name>`):
 Each run: build its RunConfig (`load_run_config(base, overrides + grid point + method + seed)`),
 `train(cfg, run_dir/train, resume=True)`, `load_policy`, `evaluate_team` on the test split
 (`cfg.eval`), `reference_points` with the policy's own trajectories, headroom. Runs go to a
-local process pool (`workers`, spawn start method) or to Ray (`backend="ray"`). The train and
+local process pool (`workers`, spawn start method) or to Ray (`backend="ray"`,
+`marl_uav.experiments.ray_backend`: `workers` tasks at a time, `cpus_per_run` each). The train and
 load functions are injectable so tests (and users with their own trainers) need not run the
 real trainer.
 """
@@ -207,26 +208,13 @@ def _run_local(
         bar.close()
 
 
-def _run_ray(specs: list[RunSpec], sweep_dir: Path, fns: tuple[Any, Any, Any]) -> list[dict[str, Any]]:
-    try:
-        import ray  # type: ignore[import-not-found, unused-ignore]
-    except ImportError as exc:
-        raise ConfigError(
-            "--backend ray: ray is not installed; install the optional extra (pip install 'marl_uav[ray]') "
-            "or use the default local process pool (--backend local)"
-        ) from exc
-    if not ray.is_initialized():
-        ray.init()  # joins the cluster named by RAY_ADDRESS, else starts a local one
-    remote = ray.remote(run_one)
-    return list(ray.get([remote.remote(s, str(sweep_dir), *fns) for s in specs]))
-
-
 def run_sweep(
     exp: ExperimentConfig,
     out_dir: str | Path,
     *,
     workers: int = 1,
     backend: str = "local",
+    cpus_per_run: float = 1.0,
     extra_overrides: Sequence[str] = (),
     command: str | None = None,
     train_fn: TrainFn | None = None,
@@ -251,10 +239,16 @@ def run_sweep(
         sweep_dir.mkdir(parents=True, exist_ok=True)
         dump_yaml(exp, sweep_dir / "experiment.yaml")
         fns = (train_fn, load_fn, config_fn)
-        if backend == "ray":
-            records = _run_ray(specs, sweep_dir, fns)
-        else:
-            records = _run_local(specs, sweep_dir, workers, fns, progress)
+        if backend == "ray":  # marl_uav.experiments.ray_backend: workers cap, per-run CPUs, failures kept apart
+            from marl_uav.experiments.ray_backend import SweepFailed, run_ray
+
+            records, failed = run_ray(specs, sweep_dir, fns, workers=workers, cpus_per_run=cpus_per_run,
+                                      progress=progress)
+            path = write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
+            if failed:
+                raise SweepFailed(failed, path)
+            return path
+        records = _run_local(specs, sweep_dir, workers, fns, progress)
         return write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
 
 
