@@ -5,15 +5,12 @@ summed since their own last turn (the env's default reward mode) and RLlib sampl
 step per period. Mixed spaces (Box headings and scores, Discrete expert ratios) are fine for
 RLlib; no box view needed.
 
-    python -m examples.rllib_ppo --iterations 20
+    python -m examples.rllib_ppo --steps 20   (training iterations)
 """
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
-
-SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
 
 
 def policy_of(agent_id: str, *args: Any, **kwargs: Any) -> str:
@@ -49,11 +46,10 @@ def main(iterations: int = 20, seed: int = 0, overrides: list[str] | None = None
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--iterations", type=int, default=20)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--synthetic", action="store_true", help="use the synthetic logit table")
-    a = p.parse_args()
-    out = main(a.iterations, a.seed, SYNTHETIC if a.synthetic else None)
-    for i, r in enumerate(out["results"]):
-        print(i, r.get("env_runners", {}).get("episode_return_mean"))
+    from examples._cli import cli
+
+    def run(a, ov):
+        out = main(a.steps, a.seed, ov)  # --steps = training iterations here
+        return "\n".join(f"{i} {r['env_runners'].get('episode_return_mean')}" for i, r in enumerate(out["results"]))
+
+    cli(__doc__, 20, run)

@@ -8,10 +8,7 @@ Box(-1, 1) (heading, router scores, expert values), so SB3 needs no wrapper.
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
-
-SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
 
 
 def main(steps: int = 20_000, seed: int = 0, algo: str = "sac", overrides: list[str] | None = None) -> dict[str, Any]:
@@ -31,11 +28,10 @@ def main(steps: int = 20_000, seed: int = 0, algo: str = "sac", overrides: list[
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--algo", choices=["sac", "td3"], default="sac")
-    p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--synthetic", action="store_true", help="use the synthetic logit table")
-    a = p.parse_args()
-    out = main(a.steps, a.seed, a.algo, SYNTHETIC if a.synthetic else None)
-    print(f"{a.algo}: {out['timesteps']} steps, mean return over 2 episodes {out['mean_return']:.4f}")
+    from examples._cli import cli
+
+    def run(a, ov):
+        out = main(a.steps, a.seed, a.algo, ov)
+        return f"{a.algo}: {out['timesteps']} steps, mean return over 2 episodes {out['mean_return']:.4f}"
+
+    cli(__doc__, 20_000, run, lambda p: p.add_argument("--algo", choices=["sac", "td3"], default="sac"))

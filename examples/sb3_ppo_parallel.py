@@ -11,10 +11,7 @@ fail), so seed torch with `set_random_seed` and the envs through the inner vec e
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
-
-SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
 
 
 def make_vec_env(n_envs: int = 2, overrides: list[str] | None = None) -> Any:
@@ -43,10 +40,6 @@ def main(steps: int = 50_000, seed: int = 0, overrides: list[str] | None = None)
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=50_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--synthetic", action="store_true", help="use the synthetic logit table")
-    a = p.parse_args()
-    out = main(a.steps, a.seed, SYNTHETIC if a.synthetic else None)
-    print(f"trained {out['timesteps']} agent-steps")
+    from examples._cli import cli
+
+    cli(__doc__, 50_000, lambda a, ov: f"trained {main(a.steps, a.seed, ov)['timesteps']} agent-steps")

@@ -15,10 +15,7 @@ AEC-only wrapper (one agent per step), so the parallel view is not used here.
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
-
-SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
 
 
 def make_env(overrides: list[str] | None = None) -> Any:
@@ -81,10 +78,10 @@ def main(steps: int = 20_000, seed: int = 0, overrides: list[str] | None = None,
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--synthetic", action="store_true", help="use the synthetic logit table")
-    a = p.parse_args()
-    out = main(a.steps, a.seed, SYNTHETIC if a.synthetic else None)
-    print(f"collected {out['collected']} agent-steps in {out['updates']} updates")
+    from examples._cli import cli
+
+    def run(a, ov):
+        out = main(a.steps, a.seed, ov)
+        return f"collected {out['collected']} agent-steps in {out['updates']} updates"
+
+    cli(__doc__, 20_000, run)

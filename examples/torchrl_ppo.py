@@ -17,10 +17,7 @@ index 0.
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
-
-SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
 
 
 def groups(num_gds: int) -> dict[str, list[str]]:
@@ -109,11 +106,9 @@ def main(steps: int = 20_000, seed: int = 0, view: str = "aec", overrides: list[
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--view", choices=["aec", "parallel"], default="aec")
-    p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--synthetic", action="store_true", help="use the synthetic logit table")
-    a = p.parse_args()
-    out = main(a.steps, a.seed, a.view, SYNTHETIC if a.synthetic else None)
-    print(f"{a.view}: samples trained per group {out['trained_samples']}")
+    from examples._cli import cli
+
+    def run(a, ov):
+        return f"{a.view}: samples trained per group {main(a.steps, a.seed, a.view, ov)['trained_samples']}"
+
+    cli(__doc__, 20_000, run, lambda p: p.add_argument("--view", choices=["aec", "parallel"], default="aec"))

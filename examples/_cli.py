@@ -1,0 +1,22 @@
+"""The shared command line of the recipes: --steps, --seed, --synthetic (+ a recipe's own flags)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from typing import Any
+
+SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
+"""Overrides for the synthetic logit table (no shipped table needed; what the tests use)."""
+
+
+def cli(doc: str, default_steps: int, run: Callable[[argparse.Namespace, list[str] | None], str],
+        extra: Callable[[argparse.ArgumentParser], Any] | None = None) -> None:
+    p = argparse.ArgumentParser(description=doc.strip().splitlines()[0])
+    p.add_argument("--steps", type=int, default=default_steps, help=f"training budget (default {default_steps})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--synthetic", action="store_true", help="use the synthetic logit table")
+    if extra is not None:
+        extra(p)
+    a = p.parse_args()
+    print(run(a, SYNTHETIC if a.synthetic else None))
