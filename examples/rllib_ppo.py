@@ -3,7 +3,9 @@
 RLlib's `PettingZooEnv` wrapper reads `last()`, so the router and the experts get the return
 summed since their own last turn (the env's default reward mode) and RLlib samples one router
 step per period. Mixed spaces (Box headings and scores, Discrete expert ratios) are fine for
-RLlib; no box view needed.
+RLlib; no box view needed. `view="parallel"` uses RLlib's `ParallelPettingZooEnv` on the
+parallel env with `due_only=True`: only the agents whose action counts are asked, so RLlib
+samples the router once per period there too (not every slot).
 
     python -m examples.rllib_ppo --steps 20   (training iterations)
 """
@@ -18,20 +20,24 @@ def policy_of(agent_id: str, *args: Any, **kwargs: Any) -> str:
 
 
 def main(iterations: int = 20, seed: int = 0, overrides: list[str] | None = None,
-         batch: int = 2000) -> dict[str, Any]:
+         batch: int = 2000, view: str = "aec") -> dict[str, Any]:
     import ray
     from ray.rllib.algorithms.ppo import PPOConfig
-    from ray.rllib.env.wrappers.pettingzoo_env import PettingZooEnv
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv, PettingZooEnv
     from ray.tune.registry import register_env
 
     import marl_uav
 
-    register_env("marl_uav_aec", lambda cfg: PettingZooEnv(marl_uav.env(overrides=cfg.get("overrides"))))
+    if view == "aec":
+        register_env("marl_uav", lambda cfg: PettingZooEnv(marl_uav.env(overrides=cfg.get("overrides"))))
+    else:
+        register_env("marl_uav", lambda cfg: ParallelPettingZooEnv(
+            marl_uav.parallel_env(overrides=cfg.get("overrides"), due_only=True)))
     ray.init(num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
     try:
         config = (
             PPOConfig()
-            .environment("marl_uav_aec", env_config={"overrides": overrides})
+            .environment("marl_uav", env_config={"overrides": overrides})
             .multi_agent(policies={"uav", "router", "expert"}, policy_mapping_fn=policy_of)
             .env_runners(num_env_runners=0, rollout_fragment_length="auto")
             .training(train_batch_size_per_learner=batch, minibatch_size=min(128, batch), num_epochs=1)
@@ -49,7 +55,7 @@ if __name__ == "__main__":
     from examples._cli import cli
 
     def run(a, ov):
-        out = main(a.steps, a.seed, ov)  # --steps = training iterations here
+        out = main(a.steps, a.seed, ov, view=a.view)  # --steps = training iterations here
         return "\n".join(f"{i} {r['env_runners'].get('episode_return_mean')}" for i, r in enumerate(out["results"]))
 
-    cli(__doc__, 20, run)
+    cli(__doc__, 20, run, lambda p: p.add_argument("--view", choices=["aec", "parallel"], default="aec"))

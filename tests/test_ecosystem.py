@@ -139,12 +139,14 @@ def test_tianshou_ppo_recipe_on_the_box_view() -> None:
     assert out["agents"] == ["uav", "router", "expert_0", "expert_1", "expert_2", "expert_3"]
 
 
-def test_rllib_ppo_recipe_on_the_aec_env() -> None:
+@pytest.mark.parametrize("view", ["aec", "parallel"])
+def test_rllib_ppo_recipe(view: str) -> None:
     pytest.importorskip("ray.rllib")
     from examples import rllib_ppo
 
-    out = rllib_ppo.main(iterations=1, seed=0, overrides=S, batch=256)
+    out = rllib_ppo.main(iterations=1, seed=0, overrides=S, batch=256, view=view)
     sampled = out["results"][0]["env_runners"]["num_agent_steps_sampled"]
-    # RLlib samples the AEC env turn by turn: the router once per period, the uav every slot
+    # the router once per period (every 4th slot), the uav every slot: on the AEC env turn by
+    # turn, on the parallel env because due_only asks only the due agents
     assert 0 < sampled["router"] < sampled["uav"] / 2, sampled
     assert np.isfinite(out["results"][0]["env_runners"]["episode_return_mean"])
