@@ -36,6 +36,7 @@ def test_is_due_flag_and_episode_end() -> None:
     obs, infos = env.reset(seed=0)
     sch = env.world.schedule
     n = 0
+    acc = dict.fromkeys(env.possible_agents, 0.0)
     while env.agents:
         assert obs["uav"][0] == 1.0 and infos["uav"]["is_due"]
         for a in env.agents[1:]:
@@ -44,9 +45,15 @@ def test_is_due_flag_and_episode_end() -> None:
         actions = {a: env.action_space(a).sample() for a in env.agents}
         if not sch.is_decision(n):
             actions["router"] = None  # not due: ignored, even if invalid
+        for a in env.agents:
+            if obs[a][0] == 1.0:
+                acc[a] = 0.0
         obs, rew, term, trunc, infos = env.step(actions)
         n += 1
         assert len(set(rew.values())) == 1 and not any(trunc.values())
+        for a in rew:  # return_since_last_turn: the rewards since the agent was last due
+            acc[a] += rew[a]
+            assert infos[a]["return_since_last_turn"] == pytest.approx(acc[a], rel=1e-12, abs=1e-15), (a, n)
         assert all(term.values()) == (n == sch.num_slots)
     assert n == sch.num_slots and env.agents == []
     with pytest.raises(ValueError, match="episode is over"):
