@@ -34,7 +34,7 @@ from marl_uav.envs.spaces import F32, EnvSpaces, expert_bin, heading_of
 from marl_uav.inference.table import LogitTable
 
 
-class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):  # type: ignore[misc]  # render(mode)
+class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):  # type: ignore[misc, unused-ignore]  # render(mode)
     """The joint env; see the module docstring."""
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
