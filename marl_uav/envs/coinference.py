@@ -421,19 +421,22 @@ def joint_env(**kwargs: Any) -> Any:
 
 class ClipHeading(BaseWrapper[str, np.ndarray, Any]):
     """Explicit heading repair for the `uav`: `mode="wrap"` maps any finite θ into [−π, π]
-    (angles are periodic: same direction), `mode="clip"` clips it. NaN still raises."""
+    (angles are periodic: same direction), `mode="clip"` clips it. NaN still raises. In the box
+    view (`box_actions=True`) the heading value a (θ = π·a) is wrapped into / clipped to [−1, 1]."""
 
     def __init__(self, env: AECEnv[str, np.ndarray, Any], mode: Literal["wrap", "clip"] = "wrap") -> None:
         if mode not in ("wrap", "clip"):
             raise ValueError(f"ClipHeading: mode must be 'wrap' or 'clip', got {mode!r}")
         super().__init__(env)
         self.mode = mode
+        self._bound = 1.0 if getattr(env.unwrapped, "box_actions", False) else math.pi
 
     def step(self, action: Any) -> None:
         if self.agent_selection == UAV and action is not None:
             a = np.asarray(action, dtype=np.float64)
+            b = self._bound
             if np.all(np.isfinite(a)):
                 if self.mode == "wrap":
-                    a = np.where(np.abs(a) <= math.pi, a, (a + math.pi) % (2 * math.pi) - math.pi)
-                action = np.clip(a, -math.pi, math.pi).astype(np.float32)
+                    a = np.where(np.abs(a) <= b, a, (a + b) % (2 * b) - b)
+                action = np.clip(a, -b, b).astype(np.float32)
         super().step(action)
