@@ -281,7 +281,7 @@ def _env_cases() -> list[Case]:
     ]  # fmt: skip
     for agent, action in par:
         c.append(Case("env_action", f"parallel {agent} {action!r}", par_bad(agent, action)))
-    for i, v in ((0, np.nan), (0, 4.0), (1, np.nan), (2, -0.1), (5, 1.5), (6, np.inf)):
+    for i, v in ((0, np.nan), (0, 4.0), (1, np.nan), (2, -1.1), (5, 1.5), (6, np.inf)):  # the joint box is [-1, 1]
         c.append(Case("env_action", f"joint entry {i} = {v}", joint_bad(i, v)))
     for v in (np.zeros(3, f32), None, np.array(["a"] * 7)):
         c.append(Case("env_action", f"joint action {v!r}", joint_bad(None, v)))
