@@ -70,8 +70,15 @@ def test_expert_index_out_of_range_and_wrong_type() -> None:
 
 def test_box_expert_outside_unit_interval() -> None:
     env = raw_at("router", box_actions=True)
-    env.step(np.array([0.9, 0.1, 0.8], np.float32))
-    expect(env, np.array([1.2], np.float32), r"^expert_0:", r"Box\(0.0, 1.0, \(1,\)", r"\[0, 1\]")
+    env.step(np.array([0.9, -0.9, 0.8], np.float32))
+    expect(env, np.array([1.2], np.float32), r"^expert_0:", r"Box\(-1.0, 1.0, \(1,\)", r"\[-1, 1\]")
+    expect(env, np.array([np.nan], np.float32), r"^expert_0:", r"\[-1, 1\]")
+
+
+def test_box_heading_outside_unit_interval() -> None:
+    env = raw_at("uav", box_actions=True)
+    expect(env, np.array([np.float32(np.pi)]), r"^uav:", r"Box\(-1.0, 1.0", r"outside \[-1, 1\]", "theta = pi")
+    expect(env, np.array([np.nan], np.float32), r"^uav:", "NaN")
 
 
 def test_action_for_an_agent_whose_turn_it_is_not() -> None:
@@ -124,9 +131,12 @@ def test_bad_seed() -> None:
         env.reset(seed=1.5)  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize(("mode", "given", "flown"), [("wrap", 3 * math.pi / 2, -math.pi / 2), ("clip", 4.0, math.pi)])
-def test_clip_heading_wrapper(mode: str, given: float, flown: float) -> None:
-    env = ClipHeading(marl_uav.raw_env(overrides=OV), mode=mode)  # type: ignore[arg-type]
+@pytest.mark.parametrize(("mode", "given", "flown", "box"), [
+    ("wrap", 3 * math.pi / 2, -math.pi / 2, False), ("clip", 4.0, math.pi, False),
+    ("wrap", 1.5, -math.pi / 2, True), ("clip", 4.0, math.pi, True),  # box view: theta = pi * a
+])
+def test_clip_heading_wrapper(mode: str, given: float, flown: float, box: bool) -> None:
+    env = ClipHeading(marl_uav.raw_env(overrides=OV, box_actions=box), mode=mode)  # type: ignore[arg-type]
     env.reset(seed=0)
     q0 = env.unwrapped.sim_state.q_B2[0].copy()
     env.step(np.array([given]))
