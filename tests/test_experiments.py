@@ -42,7 +42,7 @@ def fake_load(run_dir: Path) -> tuple[Any, Any]:
     from marl_uav.training.config import load_run_config
 
     cfg = load_run_config(Path(run_dir) / "config.yaml")
-    if cfg.train.method == "ft":
+    if cfg.method == "ft":
         team = ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio())
     else:  # "gi" etc.: a seeded random flight with GI's inference
         team = ComposedTeam(RandomHeading(seed=cfg.train.seed), GreedyEntropyRouter(), RandomExperts())
@@ -158,6 +158,24 @@ def test_shipped_experiment_files_load(name: str) -> None:
         assert [p["scenario.reward.d_max_m"] for p in exp.grid_points()] == [400, 600, 800, 1000]
     else:
         assert "scenario.reward.d_max_m=800" in exp.overrides and "scenario.offload.max_offload=2" in exp.overrides
+
+
+def test_methods_are_presets_and_a_grid_ablates_parts() -> None:
+    from marl_uav.training.config import load_run_config
+
+    exp = _exp(methods=("hdrl_moe", "hdrl_ue", "gi"), seeds=(0,),
+               grid=(GridAxis(key="train.team.experts", values=("learned", "fixed_max")),))  # fmt: skip
+    runs = plan_runs(exp)
+    cfgs = {(r.method, r.point["train.team.experts"]): load_run_config(r.base, list(r.overrides)) for r in runs}
+    assert len(cfgs) == 6
+    # The grid applies after the preset: it swaps the experts of every method.
+    assert cfgs[("hdrl_moe", "learned")].method == "hdrl_moe"
+    assert cfgs[("hdrl_ue", "learned")].method == "hdrl_ue"
+    assert cfgs[("gi", "learned")].train.team.router == "greedy_entropy"
+    assert cfgs[("gi", "learned")].train.team.experts == "learned"
+    assert cfgs[("hdrl_moe", "fixed_max")].method == "team:experts=fixed_max"
+    ue = cfgs[("hdrl_ue", "fixed_max")]
+    assert ue.train.team.experts == "fixed_max" and not ue.scenario.observation.observe_entropy
 
 
 def test_cli_dry_run_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

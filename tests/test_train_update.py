@@ -88,9 +88,10 @@ def test_actor_loss_masks_by_its_own_sample_when_consistent_and_by_the_stored_xi
     zx, zo = torch.randn(6, 3), torch.randn(6, 3, 4)
     gx, go = torch.randn(6, 3), torch.randn(6, 3, 4)
     stored = torch.tensor([[1.0, 1.0, 0.0]]).repeat(6, 1)
+    batch = {"xi": stored.view(2, 3, 3), "zxi": torch.zeros(2, 3, 3), "zom": torch.zeros(2, 3, 3, 4)}
     for paper in (False, True):
         learner, _ = build_learner(_cfg(paper=paper))
-        _, _, mask = learner.live_decision(zx, zo, gx, go, stored, EXPL)
+        _, _, mask = learner.live_decision(zx, zo, gx, go, batch, EXPL)
         expected = stored if paper else torch.from_numpy(top_u((zx + gx).numpy(), 2).astype(np.float32))
         torch.testing.assert_close(mask, expected)
 

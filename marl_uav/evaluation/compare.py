@@ -5,16 +5,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from agents.base import ComposedTeam, TeamPolicy
-from agents.heuristics import (
-    GreedyEntropyRouter,
-    MaxFeasibleRatio,
-    RandomExperts,
-    RandomHeading,
-    RandomRouter,
-    ReferenceFollower,
-    ServeSelected,
-)
+from agents.base import TeamPolicy
+from agents.team import build_team
+from agents.team_spec import TeamSpec
 from marl_uav.evaluation.bounds import reference_points, with_headroom
 from marl_uav.evaluation.config import EvalConfig
 from marl_uav.evaluation.metrics import EvalResult, evaluate_team
@@ -26,11 +19,12 @@ def heuristic_teams() -> dict[str, TeamPolicy]:
     """Policy-free baselines: the paper's greedy inference on the reference path (FT's flight with
     GI's inference, no learning), the same inference with a simple flying heuristic (toward the
     selected GDs while they upload, `ServeSelected`) and an all-random team."""
-    return {
-        "reference_greedy": ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio()),
-        "serve_greedy": ComposedTeam(ServeSelected(), GreedyEntropyRouter(), MaxFeasibleRatio()),
-        "random": ComposedTeam(RandomHeading(), RandomRouter(), RandomExperts()),
+    specs = {
+        "reference_greedy": TeamSpec(heading="reference_follower", router="greedy_entropy", experts="max_feasible"),
+        "serve_greedy": TeamSpec(heading="serve_selected", router="greedy_entropy", experts="max_feasible"),
+        "random": TeamSpec(heading="random", router="random", experts="random"),
     }
+    return {name: build_team(spec, None, None).policy() for name, spec in specs.items()}
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,4 +1,4 @@
-"""Training sections of `marl-uav bench` (registered on import by `marl_uav.envs.bench`).
+"""Training sections of `marl-uav bench` (registered with `marl_uav.tools.bench` on import).
 
 * `train` — steady-state HDRL-MoE training throughput (episodes/s, one collected episode plus one
   64-episode update each, the paper's loop) at K ∈ {4, 16, 64} with U = K/2, plus K = 4 with
@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from marl_uav.envs.bench import BenchOptions, Row, register_section
+from marl_uav.tools.bench import BenchOptions, Row, register_section
 from marl_uav.training.collector import Exploration
 from marl_uav.training.config import RunConfig, load_run_config
 
@@ -38,7 +38,7 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
     from marl_uav.training.collector import collect_batched
 
     batch, _ = collect_batched(run.world, run.actors.frozen(), seeds[: t.batch_episodes], expl, run.noise,
-                               critic_state=t.critic_input == "state", relaxation=t.relaxation)  # fmt: skip
+                               critic_state=t.critic_input == "state")  # fmt: skip
     run.replay.add(with_fingerprint(batch, 0, cfg))
     e = t.batch_episodes
     e_per = t.episodes_per_collect
@@ -46,7 +46,7 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
     def chunk() -> None:
         nonlocal e
         b, _ = collect_batched(run.world, run.actors.frozen(), seeds[e : e + e_per], expl, run.noise,
-                               critic_state=t.critic_input == "state", relaxation=t.relaxation)  # fmt: skip
+                               critic_state=t.critic_input == "state")  # fmt: skip
         run.replay.add(with_fingerprint(b, e, cfg))
         for _ in range(e_per * t.updates_per_episode):
             run.learner.update(run.replay.get(run.replay.sample_indices(t.batch_episodes, run.replay_rng)),

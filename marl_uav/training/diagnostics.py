@@ -2,7 +2,7 @@
 following it? Cheap enough to run every few dozen episodes of every run.
 
 A fixed set of decision states is rolled out once per run, on the training split, by a fixed
-behaviour (the reference follower, the greedy-entropy router, the smallest non-zero ratio), so
+behaviour (the reference follower, the greedy-entropy router, max-feasible ratios), so
 the states do not move with the policy. At each state every candidate U-subset S (all C(K, U)
 when there are few, else random ones) has a *realised gain*: Σ_{k∈S} (CE of k's local answer −
 CE of its UAV answer at the smallest ratio), 0 for a GD whose upload would not fit along the
@@ -25,13 +25,15 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from agents.heuristics import FixedRatio, GreedyEntropyRouter, ReferenceFollower, trajectory_capacity
+from agents.heuristics import ReferenceFollower, trajectory_capacity
 from agents.learned import ExplorationNoise
 from agents.networks import assemble_action
+from agents.team import build_team
+from agents.team_spec import TeamSpec
 from marl_uav.sim.core import advance, reset
 from marl_uav.sim.rng import child_seeds, stream
 from marl_uav.sim.world import World
-from marl_uav.training.collector import Actors, Exploration, collect_batched
+from marl_uav.training.collector import Exploration, collect_batched
 from marl_uav.training.learner import Learner, candidate_sets
 
 DIAGNOSTIC_KEYS = ("critic_rank_corr", "gating_greedy_agreement", "gating_logit_spread")
@@ -56,10 +58,12 @@ class DiagnosticStates:
         cls, world: World, learner: Learner, *, seed: int, episodes: int = 32, critic_state: bool
     ) -> DiagnosticStates:
         seeds = child_seeds(seed, "diagnostics", episodes)
-        actors = Actors(None, None, ReferenceFollower(), GreedyEntropyRouter(), FixedRatio(1))
+        behaviour = build_team(
+            TeamSpec(heading="reference_follower", router="greedy_entropy", experts="max_feasible"), None, None
+        )
         batch, _ = collect_batched(
             world,
-            actors,
+            behaviour,
             seeds,
             Exploration(1.0, 1.0, 0.0),
             ExplorationNoise(stream(seed, "diagnostics")),

@@ -16,9 +16,11 @@
 * soft target updates with τ_a, τ_c.
 
 Rewards are recomputed here as r = r_inf − λ·dev_km² with the λ passed in (fixed or Lagrangian).
-Variants: `hdrl` uses the monolithic inference network and no mask; `ft` has no UAV actor (θ is
-the stored reference-follower heading, also at n+1); `gi` has no inference actor (the critic sees
-the greedy heuristic's hard decisions as one-hots); `decentralised` has one critic per group.
+Teams (`train.team`): a monolithic inference network has no mask; a heuristic heading means no
+UAV actor (θ is the stored heading, also at n+1); a heuristic router (experts) puts the stored
+one-hots of its hard decisions in place of ẑ_ξ (ẑ_ω), so the critic sees what acted and the
+other half of the MoE learns alone (masked by the stored ξ as always); with both heuristic there
+is no inference actor; `critics: decentralised` has one critic per group.
 """
 
 from __future__ import annotations
@@ -293,11 +295,12 @@ class Learner:
         tzx, tzo = self.target_inference(batch["obs"][:, ix.decision_P].reshape(b * p, -1))
         t_xi = self._relax_xi(tzx, expl.tau_xi).view(b, p, k)
         t_om = torch.softmax(tzo / expl.tau_omega, dim=-1).view(b, p, k, w)
+        t_xi, t_om = self._heuristic_parts(batch, t_xi, t_om)
         if not self.cfg.consistent_decisions:  # paper code: the target's ẑ with the stored ξ
             return ix.spread(t_xi)[:, js], ix.spread(t_om)[:, js], ix.spread(xi)[:, js]
-        # The target actor decides only at a decision slot (with its own hard top-U); the
-        # period's later slots hold the executed decision.
-        t_sel = hard_top_k(tzx, self.u).view(b, p, k)
+        # The target actor decides only at a decision slot (with its own hard top-U, or the
+        # heuristic router's stored choice); the period's later slots hold the executed decision.
+        t_sel = hard_top_k(tzx, self.u).view(b, p, k) if self.cfg.team.learns_router else xi
         d = ix.is_decision_N[js].view(1, -1, 1)
         return (
             torch.where(d, ix.spread(t_xi)[:, js], held[0]),
@@ -311,15 +314,20 @@ class Learner:
         zo_logits: torch.Tensor,
         gx: torch.Tensor,
         go: torch.Tensor,
-        stored_xi: torch.Tensor,
+        batch: dict[str, torch.Tensor],
         expl: Exploration,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The actor loss's relaxed decision from a fresh Gumbel sample (gx, go): ẑ_ξ (B·P, K),
         ẑ_ω (B·P, K, W) and the expert mask (B·P, K) — the sample's own hard top-U
-        (`consistent_decisions`) or the stored ξ (paper)."""
+        (`consistent_decisions`) or the stored ξ (paper, or a heuristic router's choice). A
+        heuristic part's stored one-hots replace the network's relaxed vector
+        (`_heuristic_parts`)."""
+        stored_xi = batch["xi"]
         zx = self._relax_xi(zx_logits + gx, expl.tau_xi)
         zo = gumbel_softmax(zo_logits, expl.tau_omega, go)
-        if self.cfg.consistent_decisions and self.masked:
+        zx, zo = self._heuristic_parts(batch, zx.view(stored_xi.shape), zo.view(*stored_xi.shape, self.w))
+        zx, zo = zx.reshape(-1, self.k), zo.reshape(-1, self.k, self.w)
+        if self.cfg.consistent_decisions and self.masked and self.cfg.team.learns_router:
             mask = hard_top_k((zx_logits + gx).detach(), self.u)
         else:
             mask = stored_xi.reshape(zx.shape)
@@ -418,10 +426,10 @@ class Learner:
                     zx_logits, zo_logits = self.inference(dec_obs)
                     gx = self._gumbel(tuple(zx_logits.shape))
                     go = self._gumbel(tuple(zo_logits.shape))
-                    zx, zo, mask = self.live_decision(zx_logits, zo_logits, gx, go, batch["xi"], expl)
+                    zx, zo, mask = self.live_decision(zx_logits, zo_logits, gx, go, batch, expl)
                     zx, zo = zx.view(b, p, k), zo.view(b, p, k, w)
                     mask_N = ix.spread(mask.view(b, p, k))
-                    if cfg.gating_step > 0:
+                    if cfg.gating_step > 0 and cfg.team.learns_router:
                         gating_loss = self._gating_step(cobs_now, theta, zx_logits.view(b, p, k), zo_logits, expl)
                 else:
                     zx, zo = batch["zxi"], batch["zom"]
@@ -462,6 +470,14 @@ class Learner:
             q0_mean=float(q0),
             return0_mean=float(ret0),
         )
+
+    def _heuristic_parts(
+        self, batch: dict[str, torch.Tensor], zx: torch.Tensor, zo: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A heuristic router's (experts') stored one-hots in place of the network's ẑ_ξ (ẑ_ω):
+        the critic sees what acted, and the unused half of the network gets no gradient."""
+        team = self.cfg.team
+        return (zx if team.learns_router else batch["zxi"], zo if team.learns_experts else batch["zom"])
 
     # -- parameters, checkpoints -------------------------------------------------------------------
     def modules(self) -> dict[str, nn.Module]:

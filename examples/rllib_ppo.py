@@ -1,0 +1,61 @@
+"""RLlib PPO on the AEC env: three policies (uav, router, one expert policy shared by the experts).
+
+RLlib's `PettingZooEnv` wrapper reads `last()`, so the router and the experts get the return
+summed since their own last turn (the env's default reward mode) and RLlib samples one router
+step per period. Mixed spaces (Box headings and scores, Discrete expert ratios) are fine for
+RLlib; no box view needed. `view="parallel"` uses RLlib's `ParallelPettingZooEnv` on the
+parallel env with `due_only=True`: only the agents whose action counts are asked, so RLlib
+samples the router once per period there too (not every slot).
+
+    python -m examples.rllib_ppo --steps 20   (training iterations)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def policy_of(agent_id: str, *args: Any, **kwargs: Any) -> str:
+    return "expert" if agent_id.startswith("expert_") else agent_id
+
+
+def main(iterations: int = 20, seed: int = 0, overrides: list[str] | None = None,
+         batch: int = 2000, view: str = "aec") -> dict[str, Any]:
+    import ray
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv, PettingZooEnv
+    from ray.tune.registry import register_env
+
+    import marl_uav
+
+    if view == "aec":
+        register_env("marl_uav", lambda cfg: PettingZooEnv(marl_uav.env(overrides=cfg.get("overrides"))))
+    else:
+        register_env("marl_uav", lambda cfg: ParallelPettingZooEnv(
+            marl_uav.parallel_env(overrides=cfg.get("overrides"), due_only=True)))
+    ray.init(num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        config = (
+            PPOConfig()
+            .environment("marl_uav", env_config={"overrides": overrides})
+            .multi_agent(policies={"uav", "router", "expert"}, policy_mapping_fn=policy_of)
+            .env_runners(num_env_runners=0, rollout_fragment_length="auto")
+            .training(train_batch_size_per_learner=batch, minibatch_size=min(128, batch), num_epochs=1)
+            .debugging(seed=seed)
+        )
+        algo = config.build_algo()
+        results = [algo.train() for _ in range(iterations)]
+        algo.stop()
+    finally:
+        ray.shutdown()
+    return {"results": results, "iterations": iterations}
+
+
+if __name__ == "__main__":
+    from examples._cli import cli
+
+    def run(a, ov):
+        out = main(a.steps, a.seed, ov, view=a.view)  # --steps = training iterations here
+        return "\n".join(f"{i} {r['env_runners'].get('episode_return_mean')}" for i, r in enumerate(out["results"]))
+
+    cli(__doc__, 20, run, lambda p: p.add_argument("--view", choices=["aec", "parallel"], default="aec"))
