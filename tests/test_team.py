@@ -39,6 +39,7 @@ TEAMS: list[dict[str, str]] = [
     {"router": "greedy_entropy", "experts": "random"},
     {"inference_net": "monolithic", "critics": "decentralised"},
     {"heading": "reference_follower", "router": "random", "experts": "random"},
+    {"heading": "serve_selected", "router": "learned", "experts": "max_feasible"},
 ]
 """Together every value of every part of `TeamSpec` (checked below)."""
 

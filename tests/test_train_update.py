@@ -42,7 +42,7 @@ def _batch(cfg: RunConfig, b: int = 3, seed: int = 0) -> dict[str, torch.Tensor]
     learner, world = build_learner(cfg)
     batch, _ = collect_batched(
         world, build_actors(cfg, learner).frozen(), list(range(b)), EXPL, ExplorationNoise(stream(seed, "t")),
-        critic_state=False, relaxation=cfg.train.relaxation,
+        critic_state=False,
     )
     out = {f.name: torch.from_numpy(getattr(batch, f.name)) for f in dataclasses.fields(batch)
            if getattr(batch, f.name) is not None}

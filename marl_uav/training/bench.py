@@ -28,7 +28,7 @@ def _cfg(options: BenchOptions, extra: list[str]) -> RunConfig:
 
 
 def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[float, tuple[float, ...]]:
-    from marl_uav.training.trainer import _Run, episode_seeds, with_fingerprint
+    from marl_uav.training.trainer import _Run, episode_seeds, fingerprint_of, with_fingerprint
 
     t = cfg.train
     torch.set_num_threads(max(1, t.threads))
@@ -50,7 +50,7 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
         run.replay.add(with_fingerprint(b, e, cfg))
         for _ in range(e_per * t.updates_per_episode):
             run.learner.update(run.replay.get(run.replay.sample_indices(t.batch_episodes, run.replay_rng)),
-                               run.lam, expl, e / t.episodes)  # fmt: skip
+                               run.lam, expl, fingerprint_of(e))  # fmt: skip
         e = (e + e_per) % (len(seeds) - e_per)
 
     chunk()  # warm-up

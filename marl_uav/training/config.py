@@ -125,7 +125,7 @@ class TrainConfig:
     cost, and what a heading does to it, become a simple function of its input instead of one
     it must memorise from (n/N, q)."""
     critic_fingerprint: bool = True
-    """**(ours)** The critic also sees the training progress e / episodes at which each replayed
+    """**(ours)** The critic also sees the training progress e / 5000 at which each replayed
     episode was collected (a "fingerprint", Foerster et al. 2017, *Stabilising experience replay
     for deep multi-agent RL*), and the actors are scored at the current progress. Without it the
     critic explains the rise of the return as the inference actors learn by whatever else

@@ -44,8 +44,8 @@ class EpisodeBatch:
     xi: np.ndarray
     """(B, P, K) hard ξ (0/1)."""
     fingerprint: np.ndarray | None = None
-    """(B, 1) training progress e / episodes when the episode was collected (`train.
-    critic_fingerprint`; the trainer sets it)."""
+    """(B, 1) training progress e / 5000 when the episode was collected (`train.
+    critic_fingerprint`; the trainer sets it, `trainer.fingerprint_of`)."""
 
     @property
     def size(self) -> int:

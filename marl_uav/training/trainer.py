@@ -170,12 +170,23 @@ def episode_seeds(cfg: RunConfig) -> np.ndarray:
     return stream(cfg.train.seed, "episodes").integers(0, 2**63 - 1, size=cfg.train.episodes)
 
 
+FINGERPRINT_EPISODES = 5000
+"""The unit of the critic's fingerprint (`train.critic_fingerprint`): training progress in units
+of the paper's 5,000-episode budget, e / 5000 — a constant, not `train.episodes`, so a resumed
+run that extends `train.episodes` trains exactly as one longer run."""
+
+
+def fingerprint_of(episode: float) -> float:
+    """The fingerprint of episode e: e / FINGERPRINT_EPISODES."""
+    return episode / FINGERPRINT_EPISODES
+
+
 def with_fingerprint(batch: EpisodeBatch, first_episode: int, cfg: RunConfig) -> EpisodeBatch:
-    """The batch stamped with its episodes' training progress e / episodes when the critic
-    takes a fingerprint (`train.critic_fingerprint`), else unchanged."""
+    """The batch stamped with its episodes' fingerprints (`fingerprint_of`) when the critic takes one
+    (`train.critic_fingerprint`), else unchanged."""
     if not cfg.train.critic_fingerprint:
         return batch
-    fp = (first_episode + np.arange(batch.size, dtype=np.float32)[:, None]) / cfg.train.episodes
+    fp = (first_episode + np.arange(batch.size, dtype=np.float32)[:, None]) / FINGERPRINT_EPISODES
     return dataclasses.replace(batch, fingerprint=fp)
 
 
@@ -352,7 +363,7 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
                 for _ in range(count * t.updates_per_episode):
                     if len(run.replay) >= t.warmup_episodes:
                         idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
-                        now = (e0 + count - 1) / t.episodes
+                        now = fingerprint_of(e0 + count - 1)
                         stats_u = run.learner.update(run.replay.get(idx), run.lam, expl, now).as_dict()
                         rundir.check_finite_update(stats_u, run.lam, e0, last_good)
                         updated = True
@@ -365,7 +376,7 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
                     rundir.check_finite_parameters({"uav": run.learner.uav, "inference": run.learner.inference},
                                                    e0, last_good)  # fmt: skip
                 if diag_states is not None and (e0 % t.diagnostics_every < count or run.done == 0):
-                    diag = diagnose(run.learner, diag_states, expl, e0 / t.episodes)
+                    diag = diagnose(run.learner, diag_states, expl, fingerprint_of(e0))
                 wall = time.perf_counter() - t0
                 for i in range(count):
                     e = e0 + i
