@@ -162,11 +162,30 @@ class PathConfig:
                 _finite("path.waypoints", *p)
 
 
+ChannelModel = Literal["free_space", "log_distance", "al_hourani"]
+Environment = Literal["suburban", "urban", "dense_urban", "high_rise_urban"]
+
+
 @dataclass(frozen=True, kw_only=True)
 class ChannelConfig:
-    """Uplink: free-space path loss, orthogonal channels (paper §II-D). dB values are converted
+    """Uplink: orthogonal channels, rate B log2(1 + SNR) (paper §II-D), with the path loss of
+    `model` (each model's formula and source: `marl_uav.sim.channel`). dB values are converted
     to linear once, in the properties below."""
 
+    model: ChannelModel = "free_space"
+    """Path loss: `free_space` (the paper's, γ = λp/(σ²d²)), `log_distance` (free space up to
+    `ref_distance_m`, exponent `path_loss_exponent` beyond) or `al_hourani` (expected
+    air-to-ground loss of the probabilistic line-of-sight model in `environment`)."""
+    path_loss_exponent: float = 2.0
+    """α of `log_distance` (2 = free space; 3–4 for obstructed links)."""
+    ref_distance_m: float = 1.0
+    """d0 of `log_distance` (m): the loss is free space's up to d0 (d0 = H keeps the SNR
+    straight above a GD at its free-space value)."""
+    environment: Environment = "urban"
+    """ITU-R environment of `al_hourani` (its LoS-probability and excess-loss parameters)."""
+    shadowing_db: float = 0.0
+    """σ of per-slot log-normal shadowing (dB) drawn from the episode's stream `shadowing`;
+    0 = none (nothing is drawn)."""
     bandwidth_hz: float = 1e6
     """B, bandwidth per GD (Hz)."""
     tx_power_dbm: float = 10.0
@@ -177,9 +196,16 @@ class ChannelConfig:
     """σ², noise power over B (dBm)."""
 
     def __post_init__(self) -> None:
-        _finite("channel", self.bandwidth_hz, self.tx_power_dbm, self.ref_gain_db, self.noise_dbm)
+        _finite("channel", self.bandwidth_hz, self.tx_power_dbm, self.ref_gain_db, self.noise_dbm,
+                self.path_loss_exponent, self.ref_distance_m, self.shadowing_db)
         if self.bandwidth_hz <= 0:
             raise ConfigError(f"channel.bandwidth_hz: must be > 0, got {self.bandwidth_hz}")
+        if self.path_loss_exponent <= 0:
+            raise ConfigError(f"channel.path_loss_exponent: α must be > 0, got {self.path_loss_exponent}")
+        if self.ref_distance_m <= 0:
+            raise ConfigError(f"channel.ref_distance_m: d0 must be > 0 m, got {self.ref_distance_m}")
+        if self.shadowing_db < 0:
+            raise ConfigError(f"channel.shadowing_db: σ must be >= 0 dB, got {self.shadowing_db}")
 
     @property
     def tx_power_w(self) -> float:

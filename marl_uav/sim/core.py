@@ -5,7 +5,8 @@ applied (mobility, channel, upload success, inference outcome, reward); the AEC,
 joint-gym and trainer paths all call these functions.
 
 Order inside slot n: (at a decision slot) `decide` sets ξ, ω; then `advance(θ)`:
- 1. rate r[n] at q[n]; if n is in the period's window, add r[n]·Δt to each GD's delivered bits;
+ 1. rate r[n] at q[n] (the channel model, slot n's shadowing); if n is in the period's window,
+    add r[n]·Δt to each GD's delivered bits;
  2. if n ends a period: each offloading GD succeeds iff delivered ≥ ω·D; its answer is p^s(ω)
     if so, else p^d; cross-entropy and correctness are read from the precomputed outcomes;
  3. reward r[n] = −Σ_k CE_k·[n ends a period] − λ·‖q[n] − q_ref[n]‖² (km²);
@@ -27,14 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marl_uav.sim.channel import rates_fast
+from marl_uav.sim.channel import draw_shadowing, rates_fast
 from marl_uav.sim.data import fill_samples_batch
 from marl_uav.sim.geometry import deviation_sq
 from marl_uav.sim.mobility import step_positions
 from marl_uav.sim.offload import outcome_option, upload_bits
 from marl_uav.sim.rng import check_seed
 from marl_uav.sim.state import BatchState
-from marl_uav.sim.world import World
+from marl_uav.sim.world import World, slot_rates
 
 M2_PER_KM2 = 1e6
 
@@ -107,6 +108,7 @@ def reset(world: World, seeds: Sequence[int]) -> BatchState:
         ratio_idx_BK=np.zeros((b, k), dtype=np.int64),
         delivered_BK=np.zeros((b, k)),
         seeds=seeds,
+        shadow_db_BNK=draw_shadowing(seeds, n, k, world.cfg.channel.shadowing_db),
     )
 
 
@@ -153,7 +155,10 @@ def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
     if not (math.isfinite(theta[0]) if b == 1 else np.isfinite(theta).all()):
         raise ValueError("advance: headings must be finite")
     q = st.q_B2
-    r = rates_fast(q, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz)
+    if c.fast_channel:
+        r = rates_fast(q, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz)
+    else:
+        r = slot_rates(world, q, n, st.shadow_db_BNK)
     if c.in_window[n]:
         st.delivered_BK = st.delivered_BK + r * c.slot_s
     if b == 1:  # the same IEEE operations on Python floats (see geometry.deviation_sq)

@@ -15,7 +15,7 @@ import numpy as np
 
 from marl_uav.sim.channel import rates_fast
 from marl_uav.sim.state import BatchState
-from marl_uav.sim.world import World
+from marl_uav.sim.world import World, slot_rates
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,7 +95,10 @@ def observation(world: World, st: BatchState) -> np.ndarray:
     else:
         out[:, 3 : 3 + k] = 0.0
     if c.extra_features:
-        r = rates_fast(q, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz)
+        if c.fast_channel:
+            r = rates_fast(q, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz)
+        else:
+            r = slot_rates(world, q, slot, st.shadow_db_BNK)
         out[:, 3 + k : 3 + 2 * k] = r / c.max_rate
         out[:, 3 + 2 * k :] = ((world.gd_xy_K2[None] - q[:, None, :]) / c.half_2).reshape(b, -1)
     return out
@@ -121,6 +124,10 @@ def global_state(world: World, st: BatchState) -> np.ndarray:
     k = c.num_gds
     out = np.empty((b, d + 2 * k), dtype=np.float32)
     out[:, :d] = u
-    out[:, d : d + k] = rates_fast(st.q_B2, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz) / c.max_rate
+    if c.fast_channel:
+        r = rates_fast(st.q_B2, world.gd_xy_K2, c.altitude_sq, c.snr_at_1m, c.bandwidth_hz)
+    else:
+        r = slot_rates(world, st.q_B2, st.slot, st.shadow_db_BNK)
+    out[:, d : d + k] = r / c.max_rate
     out[:, d + k :] = st.delivered_BK / c.payload_bits
     return out

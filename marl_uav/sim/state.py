@@ -24,6 +24,8 @@ class BatchState:
     delivered_BK: np.ndarray
     """Bits deliverable so far in the current window, per GD (the channel capacity used)."""
     seeds: tuple[int, ...]
+    shadow_db_BNK: np.ndarray | None = None
+    """Per-slot shadowing of each GD's link (dB, drawn at reset); None = no shadowing."""
 
     @property
     def batch(self) -> int:
@@ -39,4 +41,5 @@ class BatchState:
             ratio_idx_BK=self.ratio_idx_BK.copy(),
             delivered_BK=self.delivered_BK.copy(),
             seeds=self.seeds,
+            shadow_db_BNK=None if self.shadow_db_BNK is None else self.shadow_db_BNK.copy(),
         )

@@ -10,7 +10,7 @@ import numpy as np
 from marl_uav.config import ScenarioConfig
 from marl_uav.inference.resolve import resolve_table
 from marl_uav.inference.table import LogitTable
-from marl_uav.sim.channel import rate_from_distance
+from marl_uav.sim.channel import rate_from_distance, rates
 from marl_uav.sim.data import Outcomes, gd_pools
 from marl_uav.sim.geometry import gd_positions, reference_path
 from marl_uav.sim.schedule import Schedule
@@ -78,7 +78,8 @@ class World:
     @property
     def max_rate(self) -> float:
         """Rate with the UAV straight above a GD (bit/s): the normaliser of rate features."""
-        return float(rate_from_distance(np.asarray(self.cfg.flight.altitude_m or 1.0), self.cfg.channel))
+        h = self.cfg.flight.altitude_m
+        return float(rate_from_distance(np.asarray(h or 1.0), self.cfg.channel, h))
 
     @property
     def max_window_slots(self) -> int:
@@ -91,12 +92,22 @@ class World:
         return HotConstants.of(self)
 
 
+def slot_rates(world: World, q_B2: np.ndarray, slot: int, shadow_db_BNK: np.ndarray | None) -> np.ndarray:
+    """(B, K) rates (bit/s) with the UAV at q in slot `slot` (its shadowing, if any): what
+    `advance` delivers. The general path of every model; `advance` and the observation vectors
+    take `rates_fast` instead for free space without shadowing (`HotConstants.fast_channel`)."""
+    shadow = None if shadow_db_BNK is None else shadow_db_BNK[:, min(slot, world.num_slots - 1)]
+    return rates(q_B2, world.gd_xy_K2, world.cfg.flight.altitude_m, world.cfg.channel, shadow)
+
+
 @dataclass(frozen=True, eq=False)
 class HotConstants:
     """The same values the config properties give, precomputed for the per-slot hot path."""
 
     num_slots: int
     num_gds: int
+    fast_channel: bool
+    """Free space without shadowing: the per-slot rates come from `rates_fast`."""
     altitude_sq: float
     snr_at_1m: float
     bandwidth_hz: float
@@ -127,6 +138,7 @@ class HotConstants:
         return cls(
             num_slots=n,
             num_gds=world.num_gds,
+            fast_channel=cfg.channel.model == "free_space" and cfg.channel.shadowing_db == 0.0,
             altitude_sq=cfg.flight.altitude_m**2,
             snr_at_1m=cfg.channel.snr_at_1m,
             bandwidth_hz=cfg.channel.bandwidth_hz,
