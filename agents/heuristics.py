@@ -15,6 +15,9 @@ capacities from `marl_uav.sim.offload`, outcomes from `world.outcomes`.
 * `GenieTeam` — knows the labels; each period picks the ≤ U GDs and ratios that maximise the
   number of correct answers (ties: lower total cross-entropy), optionally restricted to uploads
   feasible along given trajectories.
+* `ExpectedGain`, `BayesForesightTeam` — label-free: the expected gain in correct answers of
+  each option per local-entropy bin (fitted on one split, DRL-train in evaluation); each period
+  the top-U GDs by expected gain, each at its best ratio feasible along a known flight.
 """
 
 from __future__ import annotations
@@ -26,14 +29,17 @@ import numpy as np
 
 from agents.base import HeadingPart
 from marl_uav.sim.channel import rates
+from marl_uav.sim.data import Outcomes
 from marl_uav.sim.feasibility import period_capacity
 from marl_uav.sim.mobility import step_positions
-from marl_uav.sim.offload import max_feasible_ratio_index, window_capacity
+from marl_uav.sim.offload import max_feasible_ratio_index, top_u, window_capacity
 from marl_uav.sim.rng import stream
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 
 __all__ = [
+    "BayesForesightTeam",
+    "ExpectedGain",
     "FixedRatio",
     "FlyTo",
     "GenieTeam",
@@ -61,8 +67,9 @@ def current_entropies(world: World, st: BatchState) -> np.ndarray:
     return world.outcomes.entropy_S[st.samples_BPK[:, period, :]]
 
 
-def trajectory_capacity(world: World, traj_BN2: np.ndarray) -> np.ndarray:
-    """(B, P, K) bits each GD's window could carry with the UAV flying `traj_BN2` (B, N, 2).
+def trajectory_capacity(world: World, traj_BN2: np.ndarray, shadow_db_BNK: np.ndarray | None = None) -> np.ndarray:
+    """(B, P, K) bits each GD's window could carry with the UAV flying `traj_BN2` (B, N, 2)
+    (with shadowing: the episodes' draws, `BatchState.shadow_db_BNK`).
 
     Periods without a decision slot (cut short by the mission end) get capacity 0. The sim's
     `period_capacity`, which accumulates exactly as the simulator delivers."""
@@ -70,7 +77,7 @@ def trajectory_capacity(world: World, traj_BN2: np.ndarray) -> np.ndarray:
     n = world.num_slots
     if traj.ndim != 3 or traj.shape[1:] != (n, 2):
         raise ValueError(f"trajectories: expected shape (B, {n}, 2), got {traj.shape}")
-    return period_capacity(world, traj)
+    return period_capacity(world, traj, shadow_db_BNK)
 
 
 # -- headings -------------------------------------------------------------------------------
@@ -235,7 +242,8 @@ class MaxFeasibleRatio:
         cfg = world.cfg
         period = world.schedule.period_of(st.slot)
         w = len(world.schedule.window_slots(period))
-        r_BK = rates(st.q_B2, world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel)
+        shadow = None if st.shadow_db_BNK is None else st.shadow_db_BNK[:, st.slot]
+        r_BK = rates(st.q_B2, world.gd_xy_K2, cfg.flight.altitude_m, cfg.channel, shadow)
         cap = window_capacity(np.repeat(r_BK[:, None, :], w, axis=1), np.ones(w, dtype=bool), cfg.flight.slot_s)
         return max_feasible_ratio_index(cap, world.ratios_W, cfg.offload.payload_bits)
 
@@ -275,8 +283,22 @@ class RandomExperts(_Seeded):
 # -- the genie ------------------------------------------------------------------------------
 
 
+class _FlownByHeadingPart:
+    """A whole team whose flight is its `heading_part`'s (reset passed on, if it has one)."""
+
+    heading_part: HeadingPart
+
+    def reset(self, seed: int) -> None:
+        reset = getattr(self.heading_part, "reset", None)
+        if reset is not None:
+            reset(seed)
+
+    def heading(self, world: World, st: BatchState, *, explore: bool) -> np.ndarray:
+        return self.heading_part.heading(world, st, explore=explore)
+
+
 @dataclass
-class GenieTeam:
+class GenieTeam(_FlownByHeadingPart):
     """Knows the labels. Each period it picks the ≤ U GDs and ratios that maximise the number of
     correct answers, ties broken by the lower total cross-entropy; a GD whose best upload is no
     better than its local answer does not offload.
@@ -302,13 +324,6 @@ class GenieTeam:
                 raise ValueError(f"GenieTeam.capacity_BPK: expected a (B, P, K) array without NaN, got {cap.shape}")
             self.capacity_BPK = cap
 
-    def reset(self, seed: int) -> None:
-        reset = getattr(self.heading_part, "reset", None)
-        if reset is not None:
-            reset(seed)
-
-    def heading(self, world: World, st: BatchState, *, explore: bool) -> np.ndarray:
-        return self.heading_part.heading(world, st, explore=explore)
 
     def allowed_ratios(self, world: World, st: BatchState) -> np.ndarray:
         """(B, K) largest ratio index the genie may use this period (|Ω| − 1 when unrestricted)."""
@@ -351,3 +366,88 @@ class GenieTeam:
             picks = [j for j in order if positive[e, j]][:u]
             selected[e, picks] = True
         return selected, np.where(selected, best_i, 0).astype(np.int64)
+
+
+# -- label-free foresight ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ExpectedGain:
+    """E[correct(option) − correct(local) | local entropy in bin] per option (option 0 = local,
+    gain 0), fitted on one split's samples. Bins are entropy quantiles of the fitting split
+    (`bins` of them, ties merged), so each holds about the same number of samples."""
+
+    edges: np.ndarray
+    """Inner bin edges (nats), increasing; bin i holds entropies in [edges[i-1], edges[i])."""
+    gain_BO: np.ndarray
+    """(bins, |Ω|) expected gain of each option per bin; column 0 is 0."""
+
+    @classmethod
+    def fit(cls, outcomes: Outcomes, bins: int = 20) -> ExpectedGain:
+        if bins < 1:
+            raise ValueError(f"ExpectedGain.fit: need >= 1 entropy bin, got {bins}")
+        t = outcomes.entropy_S
+        edges = np.unique(np.quantile(t, np.linspace(0.0, 1.0, bins + 1)[1:-1]))
+        b_S = np.searchsorted(edges, t, side="right")
+        c = outcomes.correct_SO.astype(np.float64)
+        gain_SO = c - c[:, :1]
+        nb = len(edges) + 1
+        sums = np.zeros((nb, c.shape[1]))
+        np.add.at(sums, b_S, gain_SO)
+        counts = np.bincount(b_S, minlength=nb).astype(np.float64)
+        return cls(edges=edges, gain_BO=sums / np.maximum(counts, 1.0)[:, None])
+
+    def gains(self, entropy: np.ndarray) -> np.ndarray:
+        """(..., |Ω|) expected gain of every option for samples with these local entropies."""
+        return self.gain_BO[np.searchsorted(self.edges, entropy, side="right")]
+
+    def best(self, entropy: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(gain, ratio index) of the best upload with index ≤ `allowed` (same shape as
+        `entropy`); ties go to the smaller ratio; (−inf, 0) where no ratio > 0 is allowed."""
+        g = self.gains(entropy)
+        n_opt = g.shape[-1]
+        ok = np.arange(n_opt) <= np.asarray(allowed)[..., None]
+        ok[..., 0] = False
+        g = np.where(ok, g, -np.inf)
+        idx = np.argmax(g, axis=-1)
+        return np.take_along_axis(g, idx[..., None], -1)[..., 0], np.where(np.isfinite(g).any(-1), idx, 0)
+
+
+def expected_gain_decision(gain_XK: np.ndarray, u: int) -> np.ndarray:
+    """(X, K) bool: the ≤ U GDs with the largest expected gains that are > 0 (ties: lower index)."""
+    return top_u(np.where(gain_XK > 0, gain_XK, -1.0), u) & (gain_XK > 0)
+
+
+@dataclass
+class BayesForesightTeam(_FlownByHeadingPart):
+    """Sees only the entropies, plus perfect knowledge of the flight's channel: each period it
+    scores every GD by the expected gain (`ExpectedGain`) of its best ratio feasible under
+    `capacity_BPK` (see `trajectory_capacity`) and uploads the top U with a positive gain. The
+    best an entropy-only inference policy can do on that flight, up to the fit of the gains
+    (on a real test split it can lose to greedy). It flies `heading_part`."""
+
+    gain: ExpectedGain
+    capacity_BPK: np.ndarray
+    heading_part: HeadingPart = field(default_factory=ReferenceFollower)
+
+    def __post_init__(self) -> None:
+        cap = np.asarray(self.capacity_BPK, dtype=np.float64)
+        if cap.ndim != 3 or np.any(np.isnan(cap)):
+            raise ValueError(
+                f"BayesForesightTeam.capacity_BPK: expected a (B, P, K) array without NaN, got {cap.shape}"
+            )
+        self.capacity_BPK = cap
+
+
+    def decide(self, world: World, st: BatchState, *, explore: bool) -> tuple[np.ndarray, np.ndarray]:
+        period = world.schedule.period_of(st.slot)
+        cap = self.capacity_BPK
+        if cap.shape[0] != st.batch or cap.shape[2] != world.num_gds or cap.shape[1] <= period:
+            raise ValueError(
+                f"BayesForesightTeam.capacity_BPK: shape {cap.shape} does not cover batch {st.batch}, "
+                f"period {period}, K = {world.num_gds}"
+            )
+        allowed = max_feasible_ratio_index(cap[:, period], world.ratios_W, world.cfg.offload.payload_bits)
+        g, idx = self.gain.best(current_entropies(world, st), allowed)
+        selected = expected_gain_decision(g, world.cfg.offload.max_offload)
+        return selected, np.where(selected, idx, 0).astype(np.int64)

@@ -10,6 +10,19 @@
 * `genie_reference_path` — the genie restricted to uploads feasible along the reference path
   (window capacity from the rates along the flown follower path).
 * `genie_policy_path` — restricted to uploads feasible along a policy's own trajectories.
+* `greedy_reference_path` — GI's inference (top-U local entropy, the largest ω the *current*
+  rate supports) on the reference path: the label-free baseline of the rows below.
+* `bayes_foresight` — label-free: the best an inference policy that sees only the entropies can
+  do with perfect knowledge of the flight's channel (`BayesForesightTeam`: expected gain of
+  each option per entropy bin, fitted on DRL-train; per period the top-U GDs by expected gain,
+  each at its best feasible ratio), on the reference path; `bayes_foresight_policy_path` on a
+  policy's own trajectories. Fitted, so on a test split it can lose to greedy; it is never
+  above the genie on the same flight (the genie maximises correct answers over the same
+  feasible uploads).
+* `trajectory_bound` (`trajectory_bound(...)`, not part of `reference_points`: it searches) —
+  `bayes_foresight` on the best flight a cross-entropy search over the N − 1 headings finds for
+  each episode within d_max (`marl_uav.evaluation.trajectory_search`): the value of flying for
+  that inference. A search, so a lower bound on the best flight's value.
 
 "Channel ignored" and "no U limit" are realised *inside the simulator*, so every bound goes
 through the same `reset/decide/advance` and the same metrics as a policy: the relaxed world is
@@ -27,17 +40,22 @@ answer at max ω is at least as good as at every other option (e.g. the syntheti
 from __future__ import annotations
 
 import dataclasses
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from agents.base import ComposedTeam, TeamPolicy
 from agents.heuristics import (
+    BayesForesightTeam,
+    ExpectedGain,
     FixedRatio,
     FlyTo,
     GenieTeam,
     GreedyEntropyRouter,
     LocalOnly,
+    MaxFeasibleRatio,
     ReferenceFollower,
     TrajectoryReplay,
     trajectory_capacity,
@@ -45,13 +63,24 @@ from agents.heuristics import (
 from marl_uav.evaluation.config import EvalConfig
 from marl_uav.evaluation.metrics import EvalResult, episode_seeds
 from marl_uav.evaluation.rollout import rollout
+from marl_uav.evaluation.trajectory_search import SearchConfig, search_flights
 from marl_uav.sim import World
+from marl_uav.sim.data import Outcomes
+from marl_uav.sim.feasibility import episode_shadowing
 from marl_uav.sim.geometry import path_deviation
 
 NEGLIGIBLE_PAYLOAD_BITS = 1e-3
 """D of the relaxed world: any window (rate ≥ ~1 Mbit/s anywhere in reach) carries it."""
 
-BOUNDS = ("local_only", "ceiling", "genie", "genie_reference_path", "genie_policy_path")
+BOUNDS = (
+    "local_only", "ceiling", "genie", "genie_reference_path", "genie_policy_path", "greedy_reference_path",
+    "bayes_foresight", "bayes_foresight_policy_path",
+)
+GAIN_FIT_SPLIT = "drl_train"
+"""The split `bayes_foresight`'s expected gains are fitted on."""
+GAIN_BINS = 20
+"""Entropy bins of the expected-gain fit (quantiles of the fitting split: 250 samples a bin on
+5,000)."""
 
 
 def relaxed_world(world: World, *, no_u_limit: bool = False) -> World:
@@ -80,17 +109,37 @@ def _check_relaxed(name: str, real: World, relaxed: World, res: EvalResult) -> N
         raise RuntimeError(f"{name}: the relaxed world draws other samples than the scenario")
 
 
+def _reflown(world: World, trajectories_BN2: np.ndarray, seeds: list[int]) -> np.ndarray:
+    traj = np.asarray(trajectories_BN2, dtype=np.float64)
+    if traj.shape[0] != len(seeds):
+        raise ValueError(f"policy_trajectories: {traj.shape[0]} trajectories for {len(seeds)} episodes")
+    return rollout(world, ComposedTeam(TrajectoryReplay(traj), GreedyEntropyRouter(), LocalOnly()), seeds).traj_BN2
+
+
 def genie_on_paths(world: World, trajectories_BN2: np.ndarray, seeds: list[int], seed: int) -> EvalResult:
     """The genie restricted to uploads feasible along `trajectories_BN2` (one per episode seed).
 
     The paths are re-flown with `TrajectoryReplay`; capacities are taken from the re-flown path
     (identical up to rounding), so every upload the genie picks succeeds in the sim."""
-    traj = np.asarray(trajectories_BN2, dtype=np.float64)
-    if traj.shape[0] != len(seeds):
-        raise ValueError(f"policy_trajectories: {traj.shape[0]} trajectories for {len(seeds)} episodes")
-    flown = rollout(world, ComposedTeam(TrajectoryReplay(traj), GreedyEntropyRouter(), LocalOnly()), seeds).traj_BN2
-    genie = GenieTeam(heading_part=TrajectoryReplay(flown), capacity_BPK=trajectory_capacity(world, flown))
-    return _run(world, genie, seeds, seed)
+    flown = _reflown(world, trajectories_BN2, seeds)
+    cap = trajectory_capacity(world, flown, episode_shadowing(world, seeds))
+    return _run(world, GenieTeam(heading_part=TrajectoryReplay(flown), capacity_BPK=cap), seeds, seed)
+
+
+def fitted_gain(world: World) -> ExpectedGain:
+    """`bayes_foresight`'s expected gains, fitted on the table's DRL-train split."""
+    return ExpectedGain.fit(Outcomes.from_split(world.table.split(GAIN_FIT_SPLIT), world.cfg.reward.ce_floor),
+                            GAIN_BINS)
+
+
+def bayes_on_paths(
+    world: World, trajectories_BN2: np.ndarray, seeds: list[int], seed: int, gain: ExpectedGain | None = None
+) -> EvalResult:
+    """`BayesForesightTeam` on `trajectories_BN2` (re-flown, as `genie_on_paths`)."""
+    flown = _reflown(world, trajectories_BN2, seeds)
+    cap = trajectory_capacity(world, flown, episode_shadowing(world, seeds))
+    team = BayesForesightTeam(gain or fitted_gain(world), cap, heading_part=TrajectoryReplay(flown))
+    return _run(world, team, seeds, seed)
 
 
 def reference_points(
@@ -99,30 +148,88 @@ def reference_points(
     episodes: int = EvalConfig.episodes,
     seed: int = EvalConfig.seed,
     policy_trajectories: np.ndarray | None = None,
+    wall_s: dict[str, float] | None = None,
 ) -> dict[str, EvalResult]:
     """The bounds on the fixed episodes `episode_seeds(seed, episodes)` (see the module docstring).
 
     `policy_trajectories` (B = episodes, N, 2): a policy's flown paths on the same episodes (its
-    `EvalResult.trajectories_BN2`), for `genie_policy_path`."""
+    `EvalResult.trajectories_BN2`), for `genie_policy_path` and `bayes_foresight_policy_path`.
+    `wall_s`, if given, receives each row's wall time (s)."""
     seeds = episode_seeds(seed, episodes)
     out: dict[str, EvalResult] = {}
-    out["local_only"] = _run(world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), LocalOnly()), seeds, seed)
+    times: dict[str, float] = {} if wall_s is None else wall_s
+    clock = time.perf_counter
 
-    ceiling_world = relaxed_world(world, no_u_limit=True)
-    ceiling = ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), FixedRatio(-1))
-    out["ceiling"] = _run(ceiling_world, ceiling, seeds, seed)
-    _check_relaxed("ceiling", world, ceiling_world, out["ceiling"])
+    def timed(name: str, fn: Callable[[], EvalResult]) -> None:
+        t0 = clock()
+        out[name] = fn()
+        times[name] = clock() - t0
 
-    genie_world = relaxed_world(world)
-    out["genie"] = _run(genie_world, GenieTeam(), seeds, seed)
-    _check_relaxed("genie", world, genie_world, out["genie"])
+    timed("local_only", lambda: _run(world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), LocalOnly()),
+                                     seeds, seed))
 
+    def ceiling() -> EvalResult:
+        ceiling_world = relaxed_world(world, no_u_limit=True)
+        res = _run(ceiling_world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), FixedRatio(-1)), seeds, seed)
+        _check_relaxed("ceiling", world, ceiling_world, res)
+        return res
+
+    def genie() -> EvalResult:
+        genie_world = relaxed_world(world)
+        res = _run(genie_world, GenieTeam(), seeds, seed)
+        _check_relaxed("genie", world, genie_world, res)
+        return res
+
+    timed("ceiling", ceiling)
+    timed("genie", genie)
     ref_path = out["local_only"].trajectories_BN2
-    ref_genie = GenieTeam(heading_part=ReferenceFollower(), capacity_BPK=trajectory_capacity(world, ref_path))
-    out["genie_reference_path"] = _run(world, ref_genie, seeds, seed)
+    ref_cap = trajectory_capacity(world, ref_path, episode_shadowing(world, seeds))
+    timed("genie_reference_path", lambda: _run(
+        world, GenieTeam(heading_part=ReferenceFollower(), capacity_BPK=ref_cap), seeds, seed))
+    timed("greedy_reference_path", lambda: _run(
+        world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio()), seeds, seed))
+    gain = fitted_gain(world)
+    timed("bayes_foresight", lambda: _run(world, BayesForesightTeam(gain, ref_cap), seeds, seed))
     if policy_trajectories is not None:
-        out["genie_policy_path"] = genie_on_paths(world, policy_trajectories, seeds, seed)
+        timed("genie_policy_path", lambda: genie_on_paths(world, policy_trajectories, seeds, seed))
+        timed("bayes_foresight_policy_path", lambda: bayes_on_paths(world, policy_trajectories, seeds, seed, gain))
     return out
+
+
+def search_starts(world: World) -> np.ndarray:
+    """(1 + K, N, 2) start flights of the trajectory search: the reference path, and per GD the
+    probe flight straight to it, circling over it until the return rule brings the UAV home."""
+    one = [0]
+    starts = [rollout(world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), LocalOnly()), one).traj_BN2[0]]
+    for xy in world.gd_xy_K2:
+        team = ComposedTeam(FlyTo((float(xy[0]), float(xy[1]))), GreedyEntropyRouter(), LocalOnly())
+        starts.append(rollout(world, team, one).traj_BN2[0])
+    return np.stack(starts)
+
+
+def trajectory_bound(
+    world: World,
+    *,
+    d_max_m: float | None = None,
+    episodes: int = EvalConfig.episodes,
+    seed: int = EvalConfig.seed,
+    search: SearchConfig | None = None,
+) -> EvalResult:
+    """`bayes_foresight` on the flights a cross-entropy search finds per episode within d_max
+    (default: the scenario's), on the fixed episodes; see the module docstring and
+    `trajectory_search` for what it bounds."""
+    from marl_uav.sim import reset
+
+    seeds = episode_seeds(seed, episodes)
+    d_max = world.cfg.reward.d_max_m if d_max_m is None else float(d_max_m)
+    if not d_max > 0:
+        raise ValueError(f"trajectory_bound: d_max must be > 0 m, got {d_max}")
+    st = reset(world, seeds)
+    entropy_EPK = world.outcomes.entropy_S[st.samples_BPK]
+    gain = fitted_gain(world)
+    starts = search_starts(world)
+    flights, _ = search_flights(world, gain, entropy_EPK, starts, d_max, search or SearchConfig(), st.shadow_db_BNK)
+    return bayes_on_paths(world, flights, seeds, seed, gain)
 
 
 def headroom(accuracy: float, local_accuracy: float, genie_accuracy: float) -> float | None:
