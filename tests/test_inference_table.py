@@ -129,3 +129,33 @@ def test_shipped_table_uav_accuracy_rises_with_every_ratio() -> None:
     m = table_metrics(LogitTable.load(SHIPPED))["test"]
     uav = list(m["uav_accuracy"].values())
     assert all(b > a for a, b in zip(uav, uav[1:])), uav
+
+
+LOW = shipped_table_path("shipped_low_ratio")
+needs_low = pytest.mark.skipif(not LOW.is_file(), reason="low-ratio table not built yet")
+
+
+@needs_low
+def test_low_ratio_table_is_the_prepare_config_build() -> None:
+    from marl_uav.inference.config import CONFIG_DIR, load_prepare_config
+
+    cfg = load_prepare_config(CONFIG_DIR / "fashion_mnist_low_ratio.yaml")
+    t = resolve_table("shipped_low_ratio", ratios=cfg.nonzero_ratios)
+    assert t.provenance["prepare_config"]["ratios"] == list(cfg.ratios)
+    assert {k: t.split(k).size for k in t.splits} == {"drl_train": 5000, "val": 5000, "test": 5000}
+    with np.load(LOW) as stored:  # kept small: probabilities stored as float16
+        assert all(stored[f"{k}/{a}"].dtype == np.float16 for k in t.splits for a in ("p_local", "p_uav"))
+    assert LOW.stat().st_size < 2_000_000
+
+
+@needs_low
+@pytest.mark.parametrize("split", ["drl_train", "val", "test"])
+def test_low_ratio_table_rises_significantly_at_every_step(split: str) -> None:
+    m = table_metrics(LogitTable.load(LOW))[split]
+    for step in m["uav_ratio_steps"]:
+        assert step["gained"] > step["lost"] and step["sign_test_p"] < 0.05, (split, step)
+
+
+def test_unknown_shipped_table_name_is_an_error() -> None:
+    with pytest.raises(TableError, match="shipped tables"):
+        shipped_table_path("shipped_tiny")

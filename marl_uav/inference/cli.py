@@ -51,8 +51,8 @@ def register(subparsers: Any) -> None:
         help="print a logit table's provenance and accuracies",
         description="Validate a logit table and print its provenance, per-split and per-ratio accuracy.",
     )
-    t.add_argument("path", nargs="?", default="shipped",
-                   help="table .npz, `shipped` (default) or `synthetic`")
+    t.add_argument("path", nargs="?", default=None,
+                   help="table .npz, `shipped`, `shipped_low_ratio` or `synthetic` (default: every shipped table)")
     t.add_argument("--json", action="store_true", help="print JSON")
     t.set_defaults(func=_table)
 
@@ -129,28 +129,48 @@ def _print_summary(prov: dict[str, Any], source: str) -> None:
 
 
 def _table(args: argparse.Namespace) -> int:
+    from marl_uav.inference.table import SHIPPED_TABLES
+
+    if args.path is not None:
+        report = _table_report(args.path)
+        if args.json:
+            print(json.dumps(report, indent=2, sort_keys=True))
+        else:
+            _print_table_report(report)
+        return 0
+    reports = {name: _table_report(name) for name in SHIPPED_TABLES}
+    if args.json:
+        print(json.dumps(reports, indent=2, sort_keys=True))
+    else:
+        for i, (name, report) in enumerate(reports.items()):
+            print(("\n" if i else "") + f"== {name} ==")
+            _print_table_report(report)
+    return 0
+
+
+def _table_report(spec: str) -> dict[str, Any]:
     from marl_uav.inference.build import table_metrics
     from marl_uav.inference.resolve import resolve_table
-    from marl_uav.inference.table import LogitTable, shipped_table_path
+    from marl_uav.inference.table import SHIPPED_TABLES, LogitTable, shipped_table_path
 
-    spec = args.path
     if spec == "synthetic":
         from marl_uav.inference.synthetic import synthetic_table
 
         table = synthetic_table()
+    elif spec in SHIPPED_TABLES:
+        path = shipped_table_path(spec)
+        table = resolve_table(spec, ratios=LogitTable.load(path).ratios) if path.is_file() else resolve_table(
+            spec, ratios=())
     else:
-        table = LogitTable.load(shipped_table_path() if spec == "shipped" else spec)
-        if spec == "shipped":
-            table = resolve_table("shipped", ratios=table.ratios)
+        table = LogitTable.load(spec)
     prov = dict(table.provenance)
     prov["metrics"] = table_metrics(table)  # recomputed from the stored values
-    if args.json:
-        report = {"source": table.source, "ratios": list(table.ratios), "provenance": prov}
-        print(json.dumps(report, indent=2, sort_keys=True))
-    else:
-        print(f"ratios Ω∖{{0}}: {list(table.ratios)}")
-        _print_summary(prov, table.source)
-    return 0
+    return {"source": table.source, "ratios": list(table.ratios), "provenance": prov}
+
+
+def _print_table_report(report: dict[str, Any]) -> None:
+    print(f"ratios Ω∖{{0}}: {report['ratios']}")
+    _print_summary(report["provenance"], report["source"])
 
 
 def _ratio_list(text: str, what: str) -> list[float]:

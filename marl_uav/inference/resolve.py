@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 from marl_uav.inference.synthetic import synthetic_table
-from marl_uav.inference.table import HOW_TO_BUILD, LogitTable, TableError, shipped_table_path
+from marl_uav.inference.table import HOW_TO_BUILD, SHIPPED_TABLES, LogitTable, TableError, shipped_table_path
 
 
 def resolve_table(spec: str, *, ratios: tuple[float, ...], samples: int = 2000, seed: int = 0) -> LogitTable:
-    """`shipped` | `synthetic` | path -> a validated table whose ratios match `ratios`."""
+    """`shipped` | `shipped_low_ratio` | `synthetic` | path -> a validated table whose ratios
+    match `ratios`."""
     if spec == "synthetic":
         table = synthetic_table(ratios=ratios, samples_per_split=samples, seed=seed)
-    elif spec == "shipped":
-        path = shipped_table_path()
+    elif spec in SHIPPED_TABLES:
+        path = shipped_table_path(spec)
         if not path.is_file():
             raise TableError(
                 f"the shipped logit table {path} is missing from this install; {HOW_TO_BUILD} "

@@ -24,6 +24,13 @@ from marl_uav.files import atomic_write
 TABLE_VERSION = 1
 SPLITS = ("drl_train", "val", "test")
 SHIPPED_TABLE = "fashion_mnist_table.npz"
+SHIPPED_TABLES = {
+    "shipped": SHIPPED_TABLE,
+    "shipped_low_ratio": "fashion_mnist_low_ratio_table.npz",
+}
+"""The tables inside the package, by the name `data.table` takes: the default build (paper Ω)
+and the low-ratio build (Ω = {0, 0.01, 0.02, 0.0275}, 5,000-sample validation and test splits;
+`configs/prepare/fashion_mnist_low_ratio.yaml`)."""
 _SUM_TOL = 2e-2  # float16 storage: a probability row sums to 1 within ~1e-3 per entry
 
 
@@ -220,6 +227,8 @@ class LogitTable:
         return table
 
 
-def shipped_table_path() -> Path:
-    """The default table that ships inside the package."""
-    return Path(str(resources.files("marl_uav") / "data" / SHIPPED_TABLE))
+def shipped_table_path(name: str = "shipped") -> Path:
+    """A table that ships inside the package (`SHIPPED_TABLES`; default: the default one)."""
+    if name not in SHIPPED_TABLES:
+        raise TableError(f"no shipped table {name!r}; the shipped tables are {sorted(SHIPPED_TABLES)}")
+    return Path(str(resources.files("marl_uav") / "data" / SHIPPED_TABLES[name]))
