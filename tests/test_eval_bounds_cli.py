@@ -1,0 +1,59 @@
+"""`marl-uav bounds`: every reference row with its wall time, JSON, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from marl_uav.cli import main
+from marl_uav.config import load_scenario
+from marl_uav.training.config import load_run_config
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--set", "data.table=synthetic", "--set", "data.synthetic_samples=200", "--episodes", "3"]
+
+
+def test_bounds_json_has_every_row_with_its_wall_time(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["bounds", *TINY, "--set", "channel.model=log_distance", "--set", "channel.path_loss_exponent=3.5",
+            "--set", "channel.ref_distance_m=100", "--d-max", "60,400", "--json"]
+    assert main(args) == 0
+    rep = json.loads(capsys.readouterr().out)
+    names = [r["name"] for r in rep["rows"]]
+    assert names == ["local_only", "ceiling", "genie", "genie_reference_path", "greedy_reference_path",
+                     "bayes_foresight", "trajectory_bound@60m", "trajectory_bound@400m"]
+    rows = {r["name"]: r for r in rep["rows"]}
+    assert all(r["wall_s"] > 0 for r in rep["rows"]) and rep["episodes"] == 3
+    assert rows["trajectory_bound@60m"]["d_dev_max_m"] <= 60.0 + 1e-6
+    assert rows["bayes_foresight"]["accuracy"] <= rows["genie_reference_path"]["accuracy"]
+    assert rows["bayes_foresight"]["upload_failure_share"] in (None, 0.0)  # it knows the channel
+
+
+def test_bounds_text_output(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bounds", *TINY]) == 0
+    out = capsys.readouterr().out
+    assert "bayes_foresight" in out and "trajectory_bound@800m" in out and "total" in out
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--d-max", "400,abc"], "--d-max"),
+        (["--d-max", "-5"], "--d-max"),
+        (["--episodes", "0"], "--episodes"),
+        (["--set", "channel.model=magic"], "channel.model"),
+        (["--set", "channel.shadowing_db=-1"], "shadowing_db"),
+    ],
+)
+def test_bounds_bad_input_is_one_line_error(extra: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bounds", *TINY, *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("marl-uav bounds: error:") and message in err and "\n" not in err
+
+
+def test_tradeoff_run_config_uses_the_tradeoff_scenario() -> None:
+    scenario = load_scenario(ROOT / "configs" / "scenario" / "tradeoff.yaml")
+    run = load_run_config(ROOT / "configs" / "tradeoff.yaml")
+    assert run.scenario == scenario
+    assert scenario.channel.model != "free_space" and scenario.data.table == "shipped_low_ratio"
