@@ -16,7 +16,12 @@ scenario:
   data:
     table: shipped_low_ratio
 train:
-  method: hdrl_moe
+  team:                 # HDRL-MoE (the default team, as configs/default.yaml)
+    heading: learned
+    router: learned
+    experts: learned
+    inference_net: moe
+    critics: unified
   episodes: 5000
   seed: 0
 eval:

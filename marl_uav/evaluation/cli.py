@@ -17,7 +17,6 @@ from typing import Any
 
 from marl_uav.schema import ConfigError
 
-
 _HELP = "every reference row (floor, ceiling, genies, greedy, bayes_foresight, trajectory bound) of a scenario"
 _DESCRIPTION = (
     "Evaluate the reference rows of a scenario on the fixed test episodes without training: "
