@@ -139,3 +139,23 @@ def test_channel_config_rejects_bad_values() -> None:
                      ({"shadowing_db": -2.0}, "shadowing_db"), ({"path_loss_exponent": math.inf}, "channel")]:
         with pytest.raises(ConfigError, match=what):
             ChannelConfig(**kw)  # type: ignore[arg-type]
+
+
+def test_observation_rate_features_use_the_channel_model_and_the_slot_shadowing() -> None:
+    from marl_uav.config import ObservationConfig
+    from marl_uav.sim import global_state, observation
+
+    base = small_scenario(observation=ObservationConfig(extra_features=True))
+    cfg = dataclasses.replace(base, channel=ChannelConfig(model="al_hourani", environment="dense_urban",
+                                                          shadowing_db=4.0))
+    w = World.build(cfg)
+    st = reset(w, [5, 6])
+    for _ in range(7):
+        advance(w, st, np.array([0.3, -2.0]))
+    k = w.num_gds
+    expected = rates(st.q_B2, w.gd_xy_K2, H, cfg.channel, st.shadow_db_BNK[:, st.slot]) / w.max_rate
+    np.testing.assert_allclose(observation(w, st)[:, 3 + k : 3 + 2 * k], expected, rtol=1e-6)
+    gs = global_state(w, st)
+    d = gs.shape[1] - 2 * k
+    np.testing.assert_allclose(gs[:, d : d + k], expected, rtol=1e-6)
+    assert w.max_rate == pytest.approx(float(rates(np.zeros((1, 2)), np.zeros((1, 2)), H, cfg.channel)[0, 0]))
