@@ -26,7 +26,7 @@ import numpy as np
 from marl_uav.config import ScenarioConfig
 from marl_uav.inference.synthetic import synthetic_table
 from marl_uav.sim import advance, decide, reset
-from marl_uav.sim.feasibility import feasible_share, period_capacity
+from marl_uav.sim.feasibility import episode_shadowing, feasible_share, period_capacity
 from marl_uav.sim.geometry import path_deviation, path_length, reference_polyline
 from marl_uav.sim.world import World
 
@@ -84,7 +84,7 @@ def serve_reports(world: World) -> list[ServeReport]:
     for k, gd in enumerate(world.gd_xy_K2):
         targets = np.where(detour_BN[:, :, None], gd[None, None, :], follow_N2[None])
         traj = fly_toward(world, targets)
-        cap = period_capacity(world, traj)[:, periods, k]
+        cap = period_capacity(world, traj, episode_shadowing(world, [0]))[:, periods, k]  # shadowing: episode 0's
         served = (cap >= need).any(axis=1)
         dev = path_deviation(traj, ref)
         loiter = fly_toward(world, np.broadcast_to(gd, (1, n, 2)).copy())
@@ -127,7 +127,7 @@ def detour_trajectory(world: World, report: ServeReport) -> np.ndarray | None:
 
 def per_gd_feasibility(world: World) -> np.ndarray:
     """(K, |Ω|) share of periods in which each ratio is feasible for each GD, UAV on the path."""
-    cap = period_capacity(world, world.ref_xy_N2[None])[0]
+    cap = period_capacity(world, world.ref_xy_N2[None], episode_shadowing(world, [0]))[0]  # as feasible_share
     periods = [p for p in range(world.schedule.num_periods) if world.schedule.decision_slot(p) is not None]
     cap = cap[periods]  # (P, K)
     need_W = world.ratios_W * world.cfg.offload.payload_bits
