@@ -128,10 +128,9 @@ class TrainConfig:
     """**(ours)** The critic also sees the training progress e / 5000 at which each replayed
     episode was collected (a "fingerprint", Foerster et al. 2017, *Stabilising experience replay
     for deep multi-agent RL*), and the actors are scored at the current progress. Without it the
-    critic explains the rise of the return as the inference actors learn by whatever else
-    distinguishes old data from new — the flight — and the UAV actor chases that: measured, the
-    learned UAV turned away from the duty path after ~300 episodes while the critic rated the
-    reverse heading 0.5 above the path's (docs/training.md)."""
+    critic can explain the rise of the return as the inference actors learn by whatever else
+    distinguishes old data from new — the flight — and the UAV actor chases that
+    (docs/training.md, the update path)."""
     deviation_timing: Literal["slot", "next"] = "next"
     """When the critic is charged the deviation term. `slot` (paper): r[n] holds −λ‖q[n] −
     q_ref[n]‖², which no action of slot n affects. `next` **(ours)**: r[n] holds slot n+1's term
@@ -172,12 +171,8 @@ class TrainConfig:
     heading_residual_penalty: float = 0.05
     """**(ours)** With `heading_head = residual`: the actor loss adds this weight times the mean
     squared turn δ (rad²) away from the duty path's direction, so the UAV leaves its duty only
-    where the critic's gradient says that pays more than the penalty. 0 = off. Measured (one
-    seed, 1,500 episodes, validation split): without it GI's learned UAV drifted to d_dev ≈ 500 m
-    within 500 episodes and HDRL-MoE's to 60–190 m, on a scenario where flying buys the genie
-    ≤ 0.5 points, i.e. the critic's heading gradient is mostly noise that Adam follows at a fixed
-    step size; with 0.05 both stay on the duty path (d_dev 21 m) and accuracy is unchanged or
-    better (HDRL-MoE 86.17 vs 86.00 %). docs/training.md."""
+    where the critic's gradient says that pays more than the penalty. 0 = off. Why 0.05, with
+    the measurements that chose it on the validation split: docs/training.md (the update path)."""
 
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
