@@ -154,11 +154,14 @@ class TrainConfig:
     pull the gating toward the best by cross-entropy, −Σ_{k∈S*} log softmax(z_ξ)_k."""
     gating_candidates: int = 64
     """Largest candidate set the gating step scores per decision state **(ours)**."""
-    gating_rows: int = 8192
-    """Most critic evaluations (decision states × candidates) one gating step makes **(ours)**:
-    beyond it the step scores a random subset of the mini-batch's decision states (from the
-    actor-noise stream), so its cost stays bounded at large K (K = 64: 64 candidates × 128
-    states instead of × 768). Below it (K = 4: 6 × 768) every state is scored."""
+    gating_rows: int = 2048
+    """Most critic evaluations (decision states × candidates) one gating step makes **(ours,
+    speed knob)**: it scores a random subset of the mini-batch's decision states (from the
+    actor-noise stream) of at most gating_rows / candidates states, so its cost stays bounded
+    (K = 4: 6 candidates × 341 of the 768 states; K = 64: 64 candidates × 32 states). The step
+    is a cross-entropy pull toward the critic's best subset, so a few hundred states per update
+    carry its signal; scoring the whole batch costs more than the rest of an update
+    (docs/training.md, performance)."""
     heading_encoding: Literal["angle", "unit"] = "unit"
     """How the critic sees the heading: `angle` (paper) θ ∈ [−π, π], which jumps by 2π where the
     flight does not; `unit` **(ours)** (cos θ, sin θ)."""
