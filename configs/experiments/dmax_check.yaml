@@ -4,7 +4,7 @@
 #   marl-uav sweep --config configs/experiments/dmax_check.yaml --workers 2
 name: dmax_check
 description: "d_max 400 vs 800 m, Lagrangian constraint, HDRL-MoE and GI, K=4, U=2"
-base: null
+base: ../train/paper_update.yaml   # the paper's update path, as its committed results (docs/results/dmax_check.md)
 methods: [hdrl_moe, gi]
 seeds: [0, 1, 2]
 overrides:

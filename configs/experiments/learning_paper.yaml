@@ -5,7 +5,7 @@
 #   marl-uav sweep --config configs/experiments/learning_paper.yaml --workers 2
 name: learning_paper
 description: "K=4, U=2, d_max=0.8 km: HDRL-MoE, FT, GI with the paper-exact update path"
-base: configs/train/paper_update.yaml
+base: ../train/paper_update.yaml
 methods: [hdrl_moe, ft, gi]
 seeds: [0, 1, 2]
 overrides:
