@@ -1,6 +1,13 @@
 """The HDRL-MoE learner (paper §IV-D, Algorithm 1): networks, targets, optimisers, one update.
 
-`update(batch, ...) -> UpdateStats` on a mini-batch of whole episodes (B episodes × N slots):
+`update(batch, ...) -> UpdateStats` on a mini-batch of whole episodes (B episodes × N slots).
+The bullets below are the paper's update path (`configs/train/paper_update.yaml`); the default
+`train.*` switches fix and extend it (docs/training.md, "The update path"): consistent masks in
+the actor loss and the target (`target_decision`, `live_decision`), the phase, reference offsets
+and a fingerprint in the critic input (`critic_inputs`), period-aligned targets (`SlotIndex`),
+the local-answer baseline and re-timed deviation (`rewards`), a relaxed top-U
+(`agents.networks.relaxed_top_k`), the critic-guided gating step (`_gating_step`, candidates
+scored by `Critics.score_subsets`) and the residual UAV actor's penalty.
 
 * stored joint action ã[n] = [θ[n], ẑ_ξ, ξ ⊙ ẑ_ω] with the period's decision vectors held from
   its decision slot to its end and zeros before the decision (`ObsLayout`-free: the schedule's

@@ -75,6 +75,8 @@ from marl_uav.training.diagnostics import DIAGNOSTIC_KEYS, DiagnosticStates, dia
 from marl_uav.training.learner import Learner
 from marl_uav.training.replay import EpisodeBatch, EpisodeReplay
 
+UPDATE_KEYS = ("critic_loss", "actor_loss", "q_mean", "td_error", "gating_loss", "q0_mean", "return0_mean")
+"""The `Learner.update` statistics each log row carries (NaN before the first update)."""
 LOG = "log.csv"
 METRICS = "metrics.json"
 LOG_FIELDS = (
@@ -90,13 +92,7 @@ LOG_FIELDS = (
     "tau_xi",
     "tau_omega",
     "noise_var",
-    "critic_loss",
-    "actor_loss",
-    "q_mean",
-    "td_error",
-    "gating_loss",
-    "q0_mean",
-    "return0_mean",
+    *UPDATE_KEYS,
     *DIAGNOSTIC_KEYS,
     "offload_share_min",
     "offload_share_max",
@@ -319,10 +315,7 @@ def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: b
     )
     t0 = time.perf_counter()
     start_done = run.done
-    stats_u: dict[str, float] = {
-        key: float("nan")
-        for key in ("critic_loss", "actor_loss", "q_mean", "td_error", "gating_loss", "q0_mean", "return0_mean")
-    }
+    stats_u: dict[str, float] = {key: float("nan") for key in UPDATE_KEYS}
     diag: dict[str, float] = {key: float("nan") for key in DIAGNOSTIC_KEYS}
     diag_states = (
         DiagnosticStates.build(run.world, run.learner, seed=t.seed, critic_state=t.critic_input == "state")
@@ -492,19 +485,7 @@ def _row(
         "tau_xi": expl.tau_xi,
         "tau_omega": expl.tau_omega,
         "noise_var": expl.noise_var,
-        **{
-            key: u[key]
-            for key in (
-                "critic_loss",
-                "actor_loss",
-                "q_mean",
-                "td_error",
-                "gating_loss",
-                "q0_mean",
-                "return0_mean",
-                *DIAGNOSTIC_KEYS,
-            )
-        },
+        **{key: u[key] for key in (*UPDATE_KEYS, *DIAGNOSTIC_KEYS)},
         "offload_share_min": float(st.attempts_BK[i].min()) / periods,
         "offload_share_max": float(st.attempts_BK[i].max()) / periods,
         "served_dist_m": float(st.served_dist_m_B[i]),
