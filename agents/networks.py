@@ -76,10 +76,6 @@ class ReferenceFrame:
         d = self.offsets_np(obs_BD, 1)
         return np.arctan2(d[:, 1], d[:, 0]), (d / self.half_2).astype(np.float32)
 
-    def base_heading_np(self, obs_BD: np.ndarray) -> np.ndarray:
-        """(B,) heading from q[n] toward q_ref[n+1] (float64), read from the observation."""
-        return self.heading_inputs_np(obs_BD)[0]
-
     def features_np(self, obs_BD: np.ndarray, aheads: tuple[int, ...]) -> np.ndarray:
         """(B, 2·len(aheads)) float32 offsets to the checkpoints n + ahead, normalised by the
         area's half extent (o[n]'s position scale)."""

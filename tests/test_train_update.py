@@ -198,7 +198,7 @@ def test_untrained_residual_actor_flies_the_duty_and_its_numpy_copy_agrees() -> 
     while st_.slot < world.num_slots - 1:
         o = uav_observation(world, st_)
         th = heading.heading(world, st_, explore=False)
-        base = learner.uav.frame.base_heading_np(o)
+        base = learner.uav.frame.heading_inputs_np(o)[0]
         assert np.all(np.abs(np.angle(np.exp(1j * (th - base)))) < 0.2)  # within ~11° of the checkpoint
         np.testing.assert_allclose(NumpyUAVActor(learner.uav)(o), th, atol=1e-5)
         advance(world, st_, th)

@@ -153,13 +153,13 @@ class Learner:
         critic_obs_dim: int,
         num_gds: int,
         num_ratios: int,
-        max_offload: int | None = None,
-        frame: ReferenceFrame | None = None,
+        max_offload: int,
+        frame: ReferenceFrame | None,
     ) -> None:
         self.cfg = cfg
         self.index = SlotIndex(schedule, gamma=cfg.gamma, target=cfg.critic_target)
         self.k, self.w = num_gds, num_ratios
-        self.u = max_offload if max_offload is not None else max(1, num_gds // 2)
+        self.u = max_offload
         uav_dim = obs_dim + 2 * num_gds
         self.heading_dim = HEADING_DIMS[cfg.heading_encoding]
         critic_in = (
