@@ -211,3 +211,72 @@ def test_analysis_notebook_runs_on_a_sweep(tmp_path: Path, monkeypatch: pytest.M
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+def test_variants_tie_keys_and_cross_the_grid(tmp_path: Path) -> None:
+    exp = _exp(methods=("ft",), seeds=(0,),
+               variants=({}, {"scenario.gds.count": 4, "scenario.offload.max_offload": 1}))  # fmt: skip
+    points = exp.grid_points()
+    assert len(points) == 4 and points[1] == {"scenario.reward.d_max_m": 20.0, "scenario.gds.count": 4,
+                                              "scenario.offload.max_offload": 1}  # fmt: skip
+    res = json.loads(run_sweep(exp, tmp_path / "v", train_fn=fake_train, load_fn=fake_load, progress=False).read_text())
+    assert [g["label"] for g in res["groups"]] == ["d_max_m=20.0", "d_max_m=20.0,count=4,max_offload=1",
+                                                   "d_max_m=800.0", "d_max_m=800.0,count=4,max_offload=1"]  # fmt: skip
+    recs = [json.loads(p.read_text()) for p in (tmp_path / "v").glob(f"runs/*/{RESULT}")]
+    assert sorted((r["config"]["scenario"]["gds"]["count"], r["config"]["scenario"]["offload"]["max_offload"])
+                  for r in recs) == [(3, 2), (3, 2), (4, 1), (4, 1)]  # fmt: skip
+    with pytest.raises(ConfigError, match="variants\\[0\\].*grid axis"):
+        _exp(variants=({"scenario.reward.d_max_m": 5.0},))
+    with pytest.raises(ConfigError, match="variants\\[1\\].*repeats"):
+        _exp(variants=({"train.decay": 0.9}, {"train.decay": 0.9}))
+    with pytest.raises(ConfigError, match="variants\\[0\\].*dotted"):
+        _exp(variants=({"decay": 0.9},))
+    with pytest.raises(ConfigError, match="train.seed"):
+        _exp(variants=({"train.seed": 4},))
+
+
+def test_a_finished_run_is_reused_from_a_moved_base(tmp_path: Path) -> None:
+    """A sweep resumed from another checkout (the base file at another path, same content)
+    reuses its finished runs; a base with other content is still refused."""
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    a.write_text("train:\n  lr_actor: 0.001\n")
+    b.write_text(a.read_text())
+    exp = _exp(methods=("ft",), seeds=(0,), grid=(), base=str(a))
+    run_sweep(exp, tmp_path / "s", train_fn=fake_train, load_fn=fake_load, progress=False)
+    run_sweep(_exp(methods=("ft",), seeds=(0,), grid=(), base=str(b)), tmp_path / "s", train_fn=fake_train,
+              load_fn=fake_load, progress=False)  # fmt: skip
+    assert (next((tmp_path / "s").glob("runs/*/train")) / "calls.txt").read_text() == "x"
+    b.write_text("train:\n  lr_actor: 0.002\n")
+    with pytest.raises(ConfigError, match="other settings"):
+        run_sweep(_exp(methods=("ft",), seeds=(0,), grid=(), base=str(b)), tmp_path / "s", train_fn=fake_train,
+                  load_fn=fake_load, progress=False)  # fmt: skip
+
+
+SECTION_V = {  # experiment file: (runs planned, methods)
+    "paper_fig3": (108, 6), "tradeoff_fig3": (108, 6), "tradeoff_main": (18, 6), "paper_noniid": (18, 6),
+    "tradeoff_noniid": (18, 6), "paper_table5": (24, 2), "tradeoff_table5": (24, 2), "paper_table5_large": (6, 1),
+    "tradeoff_table5_large": (6, 1), "paper_table3": (57, 1),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(SECTION_V))
+def test_section_v_experiment_files_resolve(name: str) -> None:
+    from marl_uav.training.config import load_run_config
+
+    exp, _ = load_experiment(Path(__file__).parents[1] / "configs" / "experiments" / f"{name}.yaml")
+    runs = plan_runs(exp)
+    assert (len(runs), len(exp.methods)) == SECTION_V[name] and exp.seeds == (0, 1, 2)
+    cfgs = [load_run_config(r.base, list(r.overrides)) for r in runs]
+    scen = {c.scenario.data.table for c in cfgs}
+    assert scen == ({"shipped_low_ratio"} if name.startswith("tradeoff") else {"shipped"})
+    if "table5" in name:  # U = K/2 at every K
+        assert all(c.scenario.offload.max_offload * 2 == c.scenario.gds.count for c in cfgs)
+    if "fig3" in name:
+        assert all(c.train.constraint == "lagrangian" for c in cfgs)
+        assert sorted({c.scenario.reward.d_max_m for c in cfgs}) == [100, 200, 400, 600, 800, 1000]
+    if name == "paper_table3":  # each variant changes exactly one field of the default
+        base = cfgs[0].train
+        for c in cfgs[3::3]:
+            changed = [f for f in ("tau_xi0", "tau_omega0", "lr_actor", "lr_critic", "heading_noise_var0", "decay")
+                       if getattr(c.train, f) != getattr(base, f)]  # fmt: skip
+            assert len(changed) == 1

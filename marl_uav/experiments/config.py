@@ -11,6 +11,9 @@ An experiment YAML under `configs/experiments/` holds values only (unknown keys 
     grid:                            # the Cartesian product of the axes; each point is a group
       - key: scenario.reward.d_max_m
         values: [400, 600, 800, 1000]
+    variants:                        # optional: named points (several keys tied together, or
+      - {}                           # one-at-a-time changes), crossed with the grid; {} = the base
+      - {scenario.gds.count: 8, scenario.offload.max_offload: 4}
 
 A method is a preset team; an ablation over parts is a grid axis over a team key, e.g.
 `{key: train.team.router, values: [learned, greedy_entropy, random]}` (the grid applies after
@@ -70,6 +73,10 @@ class ExperimentConfig:
     """`section.key=value` overrides applied to every run (before the grid point's)."""
     grid: tuple[GridAxis, ...] = ()
     """Swept run-config fields (Cartesian product); empty = one group."""
+    variants: tuple[Any, ...] = ()
+    """Points that are not a product: each a mapping {dotted key: value} applied together (Table V's
+    K with U = K/2; Table III's one-hyper-parameter-at-a-time rows; `{}` = the base), crossed with
+    the grid. Empty = the grid alone."""
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:
@@ -89,17 +96,32 @@ class ExperimentConfig:
         for o in self.overrides:
             if "=" not in o:
                 raise ConfigError(f"overrides: {o!r} is not section.key=value")
+        seen: set[str] = set()
+        for i, v in enumerate(self.variants):
+            if not isinstance(v, dict) or any(not isinstance(k, str) or "." not in k for k in v):
+                raise ConfigError(
+                    f"variants[{i}]: expected a mapping of dotted run-config keys to values, e.g. "
+                    f"{{scenario.gds.count: 8}}, got {v!r}"
+                )
+            clash = sorted(set(v) & set(keys))
+            if clash:
+                raise ConfigError(f"variants[{i}]: {clash} also a grid axis; set a key in one place")
+            label = repr(sorted(v.items(), key=lambda kv: kv[0]))
+            if label in seen:
+                raise ConfigError(f"variants[{i}]: repeats an earlier variant {v!r}")
+            seen.add(label)
+        keys = keys + [k for v in self.variants for k in v]
         reserved = "train.seed"
         if reserved in keys or any(o.split("=", 1)[0].strip() == reserved for o in self.overrides):
             raise ConfigError(f"overrides/grid: {reserved} is set by seeds, not by overrides")
 
     def grid_points(self) -> list[dict[str, Any]]:
-        """Every grid point as {key: value}, in axis order (one empty point without a grid)."""
-        if not self.grid:
-            return [{}]
-        return [
+        """Every grid point as {key: value}, in axis order, each crossed with every variant (one
+        empty point without a grid or variants)."""
+        combos = [
             dict(zip([a.key for a in self.grid], combo)) for combo in itertools.product(*(a.values for a in self.grid))
         ]
+        return [{**c, **v} for c in combos for v in (self.variants or ({},))]
 
 
 def load_experiment(path: str | Path, overrides: list[str] | None = None) -> tuple[ExperimentConfig, Path]:

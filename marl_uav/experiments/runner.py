@@ -129,7 +129,7 @@ def run_one(
     done = run_dir / RESULT
     if done.is_file():
         record = json.loads(done.read_text())
-        if record.get("overrides") != list(spec.overrides) or record.get("base") != spec.base:
+        if record.get("overrides") != list(spec.overrides) or not _same_base(record, spec, config_fn):
             raise ConfigError(
                 f"{done}: this run was finished with other settings (overrides {record.get('overrides')}, base "
                 f"{record.get('base')}); now asked for {list(spec.overrides)}, base {spec.base}. Use another --out "
@@ -143,6 +143,17 @@ def run_one(
     cfg = config_fn(spec.base, list(spec.overrides))
     with removed_on_failure(run_dir, keep=KEEP):
         return _run_one(spec, run_dir, cfg, t0, train_fn, load_fn)
+
+
+def _same_base(record: dict[str, Any], spec: RunSpec, config_fn: ConfigFn | None) -> bool:
+    """The finished run started from the same base: the same path, or (a moved checkout, a
+    snapshot) a base that resolves to the same run config."""
+    if record.get("base") == spec.base:
+        return True
+    if record.get("base") is None or spec.base is None or "config" not in record:
+        return False
+    cfg = (config_fn or default_config)(spec.base, list(spec.overrides))
+    return bool(to_dict(cfg) == record["config"])
 
 
 def _run_one(spec: RunSpec, run_dir: Path, cfg: Any, t0: float, train_fn: TrainFn, load_fn: LoadFn) -> dict[str, Any]:
