@@ -21,6 +21,7 @@ _COMMANDS = (
     ("marl_uav.tools.cli", "register"),  # scenario, bench
     ("marl_uav.training.cli", "register"),  # train, evaluate, run
     ("marl_uav.experiments.cli", "register"),  # sweep, plot
+    ("marl_uav.experiments.report_cli", "register"),  # report
     ("marl_uav.evaluation.cli", "register"),  # bounds
 )
 

@@ -46,7 +46,7 @@ RESULT = "result.json"
 RESULTS_JSON = "results.json"
 RESULTS_MD = "results.md"
 TRAJECTORIES = "trajectories.npz"
-BOUND_ROWS = ("local_only", "genie_reference_path", "genie", "ceiling")
+BOUND_ROWS = ("local_only", "genie_reference_path", "greedy_reference_path", "bayes_foresight", "genie", "ceiling")
 KEEP = (RESULT, "checkpoint.pt", "checkpoint.prev.pt")
 """Files that make a failed sweep's directory worth keeping: a finished run, a resumable training."""
 
@@ -283,7 +283,8 @@ def group_tables(exp: ExperimentConfig, records: list[dict[str, Any]]) -> dict[s
             first_method = recs[0]["method"]
             ref = sorted((r for r in recs if r["method"] == first_method), key=lambda r: r["seed"])
             for name in BOUND_ROWS:
-                table.add(name, [r["bounds"][name] for r in ref], kind="bound")
+                if all(name in r["bounds"] for r in ref):  # (runs finished before a row existed lack it)
+                    table.add(name, [r["bounds"][name] for r in ref], kind="bound")
         tables[label] = table
     return tables
 

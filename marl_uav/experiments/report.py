@@ -1,0 +1,389 @@
+"""`marl-uav report`: a finished (or partly finished) sweep as a committed result — what
+`docs/results/<experiment>.{json,md}` hold and what `analysis/section_v.ipynb` draws.
+
+Beside the sweep's own tables (`results.json`: each method's mean ± std over seeds, the genie on
+each policy's flight, the scenario bounds local-only / genie / ceiling / greedy and
+`bayes_foresight` on the reference path) the report adds, per grid point:
+
+- the **trajectory bound** (`bayes_foresight` on the best flight a cross-entropy search finds
+  within the point's d_max; label-free, so it is what a policy that knows only the entropies
+  could reach) — computed once per point and cached in the sweep folder (`report_cache.json`);
+- per run: the training curve binned to 50 episodes (reward, accuracy), the **convergence
+  episode** (Fig. 5: the first episode whose 100-episode moving-average reward covers 95 % of the
+  way from the first 100 episodes' mean to the last 500's) and, for seed 0, the first three test
+  flights (Fig. 4);
+- the compute: the sum of the runs' train + evaluation seconds (each run is one thread) and,
+  when given, the sweep's wall time;
+- the paper's numbers for the experiment (`paper_values`).
+
+The markdown has the tables and the comparisons a reader of §V looks for (gaps to HDRL-MoE per
+grid point beside the paper's, Table IV per GD, Table V per K, Table III per setting).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from marl_uav.experiments.config import ExperimentConfig
+from marl_uav.experiments.paper_values import paper_values
+from marl_uav.experiments.runner import RESULTS_JSON, TRAJECTORIES, collect_records, grid_label, group_tables
+from marl_uav.files import write_text_atomic
+from marl_uav.schema import from_dict, read_yaml, write_json_atomic
+
+CACHE = "report_cache.json"
+AGGREGATE_KEYS = (
+    "accuracy",
+    "accuracy_per_gd",
+    "offload_success_ratio_per_gd",
+    "offload_success_ratio_mean",
+    "offload_share",
+    "offload_share_per_gd",
+    "d_dev_mean",
+    "d_dev_max",
+    "greedy_agreement",
+    "served_distance_m",
+    "reward_mean",
+)
+SUMMARY_KEYS = ("accuracy", "offload_success_ratio_mean", "offload_share", "d_dev_mean", "d_dev_max")
+BIN = 50
+"""Episodes per bin of the committed training curves."""
+TRAJECTORY_BOUND_MAX_K = 16
+"""The trajectory search is skipped above this K (its CEM cost grows with K; none of the paper's
+K > 16 claims needs it)."""
+
+
+def convergence_episode(
+    reward: Sequence[float] | np.ndarray, *, window: int = 100, final: int = 500, frac: float = 0.95
+) -> int | None:
+    """The first episode at which the `window`-episode moving average of `reward` has covered
+    `frac` of the way from the first window's mean to the last `final` episodes' mean; None if the
+    curve is shorter than window + final or never rose."""
+    r = np.asarray(reward, dtype=float)
+    if len(r) < window + final:
+        return None
+    start, end = float(r[:window].mean()), float(r[-final:].mean())
+    if not end > start:
+        return None
+    ma = np.convolve(r, np.ones(window) / window, mode="valid")  # ma[i] = mean of r[i : i + window]
+    hit = np.nonzero(ma >= start + frac * (end - start))[0]
+    return int(hit[0] + window - 1) if len(hit) else None
+
+
+def _log(train_dir: Path) -> dict[str, np.ndarray] | None:
+    path = train_dir / "log.csv"
+    if not path.is_file():
+        return None
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return None
+    return {k: np.array([float(r[k]) for r in rows]) for k in ("episode", "reward", "accuracy")}
+
+
+def _binned(x: np.ndarray) -> list[float]:
+    n = len(x) // BIN
+    return [round(float(v), 5) for v in x[: n * BIN].reshape(n, BIN).mean(axis=1)]
+
+
+def run_extras(run_dir: Path, seed: int) -> dict[str, Any]:
+    """Training curve, convergence episode and (seed 0) the first three test flights of one run."""
+    out: dict[str, Any] = {}
+    log = _log(run_dir / "train")
+    if log is not None and len(log["episode"]) == int(log["episode"][-1]) + 1:  # one row per episode
+        out["curve"] = {"bin": BIN, "reward": _binned(log["reward"]), "accuracy": _binned(log["accuracy"])}
+        out["convergence_episode"] = convergence_episode(log["reward"])
+    traj = run_dir / TRAJECTORIES
+    if seed == 0 and traj.is_file():
+        with np.load(traj) as z:
+            out["flights"] = np.round(z["policy"][:3], 1).tolist()
+            out["reference"] = np.round(z["reference"], 1).tolist()
+            out["gd_xy"] = np.round(z["gd_xy"], 1).tolist()
+    return out
+
+
+def _config_key(cfg: dict[str, Any]) -> str:
+    keep = {"scenario": cfg["scenario"], "eval": cfg["eval"]}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def trajectory_bounds(records: list[dict[str, Any]], sweep_dir: Path, *, compute: bool = True) -> dict[str, Any]:
+    """Per group label: the trajectory bound's metrics (cached in `report_cache.json`, keyed by the
+    scenario + evaluation config), or None where skipped (K above TRAJECTORY_BOUND_MAX_K)."""
+    from marl_uav.config import ScenarioConfig
+    from marl_uav.evaluation.bounds import trajectory_bound
+    from marl_uav.evaluation.config import EvalConfig
+    from marl_uav.evaluation.metrics import evaluation_world
+
+    cache_path = sweep_dir / CACHE
+    cache: dict[str, Any] = json.loads(cache_path.read_text()) if cache_path.is_file() else {}
+    out: dict[str, Any] = {}
+    for rec in records:
+        label = rec["group"]
+        if label in out:
+            continue
+        key = _config_key(rec["config"])
+        if key not in cache and compute:
+            scen = from_dict(ScenarioConfig, rec["config"]["scenario"])
+            ev = from_dict(EvalConfig, rec["config"]["eval"])
+            if scen.gds.count > TRAJECTORY_BOUND_MAX_K:
+                cache[key] = None
+            else:
+                world = evaluation_world(scen, ev)
+                cache[key] = trajectory_bound(world, episodes=ev.episodes, seed=ev.seed).metrics
+            write_json_atomic(cache_path, cache)
+        out[label] = cache.get(key)
+    return out
+
+
+def _fmt(cell: dict[str, Any] | None, scale: float = 100.0, digits: int = 2) -> str:
+    if not cell or cell.get("mean") is None:
+        return "—"
+    return f"{scale * cell['mean']:.{digits}f} ± {scale * cell['std']:.{digits}f}"
+
+
+def _acc(table: dict[str, Any], name: str) -> dict[str, Any] | None:
+    for row in table["rows"]:
+        if row["name"] == name:
+            cell: dict[str, Any] = row["cells"]["accuracy"]
+            return cell
+    return None
+
+
+def _gap(runs: list[dict[str, Any]], group: str, a: str, b: str) -> dict[str, Any] | None:
+    """Mean ± std over seeds of acc(a) − acc(b), seeds paired (same training seed)."""
+    acc = {(r["method"], r["seed"]): r["metrics"]["accuracy"] for r in runs if r["group"] == group}
+    d = [100 * (acc[a, s] - acc[b, s]) for (m, s) in acc if m == a and (b, s) in acc]
+    if not d:
+        return None
+    std = float(np.std(d, ddof=1)) if len(d) > 1 else 0.0
+    return {"mean": float(np.mean(d)), "std": std, "n": len(d)}
+
+
+def _pivot_md(data: dict[str, Any], methods: Sequence[str], extra_rows: Sequence[str] = ()) -> list[str]:
+    groups = data["groups"]
+    md = ["| | " + " | ".join(g["label"] for g in groups) + " |", "|---|" + "---:|" * len(groups)]
+    for name in [*methods, *extra_rows]:
+        cells = [_fmt(_acc(g["table"], name)) for g in groups]
+        if any(c != "—" for c in cells):
+            md.append(f"| {name} | " + " | ".join(cells) + " |")
+    return md
+
+
+def _gaps_md(data: dict[str, Any], methods: Sequence[str]) -> list[str]:
+    groups = data["groups"]
+    md = [
+        "HDRL-MoE minus each method (points, paired by seed, mean ± std):",
+        "",
+        "| | " + " | ".join(g["label"] for g in groups) + " |",
+        "|---|" + "---:|" * len(groups),
+    ]
+    for m in methods:
+        if m == "hdrl_moe":
+            continue
+        cells = []
+        for g in groups:
+            gap = _gap(data["runs"], g["label"], "hdrl_moe", m)
+            cells.append("—" if gap is None else f"{gap['mean']:+.2f} ± {gap['std']:.2f}")
+        md.append(f"| − {m} | " + " | ".join(cells) + " |")
+    return md
+
+
+def _success_md(data: dict[str, Any], group: str, methods: Sequence[str]) -> list[str]:
+    g = next((g for g in data["groups"] if g["label"] == group), None)
+    if g is None:
+        return []
+    rows = {r["name"]: r for r in g["table"]["rows"]}
+    k = max((len(r["metrics"]["offload_success_ratio_per_gd"]) for r in data["runs"]), default=0)
+    paper = data["paper"].get("table4", {}).get("rows", {})
+    md = [
+        f"Successful-offload ratio per GD (%), {group} (Table IV; mean over seeds; the paper's in brackets "
+        "where it has the method, K = 4):",
+        "",
+        "| method | " + " | ".join(f"GD {i + 1}" for i in range(k)) + " | mean | offload share per GD (%) |",
+        "|---|" + "---:|" * (k + 1) + "---|",
+    ]
+    for m in methods:
+        if m not in rows:
+            continue
+        agg = rows[m]["aggregate"]
+        per = agg.get("offload_success_ratio_per_gd") or []
+        cells = []
+        for i in range(k):
+            c = per[i] if i < len(per) else None
+            v = "—" if not c or c.get("mean") is None else f"{100 * c['mean']:.2f}"
+            if m in paper and k == 4:
+                v += f" ({paper[m][i]:.2f})"
+            cells.append(v)
+        mean = agg.get("offload_success_ratio_mean")
+        mv = "—" if not mean or mean.get("mean") is None else f"{100 * mean['mean']:.2f}"
+        if m in paper and k == 4:
+            mv += f" ({paper[m][4]:.2f})"
+        share = agg.get("offload_share_per_gd") or []
+        sh = " / ".join("—" if not c or c.get("mean") is None else f"{100 * c['mean']:.0f}" for c in share)
+        md.append(f"| {m} | " + " | ".join(cells) + f" | {mv} | {sh} |")
+    return md
+
+
+def _convergence_md(data: dict[str, Any]) -> list[str]:
+    md = [
+        "Convergence (Fig. 5): episode at which the 100-episode moving-average training reward covers 95 % of the "
+        "way from the first 100 episodes to the last 500 (mean ± std over seeds):",
+        "",
+        "| | " + " | ".join(g["label"] for g in data["groups"]) + " |",
+        "|---|" + "---:|" * len(data["groups"]),
+    ]
+    for m in data["experiment_config"]["methods"]:
+        cells = []
+        for g in data["groups"]:
+            eps = [
+                r["convergence_episode"]
+                for r in data["runs"]
+                if r["group"] == g["label"] and r["method"] == m and r.get("convergence_episode") is not None
+            ]
+            cells.append("—" if not eps else f"{np.mean(eps):.0f} ± {np.std(eps, ddof=1) if len(eps) > 1 else 0:.0f}")
+        md.append(f"| {m} | " + " | ".join(cells) + " |")
+    return md
+
+
+def build_report(
+    sweep_dir: str | Path, *, command: str | None = None, wall_s: float | None = None, bounds: bool = True
+) -> dict[str, Any]:
+    """The report of a sweep folder as a JSON-ready dict (see the module docstring)."""
+    sweep_dir = Path(sweep_dir)
+    exp = from_dict(ExperimentConfig, read_yaml(sweep_dir / "experiment.yaml"))
+    records = sorted(collect_records(sweep_dir), key=lambda r: r["run_id"])
+    if not records:
+        raise FileNotFoundError(f"{sweep_dir}: no finished run (runs/*/result.json) to report")
+    tables = group_tables(exp, records)
+    tb = trajectory_bounds(records, sweep_dir, compute=bounds)
+    old = json.loads((sweep_dir / RESULTS_JSON).read_text()) if (sweep_dir / RESULTS_JSON).is_file() else {}
+    groups = []
+    for point in exp.grid_points():
+        label = grid_label(point)
+        if not any(r["group"] == label for r in records):
+            continue
+        if tb.get(label) is not None:
+            tables[label].add("trajectory_bound", tb[label], kind="bound")
+        table = tables[label].to_dict()
+        for row in table["rows"]:  # the aggregate keeps what the report and the notebook read
+            row["aggregate"] = {k: v for k, v in row["aggregate"].items() if k in AGGREGATE_KEYS}
+        groups.append(
+            {
+                "label": label,
+                "grid": point,
+                "table": table,
+                "trajectory_bound": tb.get(label),
+                "markdown": tables[label].to_markdown(),
+            }
+        )
+    runs = []
+    for r in records:
+        extra = run_extras(sweep_dir / "runs" / r["run_id"], r["seed"])
+        own = r["bounds"].get("genie_policy_path")  # the scenario bounds are the group table's rows
+        runs.append(
+            {k: r[k] for k in ("run_id", "method", "seed", "group", "grid", "metrics", "train_s", "eval_s")}
+            | {"genie_policy_path": None if own is None else {k: own[k] for k in SUMMARY_KEYS if k in own}}
+            | extra
+        )
+    compute_s = math.fsum(r["train_s"] + r["eval_s"] for r in records)
+    return {
+        "experiment": exp.name,
+        "description": exp.description,
+        "command": command
+        or old.get("command")
+        or f"marl-uav sweep --config configs/experiments/{exp.name}.yaml --workers 2",
+        "experiment_config": read_yaml(sweep_dir / "experiment.yaml") | {"base": _base_name(exp.base)},
+        "seeds": list(exp.seeds),
+        "runs_finished": len(records),
+        "runs_planned": len(exp.methods) * len(exp.seeds) * len(exp.grid_points()),
+        "compute_s": compute_s,
+        "wall_s": wall_s,
+        "groups": groups,
+        "runs": runs,
+        "paper": paper_values(exp.name),
+    }
+
+
+def _base_name(base: str | None) -> str | None:
+    """The base as the experiment file names it (relative to configs/), not this machine's path."""
+    if base is None:
+        return None
+    parts = Path(base).parts
+    return str(Path(*parts[parts.index("configs") + 1 :])) if "configs" in parts else Path(base).name
+
+
+def report_markdown(data: dict[str, Any]) -> str:
+    methods = data["experiment_config"]["methods"]
+    md = [
+        f"# {data['experiment']}",
+        "",
+        data["description"],
+        "",
+        "Reproduce with:",
+        "",
+        f"    {data['command']}",
+        f"    marl-uav report --sweep runs/{data['experiment']} --out docs/results",
+        "",
+    ]
+    wall = "" if data["wall_s"] is None else f"; sweep wall time {data['wall_s'] / 60:.1f} min"
+    md += [
+        f"{data['runs_finished']} of {data['runs_planned']} runs finished; seeds {data['seeds']}; 200 test "
+        f"episodes per run; compute {data['compute_s'] / 3600:.2f} h of one core (train + evaluation){wall}.",
+        "",
+    ]
+    name = data["experiment"]
+    if len(data["groups"]) > 1:
+        md += [
+            "## Accuracy (%) per grid point",
+            "",
+            *_pivot_md(
+                data, methods, ("trajectory_bound", "bayes_foresight", "greedy_reference_path", "genie", "local_only")
+            ),
+            "",
+        ]
+        if "hdrl_moe" in methods and len(methods) > 1:
+            md += [*_gaps_md(data, methods), ""]
+    elif "hdrl_moe" in methods and len(methods) > 1:
+        md += [*_gaps_md(data, methods), ""]
+    if name.endswith(("fig3", "main", "noniid")):
+        label = next((g["label"] for g in data["groups"] if g["label"] in ("d_max_m=800", "default")), None)
+        if label:
+            md += [*_success_md(data, label, methods), ""]
+    if name.endswith("table5"):
+        md += [*_convergence_md(data), ""]
+    if data["paper"]:
+        md += [
+            "The paper's numbers for this experiment are the JSON's `paper` entry "
+            "(`marl_uav/experiments/paper_values.py`); docs/results/section_v.md sets them beside ours.",
+            "",
+        ]
+    md += ["## Tables per grid point", ""]
+    for g in data["groups"]:
+        md += [g["markdown"], ""]
+    return "\n".join(md)
+
+
+def write_report(
+    sweep_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    command: str | None = None,
+    wall_s: float | None = None,
+    bounds: bool = True,
+) -> Path:
+    """Write `<out_dir>/<experiment>.json` and `.md`; returns the JSON's path."""
+    data = build_report(sweep_dir, command=command, wall_s=wall_s, bounds=bounds)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{data['experiment']}.json"  # compact: the notebook reads it, people read the .md
+    write_text_atomic(path, json.dumps(data, separators=(",", ":"), allow_nan=False) + "\n")
+    write_text_atomic(out / f"{data['experiment']}.md", report_markdown(data))
+    return path
