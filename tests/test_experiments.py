@@ -72,8 +72,8 @@ def test_sweep_runs_aggregates_and_resumes(tmp_path: Path) -> None:
     assert [g["label"] for g in data["groups"]] == ["d_max_m=20.0", "d_max_m=800.0"]
     tight, loose = (g["table"] for g in data["groups"])
     names = [r["name"] for r in tight["rows"]]
-    assert names == ["ft", "genie_policy_path:ft", "gi", "genie_policy_path:gi", "local_only",
-                     "genie_reference_path", "greedy_reference_path", "bayes_foresight", "genie", "ceiling"]  # fmt: skip
+    assert names == ["ft", "genie_policy_path:ft", "gi", "genie_policy_path:gi", "local_only", "genie_reference_path",
+                     "greedy_reference_path", "bayes_foresight", "genie", "ceiling"]  # fmt: skip
     ft = tight["rows"][0]
     assert ft["runs"] == 2 and ft["cells"]["accuracy"]["std"] == 0.0  # deterministic heuristic: seeds agree
     gi = tight["rows"][2]

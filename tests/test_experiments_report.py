@@ -55,3 +55,38 @@ def test_report_adds_the_trajectory_bound_and_the_paper(tmp_path: Path, capsys: 
     assert main(["report", "--sweep", str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 2
     assert "not a sweep folder" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def _report(tmp_path: Path, name: str, **kw: object) -> dict:
+    sweep = tmp_path / name
+    run_sweep(_exp(name=name, **kw), sweep, train_fn=fake_train, load_fn=fake_load, progress=False)
+    return json.loads(write_report(sweep, tmp_path / "docs", bounds=False).read_text())
+
+
+def test_section_v_figures_and_tables_draw_what_the_reports_hold(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from marl_uav.experiments import section_v as sv
+
+    fig3 = _report(tmp_path, "paper_fig3", methods=("hdrl_moe", "gi"), seeds=(0, 1),
+                   grid=(GridAxis(key="scenario.reward.d_max_m", values=(800.0, 60.0)),))  # fmt: skip
+    fig = sv.fig3([fig3])
+    lines = fig.axes[0].get_lines()
+    assert fig.axes[0].get_xlabel() == "d_max (km)" and len(lines) >= 2
+    t4 = sv.table4(fig3, "d_max_m=800")
+    gi = next(r for r in fig3["groups"][0]["table"]["rows"] if r["name"] == "gi")
+    mean = gi["aggregate"]["offload_success_ratio_mean"]["mean"]
+    assert "| gi |" in t4 and f"{100 * mean:.2f}" in t4 and "(95.62)" not in t4  # K = 3 here: no paper column
+    t5 = _report(tmp_path, "paper_table5", methods=("hdrl_moe", "hdrl"), seeds=(0,), grid=(),
+                 variants=({"scenario.gds.count": 2, "scenario.offload.max_offload": 1},
+                           {"scenario.gds.count": 4, "scenario.offload.max_offload": 2}))  # fmt: skip
+    md = sv.table5([t5])
+    assert "K = 2" in md and "K = 4" in md and "(82.03)" in md and "(+1.42)" in md
+    acc = {(r["method"], r["grid"]["scenario.gds.count"]): 100 * r["metrics"]["accuracy"] for r in t5["runs"]}
+    assert f"{acc['hdrl_moe', 4] - acc['hdrl', 4]:+.2f}" in md.splitlines()[-1]
+    t3 = _report(tmp_path, "paper_table3", methods=("hdrl_moe",), seeds=(0,), grid=(),
+                 variants=({}, {"train.decay": 0.99}))  # fmt: skip
+    md3 = sv.table3(t3)
+    assert "decay = 0.99" in md3 and "83.42" in md3 and "-0.20" in md3
+    assert set(sv.load_reports(tmp_path / "docs")) == {"paper_fig3", "paper_table5", "paper_table3"}

@@ -54,3 +54,33 @@ def test_notebook_takes_papermill_parameters(tmp_path: Path, monkeypatch: pytest
                         kernel_name="python3", progress_bar=False)
     text = _outputs(nbformat.read(out, as_version=4))
     assert "default_table" in text and "this sweep has no grid axis" in text
+
+
+SECTION_V = ROOT / "analysis" / "section_v.ipynb"
+
+
+def test_section_v_notebook_redraws_every_committed_report(monkeypatch: pytest.MonkeyPatch) -> None:
+    """analysis/section_v.ipynb runs headless on the committed docs/results reports and names
+    each of them; where a Fig. 3 / Fig. 4 / Fig. 5 report exists a figure is drawn."""
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    from marl_uav.experiments.section_v import load_reports
+
+    monkeypatch.delenv("MARL_UAV_REPORTS", raising=False)
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+    nb = nbformat.read(SECTION_V, as_version=4)
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")  # committed clean
+    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
+                                     resources={"metadata": {"path": str(SECTION_V.parent)}})  # fmt: skip
+    client.execute()
+    text = _outputs(nb)
+    reports = load_reports(ROOT / "docs" / "results")
+    assert reports, "no committed §V report"
+    for name, rep in reports.items():
+        assert f"{name}: {rep['runs_finished']} of {rep['runs_planned']} runs" in text
+    images = sum(o.get("output_type") == "display_data" and "image/png" in o.get("data", {})
+                 for c in nb.cells for o in c.get("outputs", []))  # fmt: skip
+    drawn = sum(n in reports for n in ("paper_fig3", "tradeoff_fig3")) > 0
+    drawn += sum(n in reports for n in ("paper_noniid", "tradeoff_noniid", "paper_table5", "tradeoff_table5"))
+    assert images >= drawn

@@ -94,12 +94,17 @@ def _binned(x: np.ndarray) -> list[float]:
 
 
 def run_extras(run_dir: Path, seed: int) -> dict[str, Any]:
-    """Training curve, convergence episode and (seed 0) the first three test flights of one run."""
+    """Training curve, convergence episode, the last-100-episode learning diagnostics and (seed 0)
+    the first three test flights of one run."""
     out: dict[str, Any] = {}
     log = _log(run_dir / "train")
     if log is not None and len(log["episode"]) == int(log["episode"][-1]) + 1:  # one row per episode
         out["curve"] = {"bin": BIN, "reward": _binned(log["reward"]), "accuracy": _binned(log["accuracy"])}
         out["convergence_episode"] = convergence_episode(log["reward"])
+    summary = run_dir / "train" / "metrics.json"
+    if summary.is_file():  # the learning diagnostics over the last 100 training episodes
+        training = json.loads(summary.read_text()).get("training", {})
+        out["training"] = {k: v for k, v in training.items() if k.startswith("last100_") or k == "wall_s_this_session"}
     traj = run_dir / TRAJECTORIES
     if seed == 0 and traj.is_file():
         with np.load(traj) as z:
