@@ -90,3 +90,26 @@ def test_section_v_figures_and_tables_draw_what_the_reports_hold(tmp_path: Path)
     md3 = sv.table3(t3)
     assert "decay = 0.99" in md3 and "83.42" in md3 and "-0.20" in md3
     assert set(sv.load_reports(tmp_path / "docs")) == {"paper_fig3", "paper_table5", "paper_table3"}
+
+
+def test_claim_verdicts_follow_their_stated_rules(tmp_path: Path) -> None:
+    from marl_uav.experiments.claims import claims, claims_markdown, gap_verdict, growth_verdict
+
+    def g(mean: float, std: float) -> dict:
+        return {"mean": mean, "std": std, "n": 3}
+
+    assert gap_verdict(g(0.5, 0.2)) == "reproduced" and gap_verdict(g(0.1, 0.2)) == "partly"
+    assert gap_verdict(g(-0.1, 0.05)) == "refuted" and gap_verdict(None) == "not run"
+    assert growth_verdict(g(0.1, 0.1), g(0.5, 0.1)) == "reproduced"
+    assert growth_verdict(g(0.1, 0.2), g(0.3, 0.2)) == "partly"
+    assert growth_verdict(g(0.3, 0.1), g(0.1, 0.1)) == "refuted"
+    # Fake runs: HDRL-MoE and GI share one team per seed (fake_load), so their gap is exactly 0:
+    # refuted, whatever the paper says; FT's deterministic follower is flat in d_max.
+    f3 = _report(tmp_path, "paper_fig3", methods=("hdrl_moe", "gi", "ft"), seeds=(0, 1),
+                 grid=(GridAxis(key="scenario.reward.d_max_m", values=(600, 800)),))  # fmt: skip
+    rows = {r["claim"]: r for r in claims({"paper_fig3": f3}, scenarios=("paper",))}
+    gi = rows["HDRL-MoE over GI at 0.8 km"]
+    assert gi["verdict"] == "refuted" and gi["ours"].startswith("+0.00 ± 0.00") and gi["paper"] == "+4.32"
+    assert rows["FT flat in d_max (range over 0.4–1.0 km)"]["verdict"] == "reproduced"
+    assert rows["HDRL-MoE over HDRL (up to)"]["verdict"] == "not run"  # no HDRL runs
+    assert "routing" in gi["bound"] and "| **refuted** |" in claims_markdown(list(rows.values()))
