@@ -113,3 +113,14 @@ def test_claim_verdicts_follow_their_stated_rules(tmp_path: Path) -> None:
     assert rows["FT flat in d_max (range over 0.4–1.0 km)"]["verdict"] == "reproduced"
     assert rows["HDRL-MoE over HDRL (up to)"]["verdict"] == "not run"  # no HDRL runs
     assert "routing" in gi["bound"] and "| **refuted** |" in claims_markdown(list(rows.values()))
+
+
+def test_report_claims_cli_writes_the_claims_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _report(tmp_path, "paper_fig3", methods=("hdrl_moe", "gi"), seeds=(0,),
+            grid=(GridAxis(key="scenario.reward.d_max_m", values=(800,)),))  # fmt: skip
+    assert main(["report", "--claims", "--out", str(tmp_path / "docs")]) == 0
+    text = (tmp_path / "docs" / "claims.md").read_text()
+    assert "| [paper_fig3](paper_fig3.md) | 2 of 2 |" in text and "HDRL-MoE over GI at 0.8 km" in text
+    assert main(["report", "--claims", "--out", str(tmp_path / "empty")]) == 2
+    assert "no report JSON" in capsys.readouterr().err
+    assert main(["report", "--out", str(tmp_path / "docs")]) == 2
