@@ -124,3 +124,25 @@ def test_report_claims_cli_writes_the_claims_table(tmp_path: Path, capsys: pytes
     assert main(["report", "--claims", "--out", str(tmp_path / "empty")]) == 2
     assert "no report JSON" in capsys.readouterr().err
     assert main(["report", "--out", str(tmp_path / "docs")]) == 2
+
+
+def test_a_sweep_run_in_parts_is_reported_against_the_whole_plan(tmp_path: Path) -> None:
+    """A sweep run a grid point at a time (each part a restricted copy of the experiment into the
+    same folder) is reported against the full experiment file: every finished group, the full
+    planned count."""
+    import yaml
+
+    full = _exp(name="paper_fig3", methods=("gi",), seeds=(0,),
+                grid=(GridAxis(key="scenario.reward.d_max_m", values=(800, 60)),))  # fmt: skip
+    part = _exp(name="paper_fig3", methods=("gi",), seeds=(0,),
+                grid=(GridAxis(key="scenario.reward.d_max_m", values=(800,)),))  # fmt: skip
+    run_sweep(part, tmp_path / "s", train_fn=fake_train, load_fn=fake_load, progress=False)
+    f = tmp_path / "paper_fig3.yaml"
+    from marl_uav.schema import to_dict
+
+    f.write_text(yaml.safe_dump(to_dict(full)))
+    data = json.loads(write_report(tmp_path / "s", tmp_path / "d", bounds=False, experiment=f).read_text())
+    assert (data["runs_finished"], data["runs_planned"]) == (1, 2)
+    assert [g["label"] for g in data["groups"]] == ["d_max_m=800"]
+    own = json.loads(write_report(tmp_path / "s", tmp_path / "e", bounds=False).read_text())
+    assert own["runs_planned"] == 1

@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from marl_uav.experiments.config import ExperimentConfig
+from marl_uav.experiments.config import ExperimentConfig, load_experiment
 from marl_uav.experiments.paper_values import paper_values
-from marl_uav.experiments.runner import RESULTS_JSON, TRAJECTORIES, collect_records, grid_label, group_tables
+from marl_uav.experiments.runner import TRAJECTORIES, collect_records, grid_label, group_tables
 from marl_uav.files import write_text_atomic
 from marl_uav.schema import from_dict, read_yaml, write_json_atomic
 
@@ -259,17 +259,28 @@ def _convergence_md(data: dict[str, Any]) -> list[str]:
 
 
 def build_report(
-    sweep_dir: str | Path, *, command: str | None = None, wall_s: float | None = None, bounds: bool = True
+    sweep_dir: str | Path,
+    *,
+    command: str | None = None,
+    wall_s: float | None = None,
+    bounds: bool = True,
+    experiment: str | Path | None = None,
 ) -> dict[str, Any]:
-    """The report of a sweep folder as a JSON-ready dict (see the module docstring)."""
+    """The report of a sweep folder as a JSON-ready dict (see the module docstring). `experiment`:
+    the experiment file whose plan the report follows (its grid points and planned runs), for a
+    sweep run in parts; default the sweep folder's `experiment.yaml` (the last part run)."""
     sweep_dir = Path(sweep_dir)
-    exp = from_dict(ExperimentConfig, read_yaml(sweep_dir / "experiment.yaml"))
+    if experiment is not None:
+        exp = load_experiment(experiment)[0]
+        exp_dict = read_yaml(experiment)
+    else:
+        exp = from_dict(ExperimentConfig, read_yaml(sweep_dir / "experiment.yaml"))
+        exp_dict = read_yaml(sweep_dir / "experiment.yaml")
     records = sorted(collect_records(sweep_dir), key=lambda r: r["run_id"])
     if not records:
         raise FileNotFoundError(f"{sweep_dir}: no finished run (runs/*/result.json) to report")
     tables = group_tables(exp, records)
     tb = trajectory_bounds(records, sweep_dir, compute=bounds)
-    old = json.loads((sweep_dir / RESULTS_JSON).read_text()) if (sweep_dir / RESULTS_JSON).is_file() else {}
     groups = []
     for point in exp.grid_points():
         label = grid_label(point)
@@ -302,10 +313,8 @@ def build_report(
     return {
         "experiment": exp.name,
         "description": exp.description,
-        "command": command
-        or old.get("command")
-        or f"marl-uav sweep --config configs/experiments/{exp.name}.yaml --workers 2",
-        "experiment_config": read_yaml(sweep_dir / "experiment.yaml") | {"base": _base_name(exp.base)},
+        "command": command or f"marl-uav sweep --config configs/experiments/{exp.name}.yaml --workers 2",
+        "experiment_config": exp_dict | {"base": _base_name(exp.base)},
         "seeds": list(exp.seeds),
         "runs_finished": len(records),
         "runs_planned": len(exp.methods) * len(exp.seeds) * len(exp.grid_points()),
@@ -383,9 +392,10 @@ def write_report(
     command: str | None = None,
     wall_s: float | None = None,
     bounds: bool = True,
+    experiment: str | Path | None = None,
 ) -> Path:
     """Write `<out_dir>/<experiment>.json` and `.md`; returns the JSON's path."""
-    data = build_report(sweep_dir, command=command, wall_s=wall_s, bounds=bounds)
+    data = build_report(sweep_dir, command=command, wall_s=wall_s, bounds=bounds, experiment=experiment)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{data['experiment']}.json"  # compact: the notebook reads it, people read the .md

@@ -21,8 +21,8 @@ def _report(args: argparse.Namespace) -> int:
         raise ConfigError(f"--sweep: {sweep} is not a sweep folder (no experiment.yaml; run `marl-uav sweep` first)")
     if args.wall_min is not None and not args.wall_min > 0:
         raise ConfigError(f"--wall-min: expected the sweep's wall time in minutes (> 0), got {args.wall_min}")
-    path = write_report(sweep, args.out, wall_s=None if args.wall_min is None else 60 * args.wall_min,
-                        bounds=not args.no_bounds)  # fmt: skip
+    wall_s = None if args.wall_min is None else 60 * args.wall_min
+    path = write_report(sweep, args.out, experiment=args.config, wall_s=wall_s, bounds=not args.no_bounds)
     print(f"wrote {path} and {path.with_suffix('.md')}")
     return _claims(Path(args.out)) if args.claims else 0
 
@@ -64,6 +64,11 @@ def register(subparsers: Any) -> None:
         "episodes, seed-0 test flights, the compute and the paper's numbers.",
     )
     p.add_argument("--sweep", default=None, help="the sweep folder (`marl-uav sweep --out`)")
+    p.add_argument(
+        "--config",
+        default=None,
+        help="the experiment file whose plan to report (a sweep run in parts; default: the sweep's own)",
+    )
     p.add_argument("--claims", action="store_true",
                    help="(re)write <out>/claims.md: every §V claim checked against the reports in <out>")  # fmt: skip
     p.add_argument("--out", default="docs/results", help="folder of the report files (default: docs/results)")
