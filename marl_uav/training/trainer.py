@@ -265,13 +265,34 @@ def flush_denormals() -> Iterator[None]:
 
 def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True) -> Path:
     """Train the learned parts of `cfg.train.team` on `cfg.scenario`; returns the run directory."""
-    t = cfg.train
     out = Path(out_dir)
-    if not t.team.learns_anything:
+    if not cfg.train.team.learns_anything:
         return _untrained(cfg, out, resume=resume)
+    set_threads(cfg)
+    run = prepare_run(cfg, out, resume=resume)
+    with rundir.RunStaging(out) as stage:
+        loop = RunLoop(cfg, run, stage, progress)
+        with flush_denormals():
+            try:
+                while not loop.finished:
+                    chunk = loop.plan()
+                    batch, st = collect_chunk(run, chunk)
+                    loop.absorb(chunk, batch, st)
+            finally:
+                loop.close()
+        return loop.finish()
+
+
+def set_threads(cfg: RunConfig) -> None:
+    """torch's intra-op threads as `train.threads` says (0: leave torch's default)."""
+    if cfg.train.threads > 0:
+        torch.set_num_threads(cfg.train.threads)
+
+
+def prepare_run(cfg: RunConfig, out: Path, *, resume: bool) -> _Run:
+    """A run's state, checked before anything is written: `--out`, the evaluation split, and with
+    `resume` the checkpoint (loaded; a damaged latest is replaced by the previous one)."""
     rundir.check_out_dir(out)
-    if t.threads > 0:
-        torch.set_num_threads(t.threads)
     run = _Run(cfg)
     _check_evaluable(cfg)
     if rundir.holds_run(out):
@@ -287,8 +308,7 @@ def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress
             raise CheckpointError(f"checkpoint {ckpt_path}: does not match this run ({exc!r:.160})") from None
         if ckpt_path != out / rundir.CHECKPOINT:  # the latest was damaged: the previous becomes the latest
             os.replace(ckpt_path, out / rundir.CHECKPOINT)
-    with rundir.RunStaging(out) as stage:
-        return _train_loop(cfg, run, stage, progress)
+    return run
 
 
 def _check_evaluable(cfg: RunConfig) -> None:
@@ -296,144 +316,158 @@ def _check_evaluable(cfg: RunConfig) -> None:
     evaluation_world(cfg.scenario, cfg.eval)
 
 
-def _train_loop(cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: bool) -> Path:
-    t = cfg.train
-    work = stage.path
-    dump_yaml(cfg, work / CONFIG)
-    rundir.cut_log(work / LOG, run.done, LOG_FIELDS)
-    seeds = episode_seeds(cfg)
-    log_fh = (work / LOG).open("a", newline="")
-    writer = csv.DictWriter(log_fh, fieldnames=LOG_FIELDS)
-    tb = _tensorboard(work) if t.tensorboard else None
-    bar = tqdm(
-        total=t.episodes,
-        initial=run.done,
-        disable=not progress,
-        desc=f"train {cfg.method}",
-        unit="ep",
-        dynamic_ncols=True,
-    )
-    t0 = time.perf_counter()
-    start_done = run.done
-    stats_u: dict[str, float] = {key: float("nan") for key in UPDATE_KEYS}
-    diag: dict[str, float] = {key: float("nan") for key in DIAGNOSTIC_KEYS}
-    diag_states = (
-        DiagnosticStates.build(run.world, run.learner, seed=t.seed, critic_state=t.critic_input == "state")
-        if t.diagnostics_every
-        else None
-    )
-    recent_acc: list[float] = []
-    with flush_denormals():
-        try:
-            while run.done < t.episodes:
-                e0 = run.done
-                count = min(t.episodes_per_collect, t.episodes - e0)
-                tau_xi, tau_om, var = t.temperatures(e0)
-                expl = Exploration(tau_xi, tau_om, var)
-                lam = run.lam
-                actors = run.actors.frozen()
-                if t.collector == "aec":
-                    batch, st = collect_aec(
-                        run.world,
-                        actors,
-                        int(seeds[e0]),
-                        expl,
-                        run.noise,
-                        critic_state=t.critic_input == "state",
-                    )
-                else:
-                    batch, st = collect_batched(
-                        run.world,
-                        actors,
-                        [int(s) for s in seeds[e0 : e0 + count]],
-                        expl,
-                        run.noise,
-                        critic_state=t.critic_input == "state",
-                    )
-                run.replay.add(with_fingerprint(batch, e0, cfg))
-                last_good = _last_good(stage, e0)
-                updated = False
-                for _ in range(count * t.updates_per_episode):
-                    if len(run.replay) >= t.warmup_episodes:
-                        idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
-                        now = fingerprint_of(e0 + count - 1)
-                        stats_u = run.learner.update(run.replay.get(idx), run.lam, expl, now).as_dict()
-                        rundir.check_finite_update(stats_u, run.lam, e0, last_good)
-                        updated = True
-                if t.constraint == "lagrangian":
-                    d_max = cfg.scenario.reward.d_max_m
-                    viol = (float(np.mean(st.d_dev_m_B)) - d_max) / d_max
-                    run.lam = float(np.clip(run.lam + t.lagrange_lr * viol, 0.0, t.lagrange_max))
-                if updated or t.constraint == "lagrangian":  # the actors collect next: they must be finite
-                    rundir.check_finite_update({}, run.lam, e0, last_good)
-                    rundir.check_finite_parameters({"uav": run.learner.uav, "inference": run.learner.inference},
-                                                   e0, last_good)  # fmt: skip
-                if diag_states is not None and (e0 % t.diagnostics_every < count or run.done == 0):
-                    diag = diagnose(run.learner, diag_states, expl, fingerprint_of(e0))
-                wall = time.perf_counter() - t0
-                for i in range(count):
-                    e = e0 + i
-                    if e % t.log_every == 0 or e == t.episodes - 1:
-                        row = _row(
-                            e,
-                            st,
-                            i,
-                            lam,
-                            expl,
-                            {**stats_u, **diag},
-                            run.learner.updates,
-                            wall,
-                            run.world.schedule.num_periods,
-                        )
-                        writer.writerow(row)
-                        if tb is not None:
-                            for key, v in row.items():
-                                if key != "episode":
-                                    tb.add_scalar(key, v, e)
-                    recent_acc.append(float(st.accuracy_B[i]))
-                run.done = e0 + count
-                bar.update(count)
-                if run.done % 50 < count:
-                    bar.set_postfix(
-                        acc=f"{np.mean(recent_acc[-100:]):.3f}",
-                        d_dev=f"{float(np.mean(st.d_dev_m_B)):.0f}",
-                        lam=f"{run.lam:.3g}",
-                        refresh=False,
-                    )
-                if (t.checkpoint_every and run.done % t.checkpoint_every < count) or run.done == t.episodes:
-                    log_fh.flush()
-                    rundir.check_finite_parameters(run.learner.modules(), e0, last_good)  # never checkpoint a NaN
-                    stage.save_checkpoint(run.state_dict())
-                _after_chunk(run.done)
-        finally:
-            bar.close()
-            log_fh.close()
-            if tb is not None:
-                tb.close()
-    wall = time.perf_counter() - t0
-    out = stage.path
-    save_atomic(run.policy_state(), out / POLICY)
-    trained = run.done - start_done
-    summary = {
-        "method": cfg.method,
-        "trained": True,
-        "episodes": t.episodes,
-        "episodes_this_session": trained,
-        "wall_s_this_session": wall,
-        "episodes_per_s": trained / wall if wall > 0 else float("nan"),
-        "final_lambda": run.lam,
-        "updates": run.learner.updates,
-        "parameter_hash": run.learner.parameter_hash(),
-    }
-    summary.update(_last_means(out / LOG))
-    merge_metrics(out, {"training": summary})
-    try:
-        from marl_uav.training.plots import plot_training_curve
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """What one chunk of a run collects: episodes e0 … e0 + count − 1 with these seeds, the
+    annealed exploration of e0, the actors' numpy snapshot and λ at its start."""
 
-        plot_training_curve(out / LOG, out / "training_curve.png", title=cfg.method)
-    except Exception as exc:  # a plot must never lose a finished run
-        print(f"warning: training curve not plotted: {exc}")
-    return out
+    e0: int
+    count: int
+    seeds: list[int]
+    expl: Exploration
+    lam: float
+    actors: TeamParts
+
+
+def collect_chunk(run: _Run, chunk: Chunk) -> tuple[EpisodeBatch, EpisodeStats]:
+    """Roll out one chunk of `run` (batched sim, or the AEC env) with its own noise stream."""
+    critic_state = run.cfg.train.critic_input == "state"
+    if run.cfg.train.collector == "aec":
+        return collect_aec(run.world, chunk.actors, chunk.seeds[0], chunk.expl, run.noise, critic_state=critic_state)
+    return collect_batched(run.world, chunk.actors, chunk.seeds, chunk.expl, run.noise, critic_state=critic_state)
+
+
+class RunLoop:
+    """One run's loop, chunk by chunk: `plan` (what to collect next), then — after the caller
+    collected it (`collect_chunk`, or `marl_uav.training.population` for several runs in one sim
+    batch) — `absorb` (replay, E updates, λ step, checks, log, checkpoint); `finish` writes the
+    policy, the metrics and the curve. The caller runs plan/absorb under `flush_denormals`,
+    then calls `close`, then `finish` (outside it, as `train` always did)."""
+
+    def __init__(self, cfg: RunConfig, run: _Run, stage: rundir.RunStaging, progress: bool) -> None:
+        t = cfg.train
+        self.cfg, self.run, self.stage = cfg, run, stage
+        work = stage.path
+        dump_yaml(cfg, work / CONFIG)
+        rundir.cut_log(work / LOG, run.done, LOG_FIELDS)
+        self.seeds = episode_seeds(cfg)
+        self.log_fh = (work / LOG).open("a", newline="")
+        self.writer = csv.DictWriter(self.log_fh, fieldnames=LOG_FIELDS)
+        self.tb = _tensorboard(work) if t.tensorboard else None
+        self.bar = tqdm(
+            total=t.episodes,
+            initial=run.done,
+            disable=not progress,
+            desc=f"train {cfg.method}",
+            unit="ep",
+            dynamic_ncols=True,
+        )
+        self.t0 = time.perf_counter()
+        self.start_done = run.done
+        self.stats_u: dict[str, float] = {key: float("nan") for key in UPDATE_KEYS}
+        self.diag: dict[str, float] = {key: float("nan") for key in DIAGNOSTIC_KEYS}
+        self.diag_states = (
+            DiagnosticStates.build(run.world, run.learner, seed=t.seed, critic_state=t.critic_input == "state")
+            if t.diagnostics_every
+            else None
+        )
+        self.recent_acc: list[float] = []
+
+    @property
+    def finished(self) -> bool:
+        return self.run.done >= self.cfg.train.episodes
+
+    def plan(self) -> Chunk:
+        t, run = self.cfg.train, self.run
+        e0 = run.done
+        count = min(t.episodes_per_collect, t.episodes - e0)
+        tau_xi, tau_om, var = t.temperatures(e0)
+        seeds = [int(s) for s in self.seeds[e0 : e0 + count]]
+        return Chunk(e0, count, seeds, Exploration(tau_xi, tau_om, var), run.lam, run.actors.frozen())
+
+    def absorb(self, chunk: Chunk, batch: EpisodeBatch, st: EpisodeStats) -> None:
+        cfg, t, run, stage = self.cfg, self.cfg.train, self.run, self.stage
+        e0, count, expl, lam = chunk.e0, chunk.count, chunk.expl, chunk.lam
+        run.replay.add(with_fingerprint(batch, e0, cfg))
+        last_good = _last_good(stage, e0)
+        updated = False
+        for _ in range(count * t.updates_per_episode):
+            if len(run.replay) >= t.warmup_episodes:
+                idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
+                now = fingerprint_of(e0 + count - 1)
+                self.stats_u = run.learner.update(run.replay.get(idx), run.lam, expl, now).as_dict()
+                rundir.check_finite_update(self.stats_u, run.lam, e0, last_good)
+                updated = True
+        if t.constraint == "lagrangian":
+            d_max = cfg.scenario.reward.d_max_m
+            viol = (float(np.mean(st.d_dev_m_B)) - d_max) / d_max
+            run.lam = float(np.clip(run.lam + t.lagrange_lr * viol, 0.0, t.lagrange_max))
+        if updated or t.constraint == "lagrangian":  # the actors collect next: they must be finite
+            rundir.check_finite_update({}, run.lam, e0, last_good)
+            rundir.check_finite_parameters({"uav": run.learner.uav, "inference": run.learner.inference},
+                                           e0, last_good)  # fmt: skip
+        if self.diag_states is not None and (e0 % t.diagnostics_every < count or run.done == 0):
+            self.diag = diagnose(run.learner, self.diag_states, expl, fingerprint_of(e0))
+        wall = time.perf_counter() - self.t0
+        for i in range(count):
+            e = e0 + i
+            if e % t.log_every == 0 or e == t.episodes - 1:
+                u = {**self.stats_u, **self.diag}
+                row = _row(e, st, i, lam, expl, u, run.learner.updates, wall, run.world.schedule.num_periods)
+                self.writer.writerow(row)
+                if self.tb is not None:
+                    for key, v in row.items():
+                        if key != "episode":
+                            self.tb.add_scalar(key, v, e)
+            self.recent_acc.append(float(st.accuracy_B[i]))
+        run.done = e0 + count
+        self.bar.update(count)
+        if run.done % 50 < count:
+            self.bar.set_postfix(
+                acc=f"{np.mean(self.recent_acc[-100:]):.3f}",
+                d_dev=f"{float(np.mean(st.d_dev_m_B)):.0f}",
+                lam=f"{run.lam:.3g}",
+                refresh=False,
+            )
+        if (t.checkpoint_every and run.done % t.checkpoint_every < count) or run.done == t.episodes:
+            self.log_fh.flush()
+            rundir.check_finite_parameters(run.learner.modules(), e0, last_good)  # never checkpoint a NaN
+            stage.save_checkpoint(run.state_dict())
+        _after_chunk(run.done)
+
+    def close(self) -> None:
+        self.bar.close()
+        self.log_fh.close()
+        if self.tb is not None:
+            self.tb.close()
+
+    def finish(self, wall: float | None = None) -> Path:
+        """Policy, metrics (wall time: this loop's, or `wall` when given) and the training curve."""
+        cfg, run, t = self.cfg, self.run, self.cfg.train
+        wall = time.perf_counter() - self.t0 if wall is None else wall
+        out = self.stage.path
+        save_atomic(run.policy_state(), out / POLICY)
+        trained = run.done - self.start_done
+        summary = {
+            "method": cfg.method,
+            "trained": True,
+            "episodes": t.episodes,
+            "episodes_this_session": trained,
+            "wall_s_this_session": wall,
+            "episodes_per_s": trained / wall if wall > 0 else float("nan"),
+            "final_lambda": run.lam,
+            "updates": run.learner.updates,
+            "parameter_hash": run.learner.parameter_hash(),
+        }
+        summary.update(_last_means(out / LOG))
+        merge_metrics(out, {"training": summary})
+        try:
+            from marl_uav.training.plots import plot_training_curve
+
+            plot_training_curve(out / LOG, out / "training_curve.png", title=cfg.method)
+        except Exception as exc:  # a plot must never lose a finished run
+            print(f"warning: training curve not plotted: {exc}")
+        return out
 
 
 def _untrained(cfg: RunConfig, out: Path, *, resume: bool) -> Path:
