@@ -22,6 +22,8 @@ def _command(args: argparse.Namespace) -> list[str]:
         cmd += ["--backend", args.backend]
     if args.cpus_per_run != 1.0:
         cmd += ["--cpus-per-run", f"{args.cpus_per_run:g}"]
+    if args.population:
+        cmd += ["--population"]
     return cmd
 
 
@@ -39,7 +41,7 @@ def _sweep(args: argparse.Namespace) -> int:
     try:
         results = run_sweep(
             exp, out, workers=args.workers, backend=args.backend, extra_overrides=args.set, command=command,
-            progress=not args.no_progress, cpus_per_run=args.cpus_per_run,
+            progress=not args.no_progress, cpus_per_run=args.cpus_per_run, population=args.population,
         )  # fmt: skip
     except RuntimeError as exc:
         from marl_uav.experiments.ray_backend import SweepFailed
@@ -79,6 +81,10 @@ def register(subparsers: Any) -> None:
                    help="Ray: CPUs each run's task reserves (default 1)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="run-config override for every run, applied last (e.g. train.episodes=20)")  # fmt: skip
+    p.add_argument("--population", action="store_true",
+                   help="train the runs that differ only in seed (or d_max, exploration schedule) as one "
+                   "population each, one process and one sim batch (bit-identical results; --workers N runs N "
+                   "populations at a time)")  # fmt: skip
     p.add_argument("--dry-run", action="store_true", help="list the runs and their overrides, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_sweep)

@@ -189,29 +189,107 @@ def _run_one(spec: RunSpec, run_dir: Path, cfg: Any, t0: float, train_fn: TrainF
 
 
 def _run_local(
-    specs: list[RunSpec], sweep_dir: Path, workers: int, fns: tuple[Any, Any, Any], progress: bool
+    specs: list[RunSpec],
+    sweep_dir: Path,
+    workers: int,
+    fns: tuple[Any, Any, Any],
+    progress: bool,
+    groups: list[list[RunSpec]] | None = None,
 ) -> list[dict[str, Any]]:
+    """Every run in this process (`workers` = 1) or a spawn pool; with `groups` (population
+    mode, `population_groups`) each job is one population (`run_population`), else one run."""
     from tqdm import tqdm
 
+    jobs: list[list[RunSpec]] = groups if groups is not None else [[s] for s in specs]
+    job = run_population if groups is not None else _run_single
     bar = tqdm(total=len(specs), desc="sweep", unit="run", disable=not progress, dynamic_ncols=True)
     out: list[dict[str, Any]] = []
     try:
         if workers <= 1:
-            for s in specs:
-                out.append(run_one(s, str(sweep_dir), *fns))
-                bar.update()
+            for g in jobs:
+                out.extend(job(g, str(sweep_dir), *fns))
+                bar.update(len(g))
             return out
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            futs = {pool.submit(run_one, s, str(sweep_dir), *fns): s for s in specs}
+            futs = {pool.submit(job, g, str(sweep_dir), *fns): g for g in jobs}
             for f in as_completed(futs):
-                out.append(f.result())
-                bar.update()
+                out.extend(f.result())
+                bar.update(len(futs[f]))
         return out
     finally:
         bar.close()
+
+
+def _run_single(specs: list[RunSpec], sweep_dir: str, *fns: Any) -> list[dict[str, Any]]:
+    return [run_one(s, sweep_dir, *fns) for s in specs]
+
+
+def population_groups(specs: Sequence[RunSpec], config_fn: ConfigFn | None = None) -> list[list[RunSpec]]:
+    """The runs grouped into populations (`marl_uav.training.population`): runs whose resolved
+    configs are equal outside `MEMBER_FIELDS` (seed, exploration schedule, d_max) train together;
+    groups in plan order, members in plan order."""
+    from marl_uav.training.population import MEMBER_FIELDS, flat_config
+
+    config_fn = config_fn or default_config
+    groups: dict[str, list[RunSpec]] = {}
+    for s in specs:
+        flat = flat_config(config_fn(s.base, list(s.overrides)))
+        key = json.dumps({k: v for k, v in flat.items() if k not in MEMBER_FIELDS}, sort_keys=True, default=str)
+        groups.setdefault(key, []).append(s)
+    return list(groups.values())
+
+
+def run_population(
+    specs: list[RunSpec],
+    sweep_dir: str,
+    train_fn: TrainFn | None = None,
+    load_fn: LoadFn | None = None,
+    config_fn: ConfigFn | None = None,
+) -> list[dict[str, Any]]:
+    """One population job: the finished members are read back (as `run_one` does), the others
+    train as one population (`train_population`, resuming their checkpoints) and each gets its
+    `result.json` exactly as `run_one` writes it (its `train_s` is the population's wall time).
+    A custom `train_fn` trains the members one by one (it has no population form)."""
+    from contextlib import ExitStack
+
+    from marl_uav.training.population import train_population
+
+    config_fn = config_fn or default_config
+    load_fn = load_fn or default_load
+    records: dict[str, dict[str, Any]] = {}
+    todo = []
+    for s in specs:
+        if (Path(sweep_dir) / "runs" / s.run_id / RESULT).is_file():
+            records[s.run_id] = run_one(s, sweep_dir, train_fn, load_fn, config_fn)  # the finished-run check
+        else:
+            todo.append(s)
+    if todo:
+        t0 = time.perf_counter()
+        cfgs = [config_fn(s.base, list(s.overrides)) for s in todo]
+        dirs = [Path(sweep_dir) / "runs" / s.run_id for s in todo]
+        with ExitStack() as stack:
+            for d in dirs:
+                stack.enter_context(removed_on_failure(d, keep=KEEP))
+                d.mkdir(parents=True, exist_ok=True)
+            if train_fn is None:
+                train_population(cfgs, [d / "train" for d in dirs], resume=True, progress=False)
+            else:
+                for c, d in zip(cfgs, dirs):
+                    train_fn(c, d / "train", resume=True, progress=False)
+            wall = time.perf_counter() - t0
+            for s, c, d in zip(todo, cfgs, dirs):
+                trained = d / "train"
+                start = time.perf_counter() - wall  # so that _run_one's train_s is the population's wall
+
+                def done_already(cfg: Any, out: Path, *, resume: bool = True, progress: bool = False) -> Path:
+                    return out
+
+                records[s.run_id] = _run_one(s, d, c, start, done_already, load_fn)
+                assert Path(records[s.run_id]["train_dir"]) == trained
+    return [records[s.run_id] for s in specs]
 
 
 def run_sweep(
@@ -227,13 +305,18 @@ def run_sweep(
     load_fn: LoadFn | None = None,
     config_fn: ConfigFn | None = None,
     progress: bool = True,
+    population: bool = False,
 ) -> Path:
     """Run every unfinished run of `exp` and (re)write the aggregated results; returns the path
-    of `results.json`. Already finished runs are skipped (resumable)."""
+    of `results.json`. Already finished runs are skipped (resumable). `population`: the runs that
+    differ only in seed (and the other population member fields) train as one population each
+    (`population_groups`, `run_population`; `workers` populations at a time)."""
     if workers < 1:
         raise ConfigError(f"--workers: must be >= 1, got {workers}")
     if backend not in ("local", "ray"):
         raise ConfigError(f"--backend: expected local or ray, got {backend!r}")
+    if population and backend != "local":
+        raise ConfigError(f"--population: trains on the local backend only, got --backend {backend}")
     sweep_dir = Path(out_dir)
     check_creatable(sweep_dir)
     specs = plan_runs(exp, extra_overrides)
@@ -254,7 +337,8 @@ def run_sweep(
             if failed:
                 raise SweepFailed(failed, path)
             return path
-        records = _run_local(specs, sweep_dir, workers, fns, progress)
+        groups = population_groups(specs, config_fn) if population else None
+        records = _run_local(specs, sweep_dir, workers, fns, progress, groups)
         return write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
 
 

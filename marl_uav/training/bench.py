@@ -7,6 +7,9 @@
 * `train_full` — a real 5,000-episode HDRL-MoE run at K = 4 (the main job's training budget, no
   evaluation, synthetic table: the data do not change the cost), timed end to end. About two
   minutes; `--quick` runs 100 episodes and reports their time scaled to 5,000.
+* `train_population` — S = 3 seeds trained as one population (`marl_uav.training.population`)
+  against the same three runs one after the other, back to back: episodes/s and the speed-up,
+  over the whole runs and after the warm-up, at K = 4 (threads 1 and 2) and K = 16.
 
 torch runs with `train.threads` (1) threads, as in training.
 """
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from pathlib import Path
 
 import torch
 
@@ -101,3 +105,63 @@ def train_full_section(options: BenchOptions) -> list[Row]:
 
 register_section("train", train_section)
 register_section("train_full", train_full_section)
+
+
+def _steady_rate(run_dir: Path, after: int) -> float:
+    """Episodes/s of one run after episode `after` (from log.csv's wall_s column)."""
+    from marl_uav.training.rundir import read_log
+
+    rows = [r for r in read_log(run_dir / "log.csv", 1 << 62) if int(float(r["episode"])) >= after]
+    if len(rows) < 2:
+        return float("nan")
+    de = float(rows[-1]["episode"]) - float(rows[0]["episode"])
+    dt = float(rows[-1]["wall_s"]) - float(rows[0]["wall_s"])
+    return de / dt if dt > 0 else float("nan")
+
+
+def _population_pair(cfgs: list[RunConfig], tmp: Path, tag: str, steady_after: int) -> list[Row]:
+    """Three sequential single runs, then the same members as one population, back to back."""
+    from marl_uav.training.population import train_population
+    from marl_uav.training.trainer import train
+
+    total = sum(c.train.episodes for c in cfgs)
+    t0 = time.perf_counter()
+    singles = [train(c, tmp / f"{tag}-single{i}", progress=False) for i, c in enumerate(cfgs)]
+    seq = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    members = train_population(cfgs, [tmp / f"{tag}-member{i}" for i in range(len(cfgs))], progress=False)
+    pop = time.perf_counter() - t0
+    s = len(cfgs)
+    seq_steady = float(sum(_steady_rate(d, steady_after) for d in singles) / s)
+    pop_steady = s * _steady_rate(members[0], steady_after)
+    return [
+        Row("train_population", f"{tag}: {s} sequential runs", total / seq, "ep/s", (total / seq,)),
+        Row("train_population", f"{tag}: population S={s}", total / pop, "ep/s", (total / pop,)),
+        Row("train_population", f"{tag}: speed-up (wall)", seq / pop, "x", (seq / pop,)),
+        Row("train_population", f"{tag}: speed-up after ep {steady_after}", pop_steady / seq_steady, "x",
+            (pop_steady / seq_steady,)),  # fmt: skip
+    ]
+
+
+def train_population_section(options: BenchOptions) -> list[Row]:
+    """`train_population`: S = 3 seeds as one population vs three sequential single runs (real
+    runs end to end, same episodes each, threads = 1), at K = 4 (also threads = 2) and K = 16.
+    The steady-state rows time the episodes after the warm-up (log.csv's wall_s)."""
+    episodes = 100 if options.quick else 300
+    after = 70 if options.quick else 100
+    common = [f"train.episodes={episodes}", "train.checkpoint_every=0", "train.tensorboard=false"]
+    cases: list[tuple[str, list[str]]] = [("K=4", []), ("K=4 threads=2", ["train.threads=2"])]
+    if not options.quick:
+        cases.append(("K=16", ["scenario.gds.count=16", "scenario.offload.max_offload=8"]))
+    rows: list[Row] = []
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for tag, extra in cases:
+                cfgs = [_cfg(options, [*common, *extra, f"train.seed={s}"]) for s in range(3)]
+                rows += _population_pair(cfgs, Path(tmp), tag.replace(" ", "_").replace("=", ""), after)
+    finally:
+        torch.set_num_threads(1)
+    return rows
+
+
+register_section("train_population", train_population_section)

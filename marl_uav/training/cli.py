@@ -32,6 +32,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", required=True, type=Path, help="run directory (created)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--seeds",
+        default=None,
+        metavar="S1,S2,…",
+        help="train these train.seed values as one population in one process (each bit-identical to its "
+        "single run) into --out/seed<S>/",
+    )
     p.set_defaults(func=_train)
 
     p = subparsers.add_parser("evaluate", help="evaluate a trained run directory on the fixed test episodes")
@@ -110,6 +117,8 @@ def _train(args: argparse.Namespace) -> int:
     from marl_uav.training.config import load_run_config
     from marl_uav.training.trainer import METRICS, train
 
+    if args.seeds is not None:
+        return _train_population(args)
     cfg = load_run_config(args.config, args.set)
     out = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
     summary = json.loads((out / METRICS).read_text())["training"]
@@ -122,6 +131,33 @@ def _train(args: argparse.Namespace) -> int:
         f"trained {cfg.method} for {cfg.train.episodes} episodes → {out} "
         f"({summary['episodes_per_s']:.1f} episodes/s this session)"
     )
+    return 0
+
+
+def parse_seeds(text: str) -> list[int]:
+    """`--seeds 0,1,2` → [0, 1, 2] (distinct integers ≥ 0)."""
+    from marl_uav.schema import ConfigError
+
+    try:
+        seeds = [int(t) for t in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"--seeds: expected comma-separated integers like 0,1,2, got {text!r}") from None
+    if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds: expected distinct integers >= 0, got {text!r}")
+    return seeds
+
+
+def _train_population(args: argparse.Namespace) -> int:
+    from marl_uav.training.config import load_run_config
+    from marl_uav.training.population import train_population
+
+    seeds = parse_seeds(args.seeds)
+    cfgs = [load_run_config(args.config, [*args.set, f"train.seed={s}"]) for s in seeds]
+    outs = train_population(
+        cfgs, [args.out / f"seed{s}" for s in seeds], resume=args.resume, progress=not args.no_progress
+    )
+    print(f"trained {cfgs[0].method} × {len(seeds)} seeds for {cfgs[0].train.episodes} episodes → "
+          + ", ".join(str(o) for o in outs))  # fmt: skip
     return 0
 
 

@@ -65,9 +65,14 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def flat_config(cfg: Any) -> dict[str, Any]:
+    """A config as dotted key → value (`train.seed` → 0)."""
+    return _flat(to_dict(cfg))
+
+
 def member_differences(a: RunConfig, b: RunConfig) -> list[str]:
     """The dotted config fields where `a` and `b` differ, outside `MEMBER_FIELDS`."""
-    fa, fb = _flat(to_dict(a)), _flat(to_dict(b))
+    fa, fb = flat_config(a), flat_config(b)
     return sorted(k for k in fa.keys() | fb.keys() if fa.get(k) != fb.get(k) and k not in MEMBER_FIELDS)
 
 
