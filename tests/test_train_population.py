@@ -88,6 +88,17 @@ def test_members_are_bit_identical_to_their_single_runs(tmp_path: Path, case: st
         assert a.keys() == b.keys()
 
 
+@pytest.mark.parametrize("case", ["hdrl_moe", "lagrangian_dmax_schedule"])
+def test_members_updated_on_threads_are_bit_identical(tmp_path: Path, case: str) -> None:
+    cfgs = _cfgs(case)
+    threaded = train_population(cfgs, [tmp_path / f"t{i}" for i in range(len(cfgs))], progress=False, threads=3)
+    singles = [train(c, tmp_path / f"s{i}", progress=False) for i, c in enumerate(cfgs)]
+    assert [_hash(t) for t in threaded] == [_hash(s) for s in singles]
+    assert [_log(t) for t in threaded] == [_log(s) for s in singles]
+    with pytest.raises(ConfigError, match="threads must be >= 1"):
+        train_population(cfgs[:2], [tmp_path / "x", tmp_path / "y"], threads=0)
+
+
 def test_a_member_is_a_single_run(tmp_path: Path) -> None:
     """A member's directory loads as a policy and resumes (extended) as a single run would."""
     cfgs = _members([], SEEDS[:2])

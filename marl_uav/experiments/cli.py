@@ -24,6 +24,8 @@ def _command(args: argparse.Namespace) -> list[str]:
         cmd += ["--cpus-per-run", f"{args.cpus_per_run:g}"]
     if args.population:
         cmd += ["--population"]
+    if args.population_threads != 1:
+        cmd += ["--population-threads", str(args.population_threads)]
     return cmd
 
 
@@ -42,6 +44,7 @@ def _sweep(args: argparse.Namespace) -> int:
         results = run_sweep(
             exp, out, workers=args.workers, backend=args.backend, extra_overrides=args.set, command=command,
             progress=not args.no_progress, cpus_per_run=args.cpus_per_run, population=args.population,
+            population_threads=args.population_threads,
         )  # fmt: skip
     except RuntimeError as exc:
         from marl_uav.experiments.ray_backend import SweepFailed
@@ -85,6 +88,9 @@ def register(subparsers: Any) -> None:
                    help="train the runs that differ only in seed (or d_max, exploration schedule) as one "
                    "population each, one process and one sim batch (bit-identical results; --workers N runs N "
                    "populations at a time)")  # fmt: skip
+    p.add_argument("--population-threads", type=int, default=1, metavar="N",
+                   help="with --population: update a population's members on N threads at once (same results; "
+                   "helps only on idle cores)")  # fmt: skip
     p.add_argument("--dry-run", action="store_true", help="list the runs and their overrides, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_sweep)

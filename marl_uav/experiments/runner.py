@@ -195,13 +195,18 @@ def _run_local(
     fns: tuple[Any, Any, Any],
     progress: bool,
     groups: list[list[RunSpec]] | None = None,
+    population_threads: int = 1,
 ) -> list[dict[str, Any]]:
     """Every run in this process (`workers` = 1) or a spawn pool; with `groups` (population
     mode, `population_groups`) each job is one population (`run_population`), else one run."""
+    from functools import partial
+
     from tqdm import tqdm
 
     jobs: list[list[RunSpec]] = groups if groups is not None else [[s] for s in specs]
-    job = run_population if groups is not None else _run_single
+    job: Callable[..., list[dict[str, Any]]] = (
+        partial(run_population, threads=population_threads) if groups is not None else _run_single
+    )
     bar = tqdm(total=len(specs), desc="sweep", unit="run", disable=not progress, dynamic_ncols=True)
     out: list[dict[str, Any]] = []
     try:
@@ -248,11 +253,14 @@ def run_population(
     train_fn: TrainFn | None = None,
     load_fn: LoadFn | None = None,
     config_fn: ConfigFn | None = None,
+    *,
+    threads: int = 1,
 ) -> list[dict[str, Any]]:
     """One population job: the finished members are read back (as `run_one` does), the others
     train as one population (`train_population`, resuming their checkpoints) and each gets its
     `result.json` exactly as `run_one` writes it (its `train_s` is the population's wall time).
-    A custom `train_fn` trains the members one by one (it has no population form)."""
+    `threads`: `train_population`'s. A custom `train_fn` trains the members one by one (it has
+    no population form)."""
     from contextlib import ExitStack
 
     from marl_uav.training.population import train_population
@@ -275,7 +283,7 @@ def run_population(
                 stack.enter_context(removed_on_failure(d, keep=KEEP))
                 d.mkdir(parents=True, exist_ok=True)
             if train_fn is None:
-                train_population(cfgs, [d / "train" for d in dirs], resume=True, progress=False)
+                train_population(cfgs, [d / "train" for d in dirs], resume=True, progress=False, threads=threads)
             else:
                 for c, d in zip(cfgs, dirs):
                     train_fn(c, d / "train", resume=True, progress=False)
@@ -306,15 +314,19 @@ def run_sweep(
     config_fn: ConfigFn | None = None,
     progress: bool = True,
     population: bool = False,
+    population_threads: int = 1,
 ) -> Path:
     """Run every unfinished run of `exp` and (re)write the aggregated results; returns the path
     of `results.json`. Already finished runs are skipped (resumable). `population`: the runs that
     differ only in seed (and the other population member fields) train as one population each
-    (`population_groups`, `run_population`; `workers` populations at a time)."""
+    (`population_groups`, `run_population`; `workers` populations at a time, each updating its
+    members on `population_threads` threads)."""
     if workers < 1:
         raise ConfigError(f"--workers: must be >= 1, got {workers}")
     if backend not in ("local", "ray"):
         raise ConfigError(f"--backend: expected local or ray, got {backend!r}")
+    if population_threads < 1:
+        raise ConfigError(f"--population-threads: must be >= 1, got {population_threads}")
     if population and backend != "local":
         raise ConfigError(f"--population: trains on the local backend only, got --backend {backend}")
     sweep_dir = Path(out_dir)
@@ -338,7 +350,7 @@ def run_sweep(
                 raise SweepFailed(failed, path)
             return path
         groups = population_groups(specs, config_fn) if population else None
-        records = _run_local(specs, sweep_dir, workers, fns, progress, groups)
+        records = _run_local(specs, sweep_dir, workers, fns, progress, groups, population_threads)
         return write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
 
 

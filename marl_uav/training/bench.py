@@ -9,7 +9,8 @@
   minutes; `--quick` runs 100 episodes and reports their time scaled to 5,000.
 * `train_population` — S = 3 seeds trained as one population (`marl_uav.training.population`)
   against the same three runs one after the other, back to back: episodes/s and the speed-up,
-  over the whole runs and after the warm-up, at K = 4 (threads 1 and 2) and K = 16.
+  over the whole runs and after the warm-up, at K = 4 (members updated on 1 and on 2 threads)
+  and K = 16.
 
 torch runs with `train.threads` (1) threads, as in training.
 """
@@ -119,7 +120,7 @@ def _steady_rate(run_dir: Path, after: int) -> float:
     return de / dt if dt > 0 else float("nan")
 
 
-def _population_pair(cfgs: list[RunConfig], tmp: Path, tag: str, steady_after: int) -> list[Row]:
+def _population_pair(cfgs: list[RunConfig], tmp: Path, tag: str, steady_after: int, threads: int) -> list[Row]:
     """Three sequential single runs, then the same members as one population, back to back."""
     from marl_uav.training.population import train_population
     from marl_uav.training.trainer import train
@@ -129,7 +130,9 @@ def _population_pair(cfgs: list[RunConfig], tmp: Path, tag: str, steady_after: i
     singles = [train(c, tmp / f"{tag}-single{i}", progress=False) for i, c in enumerate(cfgs)]
     seq = time.perf_counter() - t0
     t0 = time.perf_counter()
-    members = train_population(cfgs, [tmp / f"{tag}-member{i}" for i in range(len(cfgs))], progress=False)
+    members = train_population(
+        cfgs, [tmp / f"{tag}-member{i}" for i in range(len(cfgs))], progress=False, threads=threads
+    )
     pop = time.perf_counter() - t0
     s = len(cfgs)
     seq_steady = float(sum(_steady_rate(d, steady_after) for d in singles) / s)
@@ -145,20 +148,25 @@ def _population_pair(cfgs: list[RunConfig], tmp: Path, tag: str, steady_after: i
 
 def train_population_section(options: BenchOptions) -> list[Row]:
     """`train_population`: S = 3 seeds as one population vs three sequential single runs (real
-    runs end to end, same episodes each, threads = 1), at K = 4 (also threads = 2) and K = 16.
+    runs end to end, same episodes each, train.threads = 1), at K = 4 (also with the members
+    updated on 2 threads, `train_population(threads=2)`) and K = 16.
     The steady-state rows time the episodes after the warm-up (log.csv's wall_s)."""
     episodes = 100 if options.quick else 300
     after = 70 if options.quick else 100
     common = [f"train.episodes={episodes}", "train.checkpoint_every=0", "train.tensorboard=false"]
-    cases: list[tuple[str, list[str]]] = [("K=4", []), ("K=4 threads=2", ["train.threads=2"])]
+    cases: list[tuple[str, list[str], int]] = [("K=4", [], 1), ("K=4 population-threads=2", [], 2)]
     if not options.quick:
-        cases.append(("K=16", ["scenario.gds.count=16", "scenario.offload.max_offload=8"]))
+        cases.append(("K=16", ["scenario.gds.count=16", "scenario.offload.max_offload=8"], 1))
     rows: list[Row] = []
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            for tag, extra in cases:
+            from marl_uav.training.trainer import train
+
+            # warm-up: the first run of a process pays the imports (plots, the optimiser's); time neither side with it
+            train(_cfg(options, [*common[1:], "train.episodes=3"]), Path(tmp) / "warm-up", progress=False)
+            for tag, extra, threads in cases:
                 cfgs = [_cfg(options, [*common, *extra, f"train.seed={s}"]) for s in range(3)]
-                rows += _population_pair(cfgs, Path(tmp), tag.replace(" ", "_").replace("=", ""), after)
+                rows += _population_pair(cfgs, Path(tmp), tag.replace(" ", "_").replace("=", ""), after, threads)
     finally:
         torch.set_num_threads(1)
     return rows

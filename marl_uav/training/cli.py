@@ -39,6 +39,13 @@ def register(subparsers: Any) -> None:
         help="train these train.seed values as one population in one process (each bit-identical to its "
         "single run) into --out/seed<S>/",
     )
+    p.add_argument(
+        "--population-threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="with --seeds: update the members on N threads at once (same results; helps only on idle cores)",
+    )
     p.set_defaults(func=_train)
 
     p = subparsers.add_parser("evaluate", help="evaluate a trained run directory on the fixed test episodes")
@@ -154,7 +161,11 @@ def _train_population(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds)
     cfgs = [load_run_config(args.config, [*args.set, f"train.seed={s}"]) for s in seeds]
     outs = train_population(
-        cfgs, [args.out / f"seed{s}" for s in seeds], resume=args.resume, progress=not args.no_progress
+        cfgs,
+        [args.out / f"seed{s}" for s in seeds],
+        resume=args.resume,
+        progress=not args.no_progress,
+        threads=args.population_threads,
     )
     print(f"trained {cfgs[0].method} × {len(seeds)} seeds for {cfgs[0].train.episodes} episodes → "
           + ", ".join(str(o) for o in outs))  # fmt: skip

@@ -26,11 +26,13 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from agents.learned import Exploration, ExplorationNoise
@@ -100,10 +102,18 @@ def train_population(
     *,
     resume: bool = False,
     progress: bool = True,
+    threads: int = 1,
 ) -> list[Path]:
     """Train every member of the population into its own run directory (the single-run layout);
-    returns the directories. Each member ends bit-identical to `trainer.train(cfg, out)`."""
+    returns the directories. Each member ends bit-identical to `trainer.train(cfg, out)`.
+
+    `threads` > 1 runs the members' `absorb` (replay, updates, log, checkpoint) on that many
+    threads at once — torch releases the GIL inside its kernels, so on idle cores the members'
+    updates overlap; each member's ops still run single-threaded in one thread (train.threads
+    kernels, subnormals flushed there too), so the results are the same bits."""
     check_members(cfgs, out_dirs)
+    if threads < 1:
+        raise ConfigError(f"train_population: threads must be >= 1, got {threads}")
     outs = [Path(o) for o in out_dirs]
     if not cfgs[0].train.team.learns_anything:
         return [trainer.train(c, o, resume=resume, progress=False) for c, o in zip(cfgs, outs)]
@@ -125,6 +135,11 @@ def train_population(
             dynamic_ncols=True,
         )
         stack.callback(bar.close)
+        pool = (
+            stack.enter_context(ThreadPoolExecutor(threads, "population", initializer=_flush_in_thread))
+            if threads > 1 and len(loops) > 1
+            else None
+        )
         t0 = time.perf_counter()
         with trainer.flush_denormals():
             while True:
@@ -133,13 +148,24 @@ def train_population(
                     break
                 chunks = [lp.plan() for lp in active]
                 collected = collect_population([lp.run for lp in active], chunks)
-                for lp, chunk, (batch, st) in zip(active, chunks, collected):
-                    lp.absorb(chunk, batch, st)
+                if pool is None:
+                    for lp, chunk, (batch, st) in zip(active, chunks, collected):
+                        lp.absorb(chunk, batch, st)
+                else:
+                    futures = [pool.submit(lp.absorb, ch, b, st) for lp, ch, (b, st) in zip(active, chunks, collected)]
+                    errors = [e for e in (f.exception() for f in futures) if e is not None]  # waits for all
+                    if errors:
+                        raise errors[0]
                 bar.update(sum(ch.count for ch in chunks))
         wall = time.perf_counter() - t0
         for lp in loops:
             lp.close()
         return [lp.finish(wall) for lp in loops]
+
+
+def _flush_in_thread() -> None:
+    """Subnormals flushed in a worker thread too (the CPU's flag is per thread)."""
+    torch.set_flush_denormal(True)
 
 
 # -- one sim batch for every member ------------------------------------------------------------------
@@ -180,12 +206,16 @@ def _rows(x: Any, sl: slice) -> Any:
 
 def _state_rows(st: BatchState, sl: slice) -> BatchState:
     """The sim state of the rows `sl` (views: parts only read it)."""
-    fields = {f.name: getattr(st, f.name) for f in dataclasses.fields(st)}
     return BatchState(
-        **{
-            k: (v[sl] if isinstance(v, np.ndarray) else tuple(v[sl]) if k == "seeds" else v)
-            for k, v in fields.items()
-        }
+        slot=st.slot,
+        q_B2=st.q_B2[sl],
+        traj_BN2=st.traj_BN2[sl],
+        samples_BPK=st.samples_BPK[sl],
+        selected_BK=st.selected_BK[sl],
+        ratio_idx_BK=st.ratio_idx_BK[sl],
+        delivered_BK=st.delivered_BK[sl],
+        seeds=tuple(st.seeds[sl]),
+        shadow_db_BNK=None if st.shadow_db_BNK is None else st.shadow_db_BNK[sl],
     )
 
 
