@@ -129,7 +129,7 @@ def train_population(
         bar = tqdm(
             total=total,
             initial=sum(r.done for r in runs),
-            disable=not progress,
+            disable=None if progress else True,  # None: only on a terminal
             desc=f"train {cfgs[0].method} ×{len(cfgs)}",
             unit="ep",
             dynamic_ncols=True,
