@@ -239,6 +239,12 @@ def test_population_groups() -> None:
     lr = plan_runs(ExperimentConfig(name="x", methods=("hdrl_moe",), seeds=(0, 1), overrides=tuple(FAST),
                                     grid=(GridAxis(key="train.lr_critic", values=(0.001, 0.002)),)))  # fmt: skip
     assert [len(g) for g in population_groups(lr)] == [2, 2]
+    # a cap cuts a group into near-equal populations, plan order kept
+    cut = population_groups(specs, max_members=3)
+    assert [len(g) for g in cut] == [2, 2, 2, 2]
+    assert [s for g in cut for s in g] == [s for g in groups for s in g]
+    with pytest.raises(ConfigError, match="--population-size"):
+        population_groups(specs, max_members=0)
 
 
 def test_sweep_population_writes_the_single_runs_records(tmp_path: Path) -> None:
@@ -273,3 +279,21 @@ def test_cli_train_seeds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert main(["train", *sets, "--seeds", "0,x", "--out", str(tmp_path / "q")]) == 2
     assert "--seeds" in capsys.readouterr().err
     assert not (tmp_path / "q").exists()
+
+
+def test_cli_sweep_population(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from marl_uav.schema import dump_yaml
+
+    exp = ExperimentConfig(name="cli", methods=("hdrl_moe",), seeds=(0, 1), overrides=tuple(FAST))
+    dump_yaml(exp, tmp_path / "exp.yaml")
+    out = tmp_path / "sweep"
+    args = ["sweep", "--config", str(tmp_path / "exp.yaml"), "--out", str(out), "--no-progress"]
+    assert main([*args, "--population", "--population-size", "2"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["runs_finished"] == 2
+    assert "--population --population-size 2" in results["command"]
+    single = train(load_run_config(None, [*FAST, "train.seed=1"]), tmp_path / "s", progress=False)
+    assert _hash(out / "runs" / plan_runs(exp)[1].run_id / "train") == _hash(single)
+    capsys.readouterr()
+    assert main([*args, "--population", "--population-size", "0"]) == 2
+    assert "--population-size" in capsys.readouterr().err

@@ -26,6 +26,8 @@ def _command(args: argparse.Namespace) -> list[str]:
         cmd += ["--population"]
     if args.population_threads != 1:
         cmd += ["--population-threads", str(args.population_threads)]
+    if args.population_size is not None:
+        cmd += ["--population-size", str(args.population_size)]
     return cmd
 
 
@@ -44,7 +46,7 @@ def _sweep(args: argparse.Namespace) -> int:
         results = run_sweep(
             exp, out, workers=args.workers, backend=args.backend, extra_overrides=args.set, command=command,
             progress=not args.no_progress, cpus_per_run=args.cpus_per_run, population=args.population,
-            population_threads=args.population_threads,
+            population_threads=args.population_threads, population_size=args.population_size,
         )  # fmt: skip
     except RuntimeError as exc:
         from marl_uav.experiments.ray_backend import SweepFailed
@@ -91,6 +93,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--population-threads", type=int, default=1, metavar="N",
                    help="with --population: update a population's members on N threads at once (same results; "
                    "helps only on idle cores)")  # fmt: skip
+    p.add_argument("--population-size", type=int, default=None, metavar="N",
+                   help="with --population: at most N members per population (a larger group is cut into "
+                   "near-equal ones, so --workers can share it out)")  # fmt: skip
     p.add_argument("--dry-run", action="store_true", help="list the runs and their overrides, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_sweep)

@@ -232,10 +232,13 @@ def _run_single(specs: list[RunSpec], sweep_dir: str, *fns: Any) -> list[dict[st
     return [run_one(s, sweep_dir, *fns) for s in specs]
 
 
-def population_groups(specs: Sequence[RunSpec], config_fn: ConfigFn | None = None) -> list[list[RunSpec]]:
+def population_groups(
+    specs: Sequence[RunSpec], config_fn: ConfigFn | None = None, max_members: int | None = None
+) -> list[list[RunSpec]]:
     """The runs grouped into populations (`marl_uav.training.population`): runs whose resolved
     configs are equal outside `MEMBER_FIELDS` (seed, exploration schedule, d_max) train together;
-    groups in plan order, members in plan order."""
+    groups in plan order, members in plan order; a group larger than `max_members` is cut into
+    near-equal populations of at most that many (so `--workers` can share the work out)."""
     from marl_uav.training.population import MEMBER_FIELDS, flat_config
 
     config_fn = config_fn or default_config
@@ -244,7 +247,16 @@ def population_groups(specs: Sequence[RunSpec], config_fn: ConfigFn | None = Non
         flat = flat_config(config_fn(s.base, list(s.overrides)))
         key = json.dumps({k: v for k, v in flat.items() if k not in MEMBER_FIELDS}, sort_keys=True, default=str)
         groups.setdefault(key, []).append(s)
-    return list(groups.values())
+    if max_members is None:
+        return list(groups.values())
+    if max_members < 1:
+        raise ConfigError(f"--population-size: must be >= 1, got {max_members}")
+    out = []
+    for g in groups.values():
+        parts = -(-len(g) // max_members)
+        edges = [round(i * len(g) / parts) for i in range(parts + 1)]
+        out += [g[a:b] for a, b in zip(edges[:-1], edges[1:])]
+    return out
 
 
 def run_population(
@@ -315,16 +327,19 @@ def run_sweep(
     progress: bool = True,
     population: bool = False,
     population_threads: int = 1,
+    population_size: int | None = None,
 ) -> Path:
     """Run every unfinished run of `exp` and (re)write the aggregated results; returns the path
     of `results.json`. Already finished runs are skipped (resumable). `population`: the runs that
     differ only in seed (and the other population member fields) train as one population each
     (`population_groups`, `run_population`; `workers` populations at a time, each updating its
-    members on `population_threads` threads)."""
+    members on `population_threads` threads, at most `population_size` members each)."""
     if workers < 1:
         raise ConfigError(f"--workers: must be >= 1, got {workers}")
     if backend not in ("local", "ray"):
         raise ConfigError(f"--backend: expected local or ray, got {backend!r}")
+    if population_size is not None and population_size < 1:
+        raise ConfigError(f"--population-size: must be >= 1, got {population_size}")
     if population_threads < 1:
         raise ConfigError(f"--population-threads: must be >= 1, got {population_threads}")
     if population and backend != "local":
@@ -349,7 +364,7 @@ def run_sweep(
             if failed:
                 raise SweepFailed(failed, path)
             return path
-        groups = population_groups(specs, config_fn) if population else None
+        groups = population_groups(specs, config_fn, population_size) if population else None
         records = _run_local(specs, sweep_dir, workers, fns, progress, groups, population_threads)
         return write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
 
