@@ -56,7 +56,8 @@ CASES = {
         ["train.constraint=lagrangian", "train.episodes_per_collect=2"],
         [
             ["train.seed=0", "scenario.reward.d_max_m=30"],
-            ["train.seed=0", "scenario.reward.d_max_m=300", "train.tau_xi0=1.0", "train.decay=0.9"],
+            ["train.seed=0", "scenario.reward.d_max_m=300", "train.tau_xi0=1.0", "train.decay=0.9",
+             "train.lr_actor=0.001", "train.lr_critic=0.002"],  # fmt: skip
         ],
     ),
     "state_critic_aec": (["train.critic_input=state", "train.collector=aec"], SEEDS[:2]),
@@ -152,7 +153,7 @@ def test_members_resumed_at_different_episodes(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("second", "named"),
     [
-        (["train.seed=1", "train.lr_critic=0.01"], "train.lr_critic"),
+        (["train.seed=1", "train.tau_critic=0.01"], "train.tau_critic"),
         (["train.seed=1", "scenario.gds.count=4", "scenario.offload.max_offload=2"], "scenario.gds.count"),
         (["train.team.router=greedy_entropy"], "train.team.router"),
         (["train.episodes=12"], "train.episodes"),
@@ -237,7 +238,7 @@ def test_population_groups() -> None:
         [s.run_id for s in specs if s.method == m] for m in ("hdrl_moe", "gi")
     ]
     lr = plan_runs(ExperimentConfig(name="x", methods=("hdrl_moe",), seeds=(0, 1), overrides=tuple(FAST),
-                                    grid=(GridAxis(key="train.lr_critic", values=(0.001, 0.002)),)))  # fmt: skip
+                                    grid=(GridAxis(key="train.tau_critic", values=(0.001, 0.002)),)))  # fmt: skip
     assert [len(g) for g in population_groups(lr)] == [2, 2]
     # a cap cuts a group into near-equal populations, plan order kept
     cut = population_groups(specs, max_members=3)

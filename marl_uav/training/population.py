@@ -51,9 +51,12 @@ MEMBER_FIELDS = (
     "train.tau_omega0",
     "train.heading_noise_var0",
     "train.decay",
+    "train.lr_actor",
+    "train.lr_critic",
     "scenario.reward.d_max_m",
 )
-"""The config fields population members may differ in (none changes a shape or the world)."""
+"""The config fields population members may differ in: scalars that change no shape, no world
+and nothing the shared sim batch needs (each member's update is its own)."""
 
 
 def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
