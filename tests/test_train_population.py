@@ -86,7 +86,8 @@ def test_members_are_bit_identical_to_their_single_runs(tmp_path: Path, case: st
         assert sorted(p.name for p in m.iterdir()) == sorted(p.name for p in s.iterdir())
         a = json.loads((m / "metrics.json").read_text())["training"]
         b = json.loads((s / "metrics.json").read_text())["training"]
-        assert a.keys() == b.keys()
+        assert b.keys() - a.keys() == {"population_members"} and a.keys() <= b.keys()
+        assert b["population_members"] == 4  # 2 seeds x 2 d_max (a member field) share the wall in train_s
 
 
 @pytest.mark.parametrize("case", ["hdrl_moe", "lagrangian_dmax_schedule"])
@@ -255,7 +256,8 @@ def test_sweep_population_writes_the_single_runs_records(tmp_path: Path) -> None
     for spec in plan_runs(exp):
         a = json.loads((tmp_path / "plain" / "runs" / spec.run_id / RESULT).read_text())
         b = json.loads((tmp_path / "pop" / "runs" / spec.run_id / RESULT).read_text())
-        assert a.keys() == b.keys()
+        assert b.keys() - a.keys() == {"population_members"} and a.keys() <= b.keys()
+        assert b["population_members"] == 4  # 2 seeds x 2 d_max (a member field) share the wall in train_s
         for key in ("metrics", "bounds", "overrides", "config", "run_id", "seed"):
             assert a[key] == b[key], (spec.run_id, key)
     # a finished member is skipped, an unfinished one trains again (alone in its population)

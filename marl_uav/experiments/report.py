@@ -12,8 +12,8 @@ each policy's flight, the scenario bounds local-only / genie / ceiling / greedy 
   episode** (Fig. 5: the first episode whose 100-episode moving-average reward covers 95 % of the
   way from the first 100 episodes' mean to the last 500's) and, for seed 0, the first three test
   flights (Fig. 4);
-- the compute: the sum of the runs' train + evaluation seconds (each run is one thread) and,
-  when given, the sweep's wall time;
+- the compute: the sum of the runs' train + evaluation seconds (each run is one thread; a
+  population member's share of its population's wall time) and, when given, the sweep's wall time;
 - the paper's numbers for the experiment (`paper_values`).
 
 The markdown has the tables and the comparisons a reader of §V looks for (gaps to HDRL-MoE per
@@ -309,7 +309,8 @@ def build_report(
             | {"genie_policy_path": None if own is None else {k: own[k] for k in SUMMARY_KEYS if k in own}}
             | extra
         )
-    compute_s = math.fsum(r["train_s"] + r["eval_s"] for r in records)
+    # one core-second per wall second of a run; a population's wall is shared by its members
+    compute_s = math.fsum(r["train_s"] / r.get("population_members", 1) + r["eval_s"] for r in records)
     return {
         "experiment": exp.name,
         "description": exp.description,

@@ -156,7 +156,15 @@ def _same_base(record: dict[str, Any], spec: RunSpec, config_fn: ConfigFn | None
     return bool(to_dict(cfg) == record["config"])
 
 
-def _run_one(spec: RunSpec, run_dir: Path, cfg: Any, t0: float, train_fn: TrainFn, load_fn: LoadFn) -> dict[str, Any]:
+def _run_one(
+    spec: RunSpec,
+    run_dir: Path,
+    cfg: Any,
+    t0: float,
+    train_fn: TrainFn,
+    load_fn: LoadFn,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     done = run_dir / RESULT
     run_dir.mkdir(parents=True, exist_ok=True)
     trained = Path(train_fn(cfg, run_dir / "train", resume=True, progress=False))
@@ -177,6 +185,7 @@ def _run_one(spec: RunSpec, run_dir: Path, cfg: Any, t0: float, train_fn: TrainF
         "config": to_dict(ev.cfg),
         "train_s": t_train,
         "eval_s": time.perf_counter() - t0 - t_train,
+        **(extra or {}),
     }
     atomic_write(
         run_dir / TRAJECTORIES,
@@ -307,7 +316,8 @@ def run_population(
                 def done_already(cfg: Any, out: Path, *, resume: bool = True, progress: bool = False) -> Path:
                     return out
 
-                records[s.run_id] = _run_one(s, d, c, start, done_already, load_fn)
+                # train_s is the population's wall, shared: population_members says by how many
+                records[s.run_id] = _run_one(s, d, c, start, done_already, load_fn, {"population_members": len(todo)})
                 assert Path(records[s.run_id]["train_dir"]) == trained
     return [records[s.run_id] for s in specs]
 
