@@ -86,8 +86,7 @@ def test_members_are_bit_identical_to_their_single_runs(tmp_path: Path, case: st
         assert sorted(p.name for p in m.iterdir()) == sorted(p.name for p in s.iterdir())
         a = json.loads((m / "metrics.json").read_text())["training"]
         b = json.loads((s / "metrics.json").read_text())["training"]
-        assert b.keys() - a.keys() == {"population_members"} and a.keys() <= b.keys()
-        assert b["population_members"] == 4  # 2 seeds x 2 d_max (a member field) share the wall in train_s
+        assert a.keys() == b.keys()
 
 
 @pytest.mark.parametrize("case", ["hdrl_moe", "lagrangian_dmax_schedule"])
