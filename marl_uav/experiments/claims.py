@@ -174,16 +174,15 @@ def claims(reports: Reports, scenarios: Iterable[str] = ("paper", "tradeoff")) -
                 "—",
             )
             add("FT below HDRL-MoE at 0.8 km", scen, "below", _fmt(ft8), gap_verdict(ft8), headroom(f3, _dm(800)))
-            for m, gap in TABLE_IV["accuracy_gap_vs_hdrl_moe"].items():
+            for m, gap in TABLE_IV["success_gap_vs_hdrl_moe"].items():
                 ok = paired(f3, "hdrl_moe", m, _dm(800), "offload_success_ratio_mean")
                 acc = paired(f3, "hdrl_moe", m, _dm(800))
-                ps = TABLE_IV["rows"]["hdrl_moe"][4] - TABLE_IV["rows"][m][4]
                 add(
-                    f"Table IV: {m} offloads less successfully and loses accuracy",
+                    f"Table IV: {m}'s uploads succeed less often than HDRL-MoE's (points)",
                     scen,
-                    f"success {ps:+.2f}, accuracy {-gap:+.2f}",
-                    f"success {_fmt(ok)}, accuracy {_fmt(acc)}",
-                    gap_verdict(acc) if gap_verdict(ok) != "refuted" else "refuted",
+                    f"{gap:+.2f}",
+                    f"{_fmt(ok)}; accuracy {_fmt(acc)}",
+                    gap_verdict(ok),
                     headroom(f3, _dm(800)),
                 )
         main = reports.get(f"{scen}_main")

@@ -28,7 +28,9 @@ TABLE_IV: dict[str, Any] = {
         "hdrl": [98.69, 98.10, 97.99, 96.75, 97.88],
         "gi": [94.44, 97.08, 95.13, 95.83, 95.62],
     },
-    "accuracy_gap_vs_hdrl_moe": {"hdrl": -0.70, "gi": -2.96},
+    # §V-C: "lower average successful offloading ratios of 97.88 % and 95.62 %, resulting in
+    # performance degradations of 0.70 % and 2.96 % compared to HDRL-MoE" — the success-ratio gaps
+    "success_gap_vs_hdrl_moe": {"hdrl": 0.70, "gi": 2.96},
 }
 
 FIG4_GAPS: dict[str, Any] = {
