@@ -307,6 +307,7 @@ def build_report(
         runs.append(
             {k: r[k] for k in ("run_id", "method", "seed", "group", "grid", "metrics", "train_s", "eval_s")}
             | {"genie_policy_path": None if own is None else {k: own[k] for k in SUMMARY_KEYS if k in own}}
+            | {"population_members": r.get("population_members", 1)}
             | extra
         )
     # one core-second per wall second of a run; a population's wall is shared by its members
