@@ -24,6 +24,7 @@ Metrics live only here; the physics (successes, correctness, CE, rewards) is the
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -187,3 +188,21 @@ def evaluate_team(
     seeds = episode_seeds(seed, episodes)
     team.reset(seed)
     return EvalResult.from_rollout(world, rollout(world, team, seeds, explore=explore))
+
+
+def convergence_episode(
+    reward: Sequence[float] | np.ndarray, *, window: int = 100, final: int = 500, frac: float = 0.95
+) -> int | None:
+    """Fig. 5's convergence point of a training-reward curve: the first episode at which the
+    `window`-episode moving average of `reward` has covered `frac` of the way from the first
+    window's mean to the last `final` episodes' mean; None if the curve is shorter than
+    window + final or never rose."""
+    r = np.asarray(reward, dtype=float)
+    if len(r) < window + final:
+        return None
+    start, end = float(r[:window].mean()), float(r[-final:].mean())
+    if not end > start:
+        return None
+    ma = np.convolve(r, np.ones(window) / window, mode="valid")  # ma[i] = mean of r[i : i + window]
+    hit = np.nonzero(ma >= start + frac * (end - start))[0]
+    return int(hit[0] + window - 1) if len(hit) else None

@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from marl_uav.evaluation.metrics import convergence_episode
+from marl_uav.experiments.claims import paired
 from marl_uav.experiments.config import ExperimentConfig, load_experiment
 from marl_uav.experiments.paper_values import paper_values
 from marl_uav.experiments.runner import TRAJECTORIES, collect_records, grid_label, group_tables
@@ -58,23 +60,6 @@ BIN = 50
 TRAJECTORY_BOUND_MAX_K = 16
 """The trajectory search is skipped above this K (its CEM cost grows with K; none of the paper's
 K > 16 claims needs it)."""
-
-
-def convergence_episode(
-    reward: Sequence[float] | np.ndarray, *, window: int = 100, final: int = 500, frac: float = 0.95
-) -> int | None:
-    """The first episode at which the `window`-episode moving average of `reward` has covered
-    `frac` of the way from the first window's mean to the last `final` episodes' mean; None if the
-    curve is shorter than window + final or never rose."""
-    r = np.asarray(reward, dtype=float)
-    if len(r) < window + final:
-        return None
-    start, end = float(r[:window].mean()), float(r[-final:].mean())
-    if not end > start:
-        return None
-    ma = np.convolve(r, np.ones(window) / window, mode="valid")  # ma[i] = mean of r[i : i + window]
-    hit = np.nonzero(ma >= start + frac * (end - start))[0]
-    return int(hit[0] + window - 1) if len(hit) else None
 
 
 def _log(train_dir: Path) -> dict[str, np.ndarray] | None:
@@ -162,16 +147,6 @@ def _acc(table: dict[str, Any], name: str) -> dict[str, Any] | None:
     return None
 
 
-def _gap(runs: list[dict[str, Any]], group: str, a: str, b: str) -> dict[str, Any] | None:
-    """Mean ± std over seeds of acc(a) − acc(b), seeds paired (same training seed)."""
-    acc = {(r["method"], r["seed"]): r["metrics"]["accuracy"] for r in runs if r["group"] == group}
-    d = [100 * (acc[a, s] - acc[b, s]) for (m, s) in acc if m == a and (b, s) in acc]
-    if not d:
-        return None
-    std = float(np.std(d, ddof=1)) if len(d) > 1 else 0.0
-    return {"mean": float(np.mean(d)), "std": std, "n": len(d)}
-
-
 def _pivot_md(data: dict[str, Any], methods: Sequence[str], extra_rows: Sequence[str] = ()) -> list[str]:
     groups = data["groups"]
     md = ["| | " + " | ".join(g["label"] for g in groups) + " |", "|---|" + "---:|" * len(groups)]
@@ -195,7 +170,7 @@ def _gaps_md(data: dict[str, Any], methods: Sequence[str]) -> list[str]:
             continue
         cells = []
         for g in groups:
-            gap = _gap(data["runs"], g["label"], "hdrl_moe", m)
+            gap = paired(data, "hdrl_moe", m, g["grid"])
             cells.append("—" if gap is None else f"{gap['mean']:+.2f} ± {gap['std']:.2f}")
         md.append(f"| − {m} | " + " | ".join(cells) + " |")
     return md
