@@ -115,6 +115,34 @@ def test_claim_verdicts_follow_their_stated_rules(tmp_path: Path) -> None:
     assert "routing" in gi["bound"] and "| **refuted** |" in claims_markdown(list(rows.values()))
 
 
+def test_table3_claim_checks_the_default_against_every_setting_by_seed(tmp_path: Path) -> None:
+    from marl_uav.experiments.claims import claims, table3_gaps, table3_verdict
+
+    def run(seed: int, acc: float, **grid: float) -> dict:
+        return {"method": "hdrl_moe", "seed": seed, "grid": grid, "metrics": {"accuracy": acc}}
+
+    default = [run(0, 0.870), run(1, 0.872)]
+    # decay: the default is ahead on both seeds by 0.5 and 0.7 points; lr: behind in mean.
+    rep = {"runs": [*default, run(0, 0.865, **{"train.decay": 0.99}), run(1, 0.865, **{"train.decay": 0.99}),
+                    run(0, 0.871, **{"train.lr_actor": 1e-3}), run(1, 0.871, **{"train.lr_actor": 1e-3})],
+           "groups": []}  # fmt: skip
+    gaps = {k: g for k, _, g in table3_gaps(rep)}
+    assert gaps["train.decay"]["mean"] == pytest.approx(0.6) and gaps["train.decay"]["n"] == 2
+    assert gaps["train.lr_actor"]["mean"] == pytest.approx(0.0)
+    assert table3_verdict(table3_gaps(rep)) == "refuted"  # ahead in mean for 1 of 2: not more than half
+    rep["runs"] = rep["runs"][:4]
+    assert table3_verdict(table3_gaps(rep)) == "reproduced"
+    rep["runs"][2]["metrics"]["accuracy"] = 0.8715  # seed 0's gap now −0.15: mean +0.28 < std 0.60
+    assert table3_verdict(table3_gaps(rep)) == "partly"
+    assert table3_verdict([]) == "not run"
+    # From a real report: the fake trainer ignores hyper-parameters, so every gap is exactly 0.
+    t3 = _report(tmp_path, "paper_table3", methods=("hdrl_moe",), seeds=(0, 1), grid=(),
+                 variants=({}, {"train.decay": 0.99}, {"train.tau_xi0": 3.0}))  # fmt: skip
+    (row,) = [r for r in claims({"paper_table3": t3}) if r["claim"].startswith("Table III")]
+    assert row["verdict"] == "refuted" and "ahead of 0 of 2 settings run" in row["ours"]
+    assert row["paper"] == "ahead of 18 of 18 (by 0.20 … 7.07)" and "routing" in row["bound"]
+
+
 def test_report_claims_cli_writes_the_claims_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _report(tmp_path, "paper_fig3", methods=("hdrl_moe", "gi"), seeds=(0,),
             grid=(GridAxis(key="scenario.reward.d_max_m", values=(800,)),))  # fmt: skip

@@ -12,6 +12,10 @@ here so a reader can check it and nobody can tune it:
   std(a) + std(b) and gap(b) > 0; *partly* if gap(b) > gap(a); *refuted* otherwise.
 - a **flat** claim (FT's accuracy nearly invariant in d_max): *reproduced* if its range over the
   d_max points is below 0.5 points.
+- the **Table III** claim (the paper's default setting beats every one-at-a-time change):
+  *reproduced* if the default is ahead of every setting that ran, each gap (default − setting,
+  paired by seed) with mean − std > 0; *partly* if the default is ahead in mean for more than
+  half of them; *refuted* otherwise.
 - *not run* where a needed report or grid point is missing.
 
 The bound that explains a verdict is printed beside it: the label-free routing headroom
@@ -27,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from marl_uav.experiments.paper_values import FIG3_GAPS, FIG4_GAPS, FIG5, TABLE_IV, TABLE_V
+from marl_uav.experiments.paper_values import FIG3_GAPS, FIG4_GAPS, FIG5, TABLE_III, TABLE_IV, TABLE_V
 
 Reports = dict[str, dict[str, Any]]
 
@@ -84,10 +88,13 @@ def _fmt(g: dict[str, Any] | None, unit: str = "") -> str:
 
 
 def headroom(rep: dict[str, Any], where: dict[str, Any]) -> str:
-    """The label-free routing and flying headroom of a grid point (points)."""
+    """The label-free routing and flying headroom of the grid point ``where`` (points)."""
     g = next((g for g in rep["groups"] if all(g["grid"].get(k) == v for k, v in where.items())), None)
-    if g is None:
-        return "—"
+    return "—" if g is None else _headroom(g)
+
+
+def _headroom(g: dict[str, Any]) -> str:
+    """The label-free routing and flying headroom of one report group (points)."""
     acc = {r["name"]: r["cells"]["accuracy"]["mean"] for r in g["table"]["rows"]}
     parts = []
     if acc.get("bayes_foresight") is not None and acc.get("greedy_reference_path") is not None:
@@ -217,7 +224,65 @@ def claims(reports: Reports, scenarios: Iterable[str] = ("paper", "tradeoff")) -
                     gap_verdict(g),
                     "—",
                 )
+    t3 = reports.get("paper_table3")
+    if t3 is not None and "paper" in scenarios:
+        rows.append(_table3_row(t3))
     return rows
+
+
+def table3_gaps(rep: dict[str, Any], method: str = "hdrl_moe") -> list[tuple[str, Any, dict[str, Any]]]:
+    """(key, value, default − setting paired by seed) for every one-at-a-time setting that ran.
+
+    The default group is the runs with no variant key (grid ``{}``); a setting is a run whose grid
+    holds exactly one key."""
+    default = {r["seed"]: r for r in rep["runs"] if r["method"] == method and not r["grid"]}
+    settings: dict[tuple[str, Any], dict[int, dict[str, Any]]] = {}
+    for r in rep["runs"]:
+        if r["method"] == method and len(r["grid"]) == 1:
+            ((key, value),) = r["grid"].items()
+            settings.setdefault((key, value), {})[r["seed"]] = r
+    out = []
+    for (key, value), runs in settings.items():
+        vals = [
+            100 * (float(default[s]["metrics"]["accuracy"]) - float(runs[s]["metrics"]["accuracy"]))
+            for s in sorted(set(default) & set(runs))
+        ]
+        if vals:
+            std = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
+            out.append((key, value, {"mean": float(np.mean(vals)), "std": std, "n": len(vals)}))
+    return out
+
+
+def table3_verdict(gaps: list[tuple[str, Any, dict[str, Any]]]) -> str:
+    if not gaps:
+        return "not run"
+    if all(g["mean"] - g["std"] > 0 for _, _, g in gaps):
+        return "reproduced"
+    return "partly" if sum(g["mean"] > 0 for _, _, g in gaps) > len(gaps) / 2 else "refuted"
+
+
+def _table3_row(rep: dict[str, Any]) -> dict[str, Any]:
+    gaps = table3_gaps(rep)
+    paper = [TABLE_III["default"] - a for rows in TABLE_III["rows"].values() for a in rows.values()]
+    n_paper = len(paper)
+    if gaps:
+        ahead = sum(g["mean"] > 0 for _, _, g in gaps)
+        sep = sum(g["mean"] - g["std"] > 0 for _, _, g in gaps)
+        means = [g["mean"] for _, _, g in gaps]
+        ours = (
+            f"default ahead of {ahead} of {len(gaps)} settings run ({sep} separated); "
+            f"default − setting {min(means):+.2f} … {max(means):+.2f}"
+        )
+    else:
+        ours = "—"
+    return {
+        "claim": "Table III: the default beats every one-at-a-time change",
+        "scenario": "paper",
+        "paper": f"ahead of {n_paper} of {n_paper} (by {min(paper):.2f} … {max(paper):.2f})",
+        "ours": ours,
+        "verdict": table3_verdict(gaps),
+        "bound": next((_headroom(g) for g in rep["groups"] if g["label"] == "default"), "—"),
+    }
 
 
 def claims_markdown(rows: list[dict[str, Any]]) -> str:
