@@ -122,13 +122,13 @@ def test_table3_claim_checks_the_default_against_every_setting_by_seed(tmp_path:
         return {"method": "hdrl_moe", "seed": seed, "grid": grid, "metrics": {"accuracy": acc}}
 
     default = [run(0, 0.870), run(1, 0.872)]
-    # decay: the default is ahead on both seeds by 0.5 and 0.7 points; lr: behind in mean.
+    # decay: the default is ahead on both seeds by 0.5 and 0.7 points; lr: −0.3 and −0.1, behind in mean.
     rep = {"runs": [*default, run(0, 0.865, **{"train.decay": 0.99}), run(1, 0.865, **{"train.decay": 0.99}),
-                    run(0, 0.871, **{"train.lr_actor": 1e-3}), run(1, 0.871, **{"train.lr_actor": 1e-3})],
+                    run(0, 0.873, **{"train.lr_actor": 1e-3}), run(1, 0.873, **{"train.lr_actor": 1e-3})],
            "groups": []}  # fmt: skip
     gaps = {k: g for k, _, g in table3_gaps(rep)}
     assert gaps["train.decay"]["mean"] == pytest.approx(0.6) and gaps["train.decay"]["n"] == 2
-    assert gaps["train.lr_actor"]["mean"] == pytest.approx(0.0)
+    assert gaps["train.lr_actor"]["mean"] == pytest.approx(-0.2)
     assert table3_verdict(table3_gaps(rep)) == "refuted"  # ahead in mean for 1 of 2: not more than half
     rep["runs"] = rep["runs"][:4]
     assert table3_verdict(table3_gaps(rep)) == "reproduced"

@@ -47,6 +47,11 @@ def _runs(rep: dict[str, Any], method: str, where: dict[str, Any]) -> dict[int, 
 def paired(rep: dict[str, Any], a: str, b: str, where: dict[str, Any], key: str = "accuracy") -> dict[str, Any] | None:
     """a − b over the seeds both have (accuracy in points, else the raw metric / run field)."""
     ra, rb = _runs(rep, a, where), _runs(rep, b, where)
+    return _paired_stat(ra, rb, key)
+
+
+def _paired_stat(ra: dict[int, dict[str, Any]], rb: dict[int, dict[str, Any]], key: str) -> dict[str, Any] | None:
+    """Mean ± std over the seeds both run sets have of value(a) − value(b)."""
     vals = []
     for s in sorted(set(ra) & set(rb)):
         va, vb = _value(ra[s], key), _value(rb[s], key)
@@ -241,16 +246,8 @@ def table3_gaps(rep: dict[str, Any], method: str = "hdrl_moe") -> list[tuple[str
         if r["method"] == method and len(r["grid"]) == 1:
             ((key, value),) = r["grid"].items()
             settings.setdefault((key, value), {})[r["seed"]] = r
-    out = []
-    for (key, value), runs in settings.items():
-        vals = [
-            100 * (float(default[s]["metrics"]["accuracy"]) - float(runs[s]["metrics"]["accuracy"]))
-            for s in sorted(set(default) & set(runs))
-        ]
-        if vals:
-            std = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
-            out.append((key, value, {"mean": float(np.mean(vals)), "std": std, "n": len(vals)}))
-    return out
+    gaps = ((key, value, _paired_stat(default, runs, "accuracy")) for (key, value), runs in settings.items())
+    return [(key, value, g) for key, value, g in gaps if g is not None]
 
 
 def table3_verdict(gaps: list[tuple[str, Any, dict[str, Any]]]) -> str:
