@@ -146,16 +146,15 @@ def test_bad_experiments_are_named(tmp_path: Path) -> None:
     assert not list((tmp_path / "b").glob("runs/*"))
 
 
-@pytest.mark.parametrize("name", ["default_table", "dmax_sweep", "dmax_binding_sweep"])
+@pytest.mark.parametrize("name", ["default_table", "paper_fig3"])
 def test_shipped_experiment_files_load(name: str) -> None:
     exp, _ = load_experiment(Path(__file__).parents[1] / "configs" / "experiments" / f"{name}.yaml")
     assert set(exp.methods) >= {"hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi"} and exp.seeds == (0, 1, 2)
     runs = plan_runs(exp)
     assert len(runs) == len(exp.methods) * 3 * len(exp.grid_points())
-    if name == "dmax_binding_sweep":
-        assert [p["scenario.reward.d_max_m"] for p in exp.grid_points()] == [100, 200, 300, 400]
-    elif name == "dmax_sweep":
-        assert [p["scenario.reward.d_max_m"] for p in exp.grid_points()] == [400, 600, 800, 1000]
+    if name == "paper_fig3":
+        # the paper's 0.8 km first (Table IV), its 0.4–1.0 km range, then where d_max binds here
+        assert [p["scenario.reward.d_max_m"] for p in exp.grid_points()] == [800, 600, 1000, 400, 200, 100]
     else:
         assert "scenario.reward.d_max_m=800" in exp.overrides and "scenario.offload.max_offload=2" in exp.overrides
 

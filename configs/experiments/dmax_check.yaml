@@ -1,6 +1,6 @@
 # A cheap check of Fig. 3's premise in our geometry: does tightening d_max from 0.8 to 0.4 km
 # change anything? HDRL-MoE and GI, Lagrangian λ (each point trained against its own d_max),
-# three seeds. The full figure is dmax_sweep.yaml.
+# three seeds. The full figure (default update path, six methods, 0.1–1.0 km) is paper_fig3.yaml.
 #   marl-uav sweep --config configs/experiments/dmax_check.yaml --workers 2
 name: dmax_check
 description: "d_max 400 vs 800 m, Lagrangian constraint, HDRL-MoE and GI, K=4, U=2"

@@ -2,7 +2,7 @@
 
 An experiment YAML under `configs/experiments/` holds values only (unknown keys are errors):
 
-    name: dmax_sweep
+    name: paper_fig3
     description: Fig. 3 — accuracy vs d_max
     base: null                       # a run-config YAML (sections scenario/train/eval/run), or null
     methods: [hdrl_moe, hdrl, hdrl_ue, ft, gi]   # presets (marl_uav.training.config.PRESETS)
