@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from marl_uav.cli import main
 from marl_uav.experiments.config import GridAxis
-from marl_uav.experiments.report import CACHE, convergence_episode, write_report
+from marl_uav.experiments.report import CACHE, convergence_episode, identical_runs, write_report
 from marl_uav.experiments.runner import run_sweep
 
 from .test_experiments import _exp, fake_load, fake_train
@@ -174,3 +175,33 @@ def test_a_sweep_run_in_parts_is_reported_against_the_whole_plan(tmp_path: Path)
     assert [g["label"] for g in data["groups"]] == ["d_max_m=800"]
     own = json.loads(write_report(tmp_path / "s", tmp_path / "e", bounds=False).read_text())
     assert own["runs_planned"] == 1
+
+
+def test_report_says_which_runs_are_bit_identical_across_grid_points(tmp_path: Path) -> None:
+    """A run whose parameter hash equals its seed's run at the first grid point is counted as the
+    same policy; a different hash, or none logged, is not."""
+
+    def hashed_train(cfg: Any, out_dir: Path, *, resume: bool = True, progress: bool = False) -> Path:
+        out = fake_train(cfg, out_dir)
+        tight = cfg.scenario.reward.d_max_m < 100 and (cfg.method == "gi" or cfg.train.seed == 1)
+        h = f"{cfg.method}-{cfg.train.seed}" + ("-tight" if tight else "")
+        (out / "metrics.json").write_text(json.dumps({"training": {"parameter_hash": h}}))
+        return out
+
+    exp = _exp(name="paper_fig3", seeds=(0, 1), methods=("ft", "gi"),
+               grid=(GridAxis(key="scenario.reward.d_max_m", values=(800.0, 400.0, 60.0)),))  # fmt: skip
+    run_sweep(exp, tmp_path / "s", train_fn=hashed_train, load_fn=fake_load, progress=False)
+    data = json.loads(write_report(tmp_path / "s", tmp_path / "d", bounds=False).read_text())
+    same = identical_runs(data)
+    assert same == {"ft": {"d_max_m=400.0": [0, 1], "d_max_m=60.0": [0]},
+                    "gi": {"d_max_m=400.0": [0, 1], "d_max_m=60.0": []}}  # fmt: skip
+    md = (tmp_path / "d" / "paper_fig3.md").read_text()
+    assert "| ft | 2 of 2 | 1 of 2 |" in md and "| gi | 2 of 2 | 0 of 2 |" in md
+    # Every hash different: no table (the settings trained different policies).
+    for r in data["runs"]:
+        r["training"]["parameter_hash"] += r["group"]
+    assert identical_runs(data) == {"ft": {"d_max_m=400.0": [], "d_max_m=60.0": []},
+                                    "gi": {"d_max_m=400.0": [], "d_max_m=60.0": []}}  # fmt: skip
+    from marl_uav.experiments.report import report_markdown
+
+    assert "bit for bit" not in report_markdown(data)

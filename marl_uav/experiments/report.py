@@ -11,7 +11,8 @@ each policy's flight, the scenario bounds local-only / genie / ceiling / greedy 
 - per run: the training curve binned to 50 episodes (reward, accuracy), the **convergence
   episode** (Fig. 5: the first episode whose 100-episode moving-average reward covers 95 % of the
   way from the first 100 episodes' mean to the last 500's) and, for seed 0, the first three test
-  flights (Fig. 4);
+  flights (Fig. 4), and its parameter hash, so the markdown can say which runs at later grid
+  points are bit-identical to the first point's (a d_max that never binds trains the same policy);
 - the compute: the sum of the runs' train + evaluation seconds (each run is one thread; a
   population member's share of its population's wall time) and, when given, the sweep's wall time;
 - the paper's numbers for the experiment (`paper_values`).
@@ -89,7 +90,8 @@ def run_extras(run_dir: Path, seed: int) -> dict[str, Any]:
     summary = run_dir / "train" / "metrics.json"
     if summary.is_file():  # the learning diagnostics over the last 100 training episodes
         training = json.loads(summary.read_text()).get("training", {})
-        out["training"] = {k: v for k, v in training.items() if k.startswith("last100_") or k == "wall_s_this_session"}
+        keep = ("wall_s_this_session", "parameter_hash")
+        out["training"] = {k: v for k, v in training.items() if k.startswith("last100_") or k in keep}
     traj = run_dir / TRAJECTORIES
     if seed == 0 and traj.is_file():
         with np.load(traj) as z:
@@ -233,6 +235,50 @@ def _convergence_md(data: dict[str, Any]) -> list[str]:
     return md
 
 
+def identical_runs(data: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
+    """Per method and grid point after the first: the seeds whose run ends with the same parameter
+    hash as the same seed's run at the first grid point — the same policy, bit for bit (runs
+    without a logged hash are left out)."""
+    def h(r: dict[str, Any]) -> str | None:
+        return r.get("training", {}).get("parameter_hash")
+
+    labels = [g["label"] for g in data["groups"]]
+    first = {(r["method"], r["seed"]): h(r) for r in data["runs"] if labels and r["group"] == labels[0]}
+    out: dict[str, dict[str, list[int]]] = {}
+    for r in data["runs"]:
+        if r["group"] == labels[0] or h(r) is None or first.get((r["method"], r["seed"])) is None:
+            continue
+        seeds = out.setdefault(r["method"], {}).setdefault(r["group"], [])
+        if h(r) == first[(r["method"], r["seed"])]:
+            seeds.append(r["seed"])
+    return out
+
+
+def _identical_md(data: dict[str, Any], methods: Sequence[str]) -> list[str]:
+    """Markdown: how many of each method's runs per grid point are bit-identical to the first
+    point's; nothing when none is (different settings train different policies, as expected)."""
+    same = identical_runs(data)
+    if not any(seeds for per in same.values() for seeds in per.values()):
+        return []
+    labels = [g["label"] for g in data["groups"]][1:]
+    n = {(r["method"], r["group"]): 0 for r in data["runs"]}
+    for r in data["runs"]:
+        if r.get("training", {}).get("parameter_hash") is not None:
+            n[(r["method"], r["group"])] += 1
+    lines = [
+        f"Runs that end with the same parameters as their seed's run at {data['groups'][0]['label']} "
+        "(the same parameter hash: the same policy, bit for bit):",
+        "",
+        "| method | " + " | ".join(labels) + " |",
+        "|---|" + "---:|" * len(labels),
+    ]
+    for m in methods:
+        per = same.get(m, {})
+        cells = [f"{len(per[lb])} of {n[(m, lb)]}" if lb in per else "—" for lb in labels]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def build_report(
     sweep_dir: str | Path,
     *,
@@ -342,6 +388,8 @@ def report_markdown(data: dict[str, Any]) -> str:
         ]
         if "hdrl_moe" in methods and len(methods) > 1:
             md += [*_gaps_md(data, methods), ""]
+        same = _identical_md(data, methods)
+        md += [*same, ""] if same else []
     elif "hdrl_moe" in methods and len(methods) > 1:
         md += [*_gaps_md(data, methods), ""]
     if name.endswith(("fig3", "main", "noniid")):
