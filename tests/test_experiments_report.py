@@ -193,15 +193,14 @@ def test_report_says_which_runs_are_bit_identical_across_grid_points(tmp_path: P
     run_sweep(exp, tmp_path / "s", train_fn=hashed_train, load_fn=fake_load, progress=False)
     data = json.loads(write_report(tmp_path / "s", tmp_path / "d", bounds=False).read_text())
     same = identical_runs(data)
-    assert same == {"ft": {"d_max_m=400.0": [0, 1], "d_max_m=60.0": [0]},
-                    "gi": {"d_max_m=400.0": [0, 1], "d_max_m=60.0": []}}  # fmt: skip
+    assert same == {"ft": {"d_max_m=400.0": {0: True, 1: True}, "d_max_m=60.0": {0: True, 1: False}},
+                    "gi": {"d_max_m=400.0": {0: True, 1: True}, "d_max_m=60.0": {0: False, 1: False}}}  # fmt: skip
     md = (tmp_path / "d" / "paper_fig3.md").read_text()
     assert "| ft | 2 of 2 | 1 of 2 |" in md and "| gi | 2 of 2 | 0 of 2 |" in md
     # Every hash different: no table (the settings trained different policies).
     for r in data["runs"]:
         r["training"]["parameter_hash"] += r["group"]
-    assert identical_runs(data) == {"ft": {"d_max_m=400.0": [], "d_max_m=60.0": []},
-                                    "gi": {"d_max_m=400.0": [], "d_max_m=60.0": []}}  # fmt: skip
+    assert not any(any(s.values()) for per in identical_runs(data).values() for s in per.values())
     from marl_uav.experiments.report import report_markdown
 
     assert "bit for bit" not in report_markdown(data)

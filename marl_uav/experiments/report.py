@@ -235,22 +235,22 @@ def _convergence_md(data: dict[str, Any]) -> list[str]:
     return md
 
 
-def identical_runs(data: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
-    """Per method and grid point after the first: the seeds whose run ends with the same parameter
-    hash as the same seed's run at the first grid point — the same policy, bit for bit (runs
-    without a logged hash are left out)."""
+def identical_runs(data: dict[str, Any]) -> dict[str, dict[str, dict[int, bool]]]:
+    """Per method and grid point after the first, per seed: whether its run ends with the same
+    parameter hash as the same seed's run at the first grid point — the same policy, bit for bit
+    (a run without a logged hash, or whose twin has none, is not compared)."""
     def h(r: dict[str, Any]) -> str | None:
         return r.get("training", {}).get("parameter_hash")
 
-    labels = [g["label"] for g in data["groups"]]
-    first = {(r["method"], r["seed"]): h(r) for r in data["runs"] if labels and r["group"] == labels[0]}
-    out: dict[str, dict[str, list[int]]] = {}
+    if not data["groups"]:
+        return {}
+    ref = data["groups"][0]["label"]
+    first = {(r["method"], r["seed"]): h(r) for r in data["runs"] if r["group"] == ref}
+    out: dict[str, dict[str, dict[int, bool]]] = {}
     for r in data["runs"]:
-        if r["group"] == labels[0] or h(r) is None or first.get((r["method"], r["seed"])) is None:
-            continue
-        seeds = out.setdefault(r["method"], {}).setdefault(r["group"], [])
-        if h(r) == first[(r["method"], r["seed"])]:
-            seeds.append(r["seed"])
+        twin = first.get((r["method"], r["seed"]))
+        if r["group"] != ref and h(r) is not None and twin is not None:
+            out.setdefault(r["method"], {}).setdefault(r["group"], {})[r["seed"]] = h(r) == twin
     return out
 
 
@@ -258,13 +258,9 @@ def _identical_md(data: dict[str, Any], methods: Sequence[str]) -> list[str]:
     """Markdown: how many of each method's runs per grid point are bit-identical to the first
     point's; nothing when none is (different settings train different policies, as expected)."""
     same = identical_runs(data)
-    if not any(seeds for per in same.values() for seeds in per.values()):
+    if not any(any(seeds.values()) for per in same.values() for seeds in per.values()):
         return []
     labels = [g["label"] for g in data["groups"]][1:]
-    n = {(r["method"], r["group"]): 0 for r in data["runs"]}
-    for r in data["runs"]:
-        if r.get("training", {}).get("parameter_hash") is not None:
-            n[(r["method"], r["group"])] += 1
     lines = [
         f"Runs that end with the same parameters as their seed's run at {data['groups'][0]['label']} "
         "(the same parameter hash: the same policy, bit for bit):",
@@ -274,7 +270,7 @@ def _identical_md(data: dict[str, Any], methods: Sequence[str]) -> list[str]:
     ]
     for m in methods:
         per = same.get(m, {})
-        cells = [f"{len(per[lb])} of {n[(m, lb)]}" if lb in per else "—" for lb in labels]
+        cells = [f"{sum(per[lb].values())} of {len(per[lb])}" if lb in per else "—" for lb in labels]
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return lines
 
