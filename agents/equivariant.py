@@ -3,7 +3,8 @@
 The router's score z_ξ,k and expert k's ratio logits z_ω,k come from two small networks shared
 by every GD, each on the shared context (n/N and the UAV position, columns 0..2 of o[n]) and GD
 k's own columns of o[n] — its entropy t_k / log C and, when the scenario's observation carries
-them (`observation.extra_features`), its rate / r_max and its position relative to the UAV.
+them, its rate / r_max and its position relative to the UAV (`observation.extra_features`) and
+its duty-path outlook for the period (`observation.outlook`).
 The MoE's K experts become one weight-shared per-GD head; the paper's K separate experts stay
 `agents.networks.MoEInference`. One set of weights runs at any K (the layer sizes do not depend
 on K), and permuting the GDs permutes the outputs (tested).
@@ -24,26 +25,37 @@ CONTEXT_COLS = 3
 """o[n]'s shared columns: n/N and the UAV position (2)."""
 
 
+GD_COLUMN_LAYOUTS = {1: "t", 3: "t + outlook", 4: "t + extra", 6: "t + extra + outlook"}
+"""Per-GD columns of o[n] (`ObservationConfig.per_gd_columns`) and what they hold."""
+
+
 def gd_feature_width(obs_dim: int, num_gds: int) -> int:
-    """Per-GD columns of o[n]: 1 (t_k) or 4 (t_k, rate_k, Δx_k, Δy_k) with the extra features."""
-    if obs_dim == CONTEXT_COLS + num_gds:
-        return 1
-    if obs_dim == CONTEXT_COLS + 4 * num_gds:
-        return 4
-    raise ValueError(f"o[n] of width {obs_dim} is neither 3 + K nor 3 + 4K for K = {num_gds}")
+    """Per-GD columns of o[n]: 1 (t_k), + 3 with the extra features (rate_k, Δx_k, Δy_k), + 2
+    with the outlook (capacity share, fitting ratio) — `marl_uav.sim.observe.observation`."""
+    f, rest = divmod(obs_dim - CONTEXT_COLS, num_gds) if num_gds > 0 else (0, 1)
+    if rest or f not in GD_COLUMN_LAYOUTS:
+        raise ValueError(
+            f"o[n] of width {obs_dim} is not 3 + F·K for K = {num_gds} with F in {sorted(GD_COLUMN_LAYOUTS)}"
+        )
+    return f
 
 
 def per_gd_observation(obs_BD: torch.Tensor, num_gds: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(context (B, 3), GD features (B, K, F)) read off o[n] = (n/N, q, t_1..t_K[, rates_K,
-    (Δx, Δy)_K]) (`marl_uav.sim.observe.observation`)."""
+    (Δx, Δy)_K][, (cap share)_K, (fitting ratio)_K]) (`marl_uav.sim.observe.observation`)."""
     k = num_gds
     f = gd_feature_width(obs_BD.shape[1], k)
-    t = obs_BD[:, CONTEXT_COLS : CONTEXT_COLS + k].unsqueeze(-1)
-    if f == 1:
-        return obs_BD[:, :CONTEXT_COLS], t
-    rate = obs_BD[:, CONTEXT_COLS + k : CONTEXT_COLS + 2 * k].unsqueeze(-1)
-    rel = obs_BD[:, CONTEXT_COLS + 2 * k :].reshape(-1, k, 2)
-    return obs_BD[:, :CONTEXT_COLS], torch.cat([t, rate, rel], dim=-1)
+    cols = [obs_BD[:, CONTEXT_COLS : CONTEXT_COLS + k].unsqueeze(-1)]
+    at = CONTEXT_COLS + k
+    if f in (4, 6):
+        cols.append(obs_BD[:, at : at + k].unsqueeze(-1))
+        cols.append(obs_BD[:, at + k : at + 3 * k].reshape(-1, k, 2))
+        at += 3 * k
+    if f in (3, 6):
+        cols.append(obs_BD[:, at : at + 2 * k].reshape(-1, 2, k).transpose(1, 2))
+    if len(cols) == 1:
+        return obs_BD[:, :CONTEXT_COLS], cols[0]
+    return obs_BD[:, :CONTEXT_COLS], torch.cat(cols, dim=-1)
 
 
 class EquivariantMoE(nn.Module):

@@ -352,6 +352,20 @@ class ObservationConfig:
     """Include the local entropies t_k (False = HDRL-UE: they are zeroed)."""
     extra_features: bool = False
     """Append per-GD normalised rates and GD positions relative to the UAV."""
+    outlook: bool = False
+    """**(ours)** Append each GD's channel outlook for the current period: what its upload
+    window would carry if the UAV keeps to its duty (reference) path, from the mean channel
+    (no shadowing draw), so it is causal — the UAV's duty is known in advance, its future flight
+    is not. Two columns per GD: cap / (cap + ω_max·D) (the window's capacity, squashed to
+    [0, 1) without clipping) and the largest ratio whose payload fits, over ω_max
+    (`marl_uav.sim.observe.duty_outlook`). What `bayes_foresight` on the reference path knows
+    and greedy does not."""
+
+    @property
+    def per_gd_columns(self) -> int:
+        """Columns of o[n] per GD: t_k, then (rate, Δx, Δy) with `extra_features`, then (capacity
+        share, fitting ratio) with `outlook`."""
+        return 1 + 3 * self.extra_features + 2 * self.outlook
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -55,7 +55,7 @@ def test_per_gd_observation_reads_the_observation_layout() -> None:
     # GD 1: t at column 4, rate at 3 + k + 1 = 7, (Δx, Δy) at 3 + 2k + 2 = 11, 12
     assert gd[0, 1].tolist() == [4.0, 7.0, 11.0, 12.0]
     assert gd_feature_width(3 + k, k) == 1
-    with pytest.raises(ValueError, match="neither"):
+    with pytest.raises(ValueError, match=r"is not 3 \+ F·K"):
         gd_feature_width(3 + 2 * k, k)
 
 

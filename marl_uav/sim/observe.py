@@ -1,7 +1,9 @@
 """Observation, UAV observation and global state vectors, with their bounds.
 
 o[n] = (n/N, q[n] normalised by the area, t_1..t_K / log C) — the paper's o[n] — optionally
-followed by per-GD rates / r_max and GD positions relative to the UAV (normalised by the area).
+followed by per-GD rates / r_max and GD positions relative to the UAV (normalised by the area)
+(`observation.extra_features`), then by each GD's duty-path outlook for the current period
+(`observation.outlook`, `duty_outlook`).
 The UAV's observation appends the current period's ξ (K) and ω (K). The global state (for
 centralised critics) appends, to the UAV observation, the per-GD rates and the delivered bits
 of the current window as a fraction of D.
@@ -9,11 +11,14 @@ of the current window as a fraction of D.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
 from marl_uav.sim.channel import rates_fast
+from marl_uav.sim.feasibility import period_capacity
+from marl_uav.sim.offload import max_feasible_ratio_index
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World, slot_rates
 
@@ -62,6 +67,9 @@ class ObsLayout:
             rel_hi = np.stack([(gd[:, 0] - (mx - reach)) / hx, (gd[:, 1] - (my - reach)) / hy], 1).ravel()
             lo += [np.zeros(k), rel_lo]
             hi += [np.full(k, rate_hi), rel_hi]
+        if cfg.observation.outlook:
+            lo += [np.zeros(2 * k)]
+            hi += [np.ones(2 * k)]
         obs_lo, obs_hi = np.concatenate(lo), np.concatenate(hi)
         ratio_max = float(world.ratios_W[-1])
         uav_lo = np.concatenate([obs_lo, np.zeros(2 * k)])
@@ -80,6 +88,33 @@ class ObsLayout:
         )
 
 
+_OUTLOOKS: weakref.WeakKeyDictionary[World, np.ndarray] = weakref.WeakKeyDictionary()
+
+
+def duty_outlook(world: World) -> np.ndarray:
+    """(P, 2K) float32 outlook columns of each period: per GD, cap / (cap + ω_max·D) and the
+    largest ratio whose payload ω·D fits cap, over ω_max, where cap is the bits GD k's window in
+    that period carries with the UAV on its reference path under the mean channel
+    (`feasibility.period_capacity` without shadowing — the same accumulation the simulator
+    delivers). It depends on the scenario only, so it is computed once per world."""
+    cached = _OUTLOOKS.get(world)
+    if cached is not None:
+        return cached
+    cap_PK = period_capacity(
+        world,
+        world.ref_xy_N2[None],
+        None if world.cfg.channel.shadowing_db == 0.0 else np.zeros((1, world.num_slots, world.num_gds)),
+    )[0]
+    ratios = world.ratios_W
+    d = world.cfg.offload.payload_bits
+    full = float(ratios[-1]) * d
+    fit_PK = ratios[max_feasible_ratio_index(cap_PK, ratios, d)] / float(ratios[-1])
+    out = np.concatenate([cap_PK / (cap_PK + full), fit_PK], axis=1).astype(np.float32)
+    out.setflags(write=False)
+    _OUTLOOKS[world] = out
+    return out
+
+
 def observation(world: World, st: BatchState) -> np.ndarray:
     """(B, obs_dim) float32 global observation o[n]."""
     # Hot path: each part is computed in float64 as before and cast once, on assignment, into
@@ -90,7 +125,8 @@ def observation(world: World, st: BatchState) -> np.ndarray:
     k = c.num_gds
     slot = st.slot
     period = c.period_of[min(slot, c.num_slots - 1)]
-    out = np.empty((b, 3 + (4 * k if c.extra_features else k)), dtype=np.float32)
+    cols = world.cfg.observation.per_gd_columns
+    out = np.empty((b, 3 + cols * k), dtype=np.float32)
     out[:, 0] = slot / c.num_slots
     out[:, 1:3] = (q - c.center_2) / c.half_2
     if c.observe_entropy:
@@ -105,7 +141,9 @@ def observation(world: World, st: BatchState) -> np.ndarray:
         else:
             r = slot_rates(world, q, slot, st.shadow_db_BNK)
         out[:, 3 + k : 3 + 2 * k] = r / c.max_rate
-        out[:, 3 + 2 * k :] = ((world.gd_xy_K2[None] - q[:, None, :]) / c.half_2).reshape(b, -1)
+        out[:, 3 + 2 * k : 3 + 4 * k] = ((world.gd_xy_K2[None] - q[:, None, :]) / c.half_2).reshape(b, -1)
+    if world.cfg.observation.outlook:
+        out[:, 3 + (cols - 2) * k :] = duty_outlook(world)[period]
     return out
 
 

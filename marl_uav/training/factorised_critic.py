@@ -36,7 +36,8 @@ from marl_uav.sim.channel import rates
 from marl_uav.sim.world import World
 
 GD_FEATURES = 4
-"""Per-GD feature width of `GDGeometry.features`: t_k / log C, Δx, Δy, rate / r_max."""
+"""Per-GD feature width of `GDGeometry.features` without the outlook: t_k / log C, Δx, Δy,
+rate / r_max; the outlook (`observation.outlook`) adds its two columns."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,6 +52,9 @@ class GDGeometry:
     altitude_m: float
     channel: ChannelConfig
     max_rate: float
+    outlook_col: int | None = None
+    """First column of o[n]'s outlook block (2K columns: capacity shares, fitting ratios), or
+    None when the scenario's observation has none."""
 
     @classmethod
     def of(cls, world: World) -> GDGeometry:
@@ -62,23 +66,33 @@ class GDGeometry:
             altitude_m=float(cfg.flight.altitude_m),
             channel=cfg.channel,
             max_rate=world.max_rate,
+            outlook_col=(3 + (cfg.observation.per_gd_columns - 2) * world.num_gds if cfg.observation.outlook else None),
         )
 
     @property
     def num_gds(self) -> int:
         return len(self.gd_xy_K2)
 
+    @property
+    def feature_width(self) -> int:
+        """Per-GD columns `features` returns."""
+        return GD_FEATURES + (0 if self.outlook_col is None else 2)
+
     def features(self, obs_RD: torch.Tensor) -> torch.Tensor:
-        """(R, K, 4) float32 per-GD features from observations (R, D): the entropy column t_k,
-        the GD's position relative to the UAV (normalised as o[n]'s position) and its
-        mean-channel rate at the UAV's position (the sim's `channel.rates`, no shadowing) over
-        r_max."""
+        """(R, K, F) float32 per-GD features from observations (R, D): the entropy column t_k,
+        the GD's position relative to the UAV (normalised as o[n]'s position), its mean-channel
+        rate at the UAV's position (the sim's `channel.rates`, no shadowing) over r_max and,
+        with the outlook, o[n]'s two outlook columns of the GD (F = `feature_width`)."""
         o = obs_RD.detach().numpy()
         k = self.num_gds
         q_R2 = o[:, 1:3].astype(np.float64) * self.half_2 + self.center_2
         rel_RK2 = (self.gd_xy_K2[None] - q_R2[:, None, :]) / self.half_2
         rate_RK = rates(q_R2, self.gd_xy_K2, self.altitude_m, self.channel) / self.max_rate
-        out = np.concatenate([o[:, 3 : 3 + k, None], rel_RK2, rate_RK[:, :, None]], axis=2)
+        parts = [o[:, 3 : 3 + k, None], rel_RK2, rate_RK[:, :, None]]
+        if self.outlook_col is not None:
+            a = self.outlook_col
+            parts.append(o[:, a : a + 2 * k].reshape(-1, 2, k).transpose(0, 2, 1))
+        out = np.concatenate(parts, axis=2)
         return torch.from_numpy(out.astype(np.float32))
 
 
@@ -89,11 +103,18 @@ class FactorisedCritic(nn.Module):
     names = ("unified",)
 
     def __init__(
-        self, critic_dim: int, context_dim: int, num_ratios: int, hidden: int, gd_hidden: int, heading_dim: int
+        self,
+        critic_dim: int,
+        context_dim: int,
+        num_ratios: int,
+        hidden: int,
+        gd_hidden: int,
+        heading_dim: int,
+        gd_features: int = GD_FEATURES,
     ) -> None:
         super().__init__()
         self.value = mlp(critic_dim + heading_dim, hidden, 1)
-        self.per_gd = mlp(context_dim + heading_dim + GD_FEATURES + 1 + num_ratios, gd_hidden, 1)
+        self.per_gd = mlp(context_dim + heading_dim + gd_features + 1 + num_ratios, gd_hidden, 1)
 
     @property
     def num_critics(self) -> int:

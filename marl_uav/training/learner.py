@@ -204,6 +204,7 @@ class Learner:
                     cfg.critic_hidden,
                     cfg.critic_gd_hidden,
                     self.heading_dim,
+                    gd_geometry.feature_width,
                 )
             else:
                 self.critics = Critics(

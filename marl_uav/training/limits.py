@@ -34,7 +34,7 @@ def estimated_bytes(cfg: RunConfig) -> int:
     sc, t = cfg.scenario, cfg.train
     k, n, w = sc.num_gds, sc.flight.num_slots, sc.num_ratios
     p = sc.num_periods
-    obs = 3 + (4 * k if sc.observation.extra_features else k)
+    obs = 3 + sc.observation.per_gd_columns * k
     uav = obs + 2 * k
     state = uav + 2 * k
     per_episode = n * (obs + uav + 4) + p * k * (2 + w) + (n * state if t.critic_input == "state" else 0) + 1

@@ -1,0 +1,136 @@
+"""The per-GD channel outlook in o[n] (`observation.outlook`, issue 21 item 3): what each GD's
+window would carry this period with the UAV on its duty path — the knowledge
+`bayes_foresight` on the reference path has — computed by the sim's own capacity function,
+placed where the per-GD readers (equivariant actor, factorised critic) look for it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from agents.equivariant import EquivariantMoE, gd_feature_width, per_gd_observation
+from agents.heuristics import trajectory_capacity
+from marl_uav.config import ChannelConfig, ObservationConfig
+from marl_uav.sim.core import advance, reset
+from marl_uav.sim.observe import ObsLayout, duty_outlook, observation
+from marl_uav.sim.offload import max_feasible_ratio_index
+from marl_uav.sim.world import World
+from marl_uav.training.config import load_run_config
+from marl_uav.training.factorised_critic import GD_FEATURES, GDGeometry
+from marl_uav.training.trainer import train
+
+from .conftest import TINY_TRAIN, small_scenario
+
+LOG_DISTANCE = ChannelConfig(model="log_distance", path_loss_exponent=5.0, ref_distance_m=100.0)
+
+
+def _world(extra: bool, outlook: bool = True, channel: ChannelConfig | None = None) -> World:
+    sc = small_scenario(observation=ObservationConfig(extra_features=extra, outlook=outlook))
+    if channel is not None:
+        sc = dataclasses.replace(sc, channel=channel)
+    return World.build(sc)
+
+
+@pytest.mark.parametrize("channel", [None, LOG_DISTANCE])
+def test_outlook_is_the_reference_path_capacity_bayes_foresight_sees(channel: ChannelConfig | None) -> None:
+    world = _world(extra=False, channel=channel)
+    k = world.num_gds
+    cap_PK = trajectory_capacity(world, world.ref_xy_N2[None])[0]
+    d = world.cfg.offload.payload_bits
+    ratios = world.ratios_W
+    out = duty_outlook(world)
+    assert out.shape == (world.schedule.num_periods, 2 * k) and out.dtype == np.float32
+    np.testing.assert_allclose(out[:, :k], cap_PK / (cap_PK + ratios[-1] * d), rtol=1e-6)
+    fit = ratios[max_feasible_ratio_index(cap_PK, ratios, d)] / ratios[-1]
+    np.testing.assert_allclose(out[:, k:], fit, rtol=1e-6)
+    # a scenario where the channel binds: some (GD, period) pairs fit only a smaller ratio
+    if channel is not None:
+        assert 0.0 < float(np.mean(out[:, k:] < 1.0)) < 1.0
+    assert duty_outlook(world) is out  # computed once per world
+    assert not out.flags.writeable
+
+
+@pytest.mark.parametrize("extra", [False, True])
+def test_observation_carries_the_current_periods_outlook_last_and_in_bounds(extra: bool) -> None:
+    world = _world(extra)
+    k = world.num_gds
+    layout = ObsLayout.of(world)
+    cols = 1 + 3 * extra + 2
+    assert world.cfg.observation.per_gd_columns == cols and layout.obs_dim == 3 + cols * k
+    plain = World.build(dataclasses.replace(world.cfg, observation=ObservationConfig(extra_features=extra)))
+    st, st_plain = reset(world, [0, 1]), reset(plain, [0, 1])
+    table = duty_outlook(world)
+    zeros_h = np.zeros(2)
+    seen = set()
+    for slot in range(world.num_slots):
+        o = observation(world, st)
+        assert o.shape == (2, layout.obs_dim)
+        # the columns before the outlook are the observation without it, bit for bit
+        np.testing.assert_array_equal(o[:, : 3 + (cols - 2) * k], observation(plain, st_plain))
+        period = world.schedule.period_of(slot)
+        seen.add(period)
+        np.testing.assert_array_equal(o[:, 3 + (cols - 2) * k :], np.broadcast_to(table[period], (2, 2 * k)))
+        assert np.all(o >= layout.obs_low - 1e-6) and np.all(o <= layout.obs_high + 1e-6)
+        advance(world, st, zeros_h)
+        advance(plain, st_plain, zeros_h)
+    assert len(seen) == world.schedule.num_periods
+
+
+def test_per_gd_readers_find_the_outlook_columns() -> None:
+    k = 3
+    for f, layout in ((3, "t + outlook"), (6, "t + extra + outlook")):
+        obs = torch.arange(3 + f * k, dtype=torch.float32).unsqueeze(0)
+        assert gd_feature_width(obs.shape[1], k) == f, layout
+        _, gd = per_gd_observation(obs, k)
+        # GD 1's outlook: capacity share at (outlook start) + 1, fitting ratio at + k + 1
+        start = 3 + (f - 2) * k
+        assert gd[0, 1, -2:].tolist() == [start + 1.0, start + k + 1.0]
+    with pytest.raises(ValueError, match=r"is not 3 \+ F·K"):
+        gd_feature_width(3 + 5 * k, k)
+    # equivariance holds with the outlook: permuting GDs permutes the outputs
+    torch.manual_seed(0)
+    net = EquivariantMoE(3 + 6 * k, 8, k, 4, 8)
+    obs = torch.rand(4, 3 + 6 * k)
+    perm = torch.tensor([2, 0, 1])
+    blocks = [obs[:, :3]] + [obs[:, 3 + i * k : 3 + (i + 1) * k][:, perm] for i in range(2)]
+    rel = obs[:, 3 + 2 * k : 3 + 4 * k].reshape(-1, k, 2)[:, perm].reshape(-1, 2 * k)
+    ol = [obs[:, 3 + 4 * k + i * k : 3 + 4 * k + (i + 1) * k][:, perm] for i in range(2)]
+    zx, zo = net(obs)
+    zx_p, zo_p = net(torch.cat([*blocks, rel, *ol], dim=1))
+    torch.testing.assert_close(zx_p, zx[:, perm])
+    torch.testing.assert_close(zo_p, zo[:, perm])
+
+
+def test_factorised_critic_features_append_the_outlook() -> None:
+    world = _world(extra=True)
+    geo = GDGeometry.of(world)
+    k = world.num_gds
+    assert geo.feature_width == GD_FEATURES + 2
+    obs = observation(world, reset(world, [0, 1, 2]))
+    f = geo.features(torch.from_numpy(obs)).numpy()
+    assert f.shape == (3, k, GD_FEATURES + 2)
+    table = duty_outlook(world)[0]
+    np.testing.assert_array_equal(f[:, :, GD_FEATURES], np.broadcast_to(table[:k], (3, k)))
+    np.testing.assert_array_equal(f[:, :, GD_FEATURES + 1], np.broadcast_to(table[k:], (3, k)))
+    without = GDGeometry.of(_world(extra=True, outlook=False))
+    assert without.feature_width == GD_FEATURES and without.outlook_col is None
+
+
+def test_training_with_the_outlook_is_deterministic(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    over = [
+        *TINY_TRAIN,
+        "scenario.observation.outlook=true",
+        "scenario.observation.extra_features=true",
+        "train.actor_arch=equivariant",
+        "train.critic_arch=factorised",
+    ]
+    hashes = []
+    for i in range(2):
+        cfg = load_run_config(None, over)
+        run = train(cfg, tmp_path / f"r{i}", progress=False)
+        hashes.append(json.loads((run / "metrics.json").read_text())["training"]["parameter_hash"])
+    assert hashes[0] == hashes[1]
