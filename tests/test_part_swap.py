@@ -1,0 +1,66 @@
+"""The part-swap test, router agreements and flight value of a trained team
+(`marl_uav.training.part_swap`, issue 21 item 6)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.base import ComposedTeam
+from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
+from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
+from marl_uav.training.config import load_run_config
+from marl_uav.training.evaluate import load_policy
+from marl_uav.training.part_swap import agreement, learned_groups, part_report, swapped
+from marl_uav.training.trainer import train
+
+from .conftest import TINY_TRAIN
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("parts")
+    out = {}
+    for name, extra in (("moe", []), ("ft", ["train.team.heading=reference_follower"])):
+        cfg = load_run_config(None, [*TINY_TRAIN, "eval.episodes=6", *extra])
+        out[name] = train(cfg, root / name, progress=False)
+    return out
+
+
+def test_every_learned_group_is_swapped_for_its_heuristic(runs: dict[str, Path]) -> None:
+    cfg, team = load_policy(runs["moe"])
+    assert learned_groups(cfg) == ["router", "experts", "heading"]
+    assert isinstance(team, ComposedTeam)
+    assert isinstance(swapped(team, "router").router, GreedyEntropyRouter)
+    assert isinstance(swapped(team, "experts").experts, MaxFeasibleRatio)
+    assert isinstance(swapped(team, "heading").heading_part, ReferenceFollower)
+    assert swapped(team, "router").experts is team.experts  # the other parts are kept
+    with pytest.raises(ValueError, match="unknown group 'uav'"):
+        swapped(team, "uav")
+    # the swap takes effect: with greedy's router in place every attempt agrees with greedy
+    world = evaluation_world(cfg.scenario, cfg.eval)
+    res = evaluate_team(world, swapped(team, "router"), episodes=6, seed=cfg.eval.seed)
+    assert res.metrics["greedy_agreement"] in (None, 1.0)
+
+
+def test_part_report_of_a_learned_heading_and_of_ft(runs: dict[str, Path]) -> None:
+    rep = part_report(runs["moe"])
+    assert set(rep.swapped_accuracy) == {"router", "experts", "heading"}
+    for g, w in rep.worth.items():
+        assert w == pytest.approx(100 * (rep.accuracy - rep.swapped_accuracy[g]))
+    assert 0.0 <= rep.accuracy <= 1.0 and rep.episodes == 6
+    d = rep.to_dict()
+    assert d["flight_value_points"] == pytest.approx(rep.flight_value)
+    ft = part_report(runs["ft"])
+    assert set(ft.swapped_accuracy) == {"router", "experts"}
+    # FT flies the reference path: bayes_foresight on its flight is bayes_foresight on the path
+    assert ft.flight_value == pytest.approx(0.0, abs=1e-12)
+
+
+def test_agreement_counts_the_attempts_the_other_also_makes() -> None:
+    a = np.array([[[True, False, True]], [[False, False, True]]])
+    b = np.array([[[True, True, False]], [[False, False, True]]])
+    assert agreement(a, b) == pytest.approx(2 / 3)
+    assert agreement(np.zeros_like(a), b) is None
