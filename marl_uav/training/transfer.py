@@ -4,7 +4,10 @@
 The equivariant inference actor (`train.actor_arch = equivariant`) has no K-sized layer, so its
 weights load into the actor of a K' scenario unchanged; the run's scenario is otherwise kept (the
 GD placement is the scenario's own at K'). A learned UAV actor reads ξ and ω of K GDs, so a team
-with one does not transfer: transfer needs a heuristic heading (FT's reference follower).
+with one does not transfer as a whole: either train with a heuristic heading (FT's reference
+follower), or transfer the inference actor alone onto a heuristic heading
+(`at_gds(16, 8, heading="reference_follower")`: the learned router and experts of an HDRL-MoE
+run, flying the reference path at K').
 """
 
 from __future__ import annotations
@@ -22,35 +25,42 @@ from marl_uav.training.learner import Learner
 from marl_uav.training.trainer import build_learner
 
 
-def transferred_config(cfg: RunConfig, num_gds: int, max_offload: int) -> RunConfig:
-    """The run's config at K' = num_gds, U' = max_offload; refuses a team that cannot transfer."""
+def transferred_config(cfg: RunConfig, num_gds: int, max_offload: int, heading: str | None = None) -> RunConfig:
+    """The run's config at K' = num_gds, U' = max_offload (and with `heading`, that heuristic
+    heading in place of the run's); refuses a team that cannot transfer."""
     if cfg.train.actor_arch != "equivariant":
         raise ConfigError(
             f"train.actor_arch: {cfg.train.actor_arch} has K-sized layers; only equivariant actors run at another K"
         )
-    if cfg.train.team.learns_heading:
+    if heading == "learned":
+        raise ConfigError("transfer heading: expected a heuristic heading (e.g. reference_follower), got learned")
+    if cfg.train.team.learns_heading and heading is None:
         raise ConfigError(
             "train.team.heading: a learned UAV actor reads ξ and ω of K GDs and does not run at another K; "
-            "train with a heuristic heading (e.g. reference_follower)"
+            "train with a heuristic heading (e.g. reference_follower) or transfer onto one (heading=...)"
         )
     over = [f"scenario.gds.count={num_gds}", f"scenario.offload.max_offload={max_offload}"]
+    if heading is not None:
+        over.append(f"train.team.heading={heading}")
     return from_dict(RunConfig, apply_overrides(to_dict(cfg), over))
 
 
-def at_gds(num_gds: int, max_offload: int) -> LoadFn:
+def at_gds(num_gds: int, max_offload: int, heading: str | None = None) -> LoadFn:
     """A `load_policy` replacement for `evaluate_run`: the run's trained inference actor in a
-    team at K' = num_gds, U' = max_offload."""
+    team at K' = num_gds, U' = max_offload (flying `heading`, if given, instead of the run's)."""
 
     def load(run_dir: Path) -> tuple[Any, Any]:
-        return load_transferred(run_dir, num_gds, max_offload)
+        return load_transferred(run_dir, num_gds, max_offload, heading)
 
     return load
 
 
-def transferred_learner(run_dir: str | Path, num_gds: int, max_offload: int) -> tuple[RunConfig, Learner]:
+def transferred_learner(
+    run_dir: str | Path, num_gds: int, max_offload: int, heading: str | None = None
+) -> tuple[RunConfig, Learner]:
     """(config at K', a learner at K' holding the run's final inference weights)."""
     run_dir = Path(run_dir)
-    cfg = transferred_config(load_run_dir_config(run_dir), num_gds, max_offload)
+    cfg = transferred_config(load_run_dir_config(run_dir), num_gds, max_offload, heading)
     learner, _ = build_learner(cfg)
     assert learner.inference is not None  # an equivariant actor is a learned inference actor
     learner.inference.load_state_dict(read_torch_file(run_dir / POLICY, "policy")["inference"])
@@ -58,8 +68,10 @@ def transferred_learner(run_dir: str | Path, num_gds: int, max_offload: int) -> 
     return cfg, learner
 
 
-def load_transferred(run_dir: str | Path, num_gds: int, max_offload: int) -> tuple[RunConfig, TeamPolicy]:
+def load_transferred(
+    run_dir: str | Path, num_gds: int, max_offload: int, heading: str | None = None
+) -> tuple[RunConfig, TeamPolicy]:
     """(config at K', the team at K' with the run's final inference weights) for deterministic use."""
-    cfg, learner = transferred_learner(run_dir, num_gds, max_offload)
+    cfg, learner = transferred_learner(run_dir, num_gds, max_offload, heading)
     team = build_team(cfg.train.team, learner.uav, learner.inference, relaxation=cfg.train.relaxation)
     return cfg, team.policy()

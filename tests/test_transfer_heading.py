@@ -1,0 +1,55 @@
+"""Transferring the inference actor of a run with a learned heading onto a heuristic heading at
+another K (`marl_uav.training.transfer`, `heading=`): the learned router and experts of an
+HDRL-MoE run, flying the reference path at K'."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from marl_uav.schema import ConfigError
+from marl_uav.training.config import load_run_config
+from marl_uav.training.evaluate import evaluate_run
+from marl_uav.training.trainer import train
+from marl_uav.training.transfer import at_gds, transferred_config, transferred_learner
+
+from .conftest import TINY_RUN_SCENARIO
+
+EQ = ["train.actor_arch=equivariant", "scenario.observation.extra_features=true"]
+
+
+def test_hdrl_moe_inference_actor_transfers_onto_the_reference_path(tmp_path: Path) -> None:
+    tiny = [
+        *TINY_RUN_SCENARIO,
+        *EQ,
+        "train.critic_arch=factorised",
+        "train.episodes=4",
+        "train.warmup_episodes=2",
+        "train.batch_episodes=2",
+        "train.replay_episodes=4",
+        "train.checkpoint_every=0",
+        "train.tensorboard=false",
+        "eval.episodes=2",
+    ]
+    cfg = load_run_config(None, tiny)
+    assert cfg.train.team.learns_heading
+    run = train(cfg, tmp_path / "k3", progress=False)
+    with pytest.raises(ConfigError, match="transfer onto one"):
+        transferred_config(cfg, 5, 3)
+    with pytest.raises(ConfigError, match="expected a heuristic heading"):
+        transferred_config(cfg, 5, 3, heading="learned")
+    moved = transferred_config(cfg, 5, 3, heading="reference_follower")
+    assert moved.train.team.heading == "reference_follower" and not moved.train.team.learns_heading
+    assert moved.train.team.learns_router and moved.train.team.learns_experts
+    ev = evaluate_run(run, load=at_gds(5, 3, heading="reference_follower"))
+    assert ev.world.num_gds == 5 and len(ev.metrics["accuracy_per_gd"]) == 5
+    # it flies the reference path: its deviation is the reference follower's
+    ref = ev.bounds["greedy_reference_path"]
+    assert ev.metrics["d_dev_mean"] == pytest.approx(ref.metrics["d_dev_mean"])
+    trained = torch.load(run / "policy.pt", weights_only=True)["inference"]
+    _, learner = transferred_learner(run, 5, 3, heading="reference_follower")
+    assert learner.inference is not None and learner.uav is None
+    state = learner.inference.state_dict()
+    assert all(torch.equal(state[n], trained[n]) for n in trained)
