@@ -58,22 +58,60 @@ def per_gd_observation(obs_BD: torch.Tensor, num_gds: int) -> tuple[torch.Tensor
     return obs_BD[:, :CONTEXT_COLS], torch.cat(cols, dim=-1)
 
 
+MASKED_LOGIT = -1.0e9
+"""The ratio logit of a masked ratio: its softmax weight is 0 in float32 and no Gumbel draw lifts
+it; finite, so relaxed probabilities and their gradients stay finite."""
+
+
+def feasible_ratios(obs_BD: torch.Tensor, num_gds: int, fractions_W: torch.Tensor) -> torch.Tensor:
+    """(B, K, W) bool: ratio w fits GD k per o[n]'s outlook — its fraction of ω_max is at most the
+    GD's fitting-ratio column, the last K columns of o[n] (`marl_uav.sim.observe.duty_outlook`).
+    Ratio 0 (answer locally) always fits."""
+    fit_BK = obs_BD[:, -num_gds:]
+    return fractions_W <= fit_BK.unsqueeze(-1)
+
+
 class EquivariantMoE(nn.Module):
     """Router score and expert ratio logits from one network each, shared over GDs:
-    (B, D) → (z_ξ (B, K), z_ω (B, K, W)). `masked = True` as the MoE: the critic sees ξ ⊙ ẑ_ω."""
+    (B, D) → (z_ξ (B, K), z_ω (B, K, W)). `masked = True` as the MoE: the critic sees ξ ⊙ ẑ_ω.
+
+    With `ratio_fractions` (ω / ω_max of every ratio, `marl_uav.sim.observe.ratio_fractions`;
+    `train.expert_mask = outlook`) the logits of the ratios that do not fit the GD's window on
+    the duty path (o[n]'s outlook) are `MASKED_LOGIT`."""
 
     masked = True
 
-    def __init__(self, obs_dim: int, hidden: int, num_gds: int, num_ratios: int, expert_hidden: int) -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: int,
+        num_gds: int,
+        num_ratios: int,
+        expert_hidden: int,
+        ratio_fractions: tuple[float, ...] | None = None,
+    ) -> None:
         super().__init__()
         self.num_gds = num_gds
         f = gd_feature_width(obs_dim, num_gds)
         self.feature_width = f
         self.router = mlp(CONTEXT_COLS + f, hidden, 1)
         self.expert = mlp(CONTEXT_COLS + f, expert_hidden, num_ratios)
+        self.fractions_W: torch.Tensor | None = None
+        if ratio_fractions is not None:
+            if f not in (3, 6):
+                raise ValueError("EquivariantMoE: ratio_fractions mask by o[n]'s outlook; the observation has none")
+            if len(ratio_fractions) != num_ratios or ratio_fractions[0] != 0.0:
+                raise ValueError(
+                    f"EquivariantMoE: ratio_fractions: expected {num_ratios} fractions starting at 0.0, "
+                    f"got {ratio_fractions}"
+                )
+            self.fractions_W = torch.tensor(ratio_fractions, dtype=torch.float32)
 
     def forward(self, obs_BD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         k = (obs_BD.shape[1] - CONTEXT_COLS) // self.feature_width  # any K: the weights do not depend on it
         ctx, gd = per_gd_observation(obs_BD, k)
         x = torch.cat([ctx.unsqueeze(1).expand(-1, k, -1), gd], dim=-1)
-        return self.router(x).squeeze(-1), self.expert(x)
+        z_om = self.expert(x)
+        if self.fractions_W is not None:
+            z_om = z_om.masked_fill(~feasible_ratios(obs_BD, k, self.fractions_W), MASKED_LOGIT)
+        return self.router(x).squeeze(-1), z_om

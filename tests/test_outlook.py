@@ -134,3 +134,61 @@ def test_training_with_the_outlook_is_deterministic(tmp_path) -> None:  # type: 
         run = train(cfg, tmp_path / f"r{i}", progress=False)
         hashes.append(json.loads((run / "metrics.json").read_text())["training"]["parameter_hash"])
     assert hashes[0] == hashes[1]
+
+
+def test_expert_mask_needs_its_inputs_and_masks_what_does_not_fit() -> None:
+    from agents.equivariant import MASKED_LOGIT
+    from marl_uav.schema import ConfigError
+    from marl_uav.training.trainer import build_learner
+
+    with pytest.raises(ConfigError, match="train.expert_mask: outlook masks the equivariant experts"):
+        load_run_config(None, ["train.expert_mask=outlook", "scenario.observation.outlook=true"])
+    with pytest.raises(ConfigError, match="set scenario.observation.outlook=true"):
+        load_run_config(None, ["train.expert_mask=outlook", "train.actor_arch=equivariant"])
+    cfg = load_run_config(
+        None,
+        [
+            "scenario.data.table=synthetic",
+            "scenario.observation.outlook=true",
+            "scenario.observation.extra_features=true",
+            "train.actor_arch=equivariant",
+            "train.expert_mask=outlook",
+        ],
+    )
+    learner, world = build_learner(cfg)
+    assert learner.inference is not None
+    k = world.num_gds
+    st = reset(world, list(range(4)))
+    table = duty_outlook(world)
+    ratios = world.ratios_W / world.ratios_W[-1]
+    for _ in range(world.num_slots):
+        o = observation(world, st)
+        _, zo = learner.inference(torch.from_numpy(o))
+        period = world.schedule.period_of(st.slot)
+        fits = ratios[None, :] <= table[period, k:][:, None] + 1e-7  # (K, W)
+        assert fits[:, 0].all()
+        masked = (zo == MASKED_LOGIT).numpy()
+        np.testing.assert_array_equal(masked, np.broadcast_to(~fits, masked.shape))
+        advance(world, st, np.zeros(4))
+    # the paper's scenario binds the largest ratios somewhere, so the mask is not vacuous
+    assert (table[:, k:] < 1.0).any()
+
+
+def test_ft_with_the_expert_mask_never_loses_an_upload(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from marl_uav.training.evaluate import evaluate_run
+
+    over = [
+        *TINY_TRAIN,
+        "scenario.observation.outlook=true",
+        "scenario.observation.extra_features=true",
+        "train.actor_arch=equivariant",
+        "train.critic_arch=factorised",
+        "train.expert_mask=outlook",
+        "train.team.heading=reference_follower",
+        "eval.episodes=8",
+    ]
+    run = train(load_run_config(None, over), tmp_path / "ft", progress=False)
+    m = evaluate_run(run).metrics
+    # on the duty path the outlook is the window's capacity: every allowed upload fits
+    assert sum(m["offload_attempts_per_gd"]) > 0
+    assert m["offload_success_ratio"] == 1.0

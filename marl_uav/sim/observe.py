@@ -115,6 +115,13 @@ def duty_outlook(world: World) -> np.ndarray:
     return out
 
 
+def ratio_fractions(world: World) -> tuple[float, ...]:
+    """Every ratio over ω_max as the outlook's fitting-ratio column holds it (float32 values):
+    ratio i fits GD k this period iff ratio_fractions[i] ≤ that column (`train.expert_mask`)."""
+    ratios = world.ratios_W
+    return tuple(float(x) for x in (ratios / float(ratios[-1])).astype(np.float32))
+
+
 def observation(world: World, st: BatchState) -> np.ndarray:
     """(B, obs_dim) float32 global observation o[n]."""
     # Hot path: each part is computed in float64 as before and cast once, on assignment, into

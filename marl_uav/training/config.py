@@ -237,6 +237,13 @@ class TrainConfig:
     (`marl_uav.training.factorised_critic`); its argmax over U-subsets is the exact top-U of
     per-GD marginal values, so the gating step scores every decision state at any K (no
     `gating_candidates` / `gating_rows`). Needs `critics: unified` and `critic_input: observation`."""
+    expert_mask: Literal["none", "outlook"] = "none"
+    """Which ratios the learned experts may choose. `none` (paper): any ratio in Ω. `outlook`
+    **(ours, issue 21 item 5)**: only the ratios whose payload fits the GD's window on the duty
+    path this period — o[n]'s outlook column (`scenario.observation.outlook`, causal: the duty
+    is known, the flight to come is not); the others' logits are masked (never sampled, never
+    chosen). Exact for a team that flies the duty path (FT); a flight that moves away from a GD
+    can still make an allowed upload fail. Needs `actor_arch: equivariant`."""
     critic_gd_hidden: int = 32
     """Hidden width of the factorised critic's per-GD term g (two hidden layers) **(ours)**:
     narrow, as it runs on B·P·K rows."""
@@ -367,6 +374,11 @@ class TrainConfig:
         ):
             if bad:
                 raise ConfigError(f"train.critic_arch: {message}")
+        if self.expert_mask != "none" and self.actor_arch != "equivariant":
+            raise ConfigError(
+                f"train.expert_mask: {self.expert_mask} masks the equivariant experts; "
+                f"got train.actor_arch={self.actor_arch}"
+            )
         if self.actor_arch == "equivariant" and self.team.inference_net != "moe":
             raise ConfigError(
                 f"train.actor_arch: equivariant is an MoE actor; got train.team.inference_net={self.team.inference_net}"
@@ -428,6 +440,12 @@ class RunConfig:
     """The fixed test episodes every method and bound is evaluated on."""
     run: RunSection = field(default_factory=RunSection)
     """What `marl-uav run` trains and compares."""
+
+    def __post_init__(self) -> None:
+        if self.train.expert_mask == "outlook" and not self.scenario.observation.outlook:
+            raise ConfigError(
+                "train.expert_mask: outlook reads o[n]'s outlook columns; set scenario.observation.outlook=true"
+            )
 
     def with_method(self, method: str) -> RunConfig:
         """This config with the preset `method`'s team (and, for hdrl_ue, its observation)."""

@@ -158,8 +158,11 @@ class Learner:
         max_offload: int,
         frame: ReferenceFrame | None,
         gd_geometry: GDGeometry | None = None,
+        ratio_fractions: tuple[float, ...] | None = None,
     ) -> None:
         self.cfg = cfg
+        if cfg.expert_mask == "outlook" and ratio_fractions is None:
+            raise ValueError("train.expert_mask = outlook needs the scenario's ratios (ratio_fractions)")
         self.index = SlotIndex(schedule, gamma=cfg.gamma, target=cfg.critic_target)
         self.k, self.w = num_gds, num_ratios
         self.u = max_offload
@@ -187,7 +190,14 @@ class Learner:
             if cfg.learns_inference and cfg.monolithic:
                 self.inference = MonolithicInference(obs_dim, cfg.actor_hidden, num_gds, num_ratios)
             elif cfg.learns_inference and cfg.actor_arch == "equivariant":
-                self.inference = EquivariantMoE(obs_dim, cfg.actor_hidden, num_gds, num_ratios, cfg.expert_hidden)
+                self.inference = EquivariantMoE(
+                    obs_dim,
+                    cfg.actor_hidden,
+                    num_gds,
+                    num_ratios,
+                    cfg.expert_hidden,
+                    ratio_fractions=ratio_fractions if cfg.expert_mask == "outlook" else None,
+                )
             elif cfg.learns_inference:
                 self.inference = MoEInference(obs_dim, cfg.actor_hidden, num_gds, num_ratios, cfg.expert_hidden)
             self.factorised = cfg.critic_arch == "factorised"

@@ -59,7 +59,7 @@ from marl_uav.locks import dir_lock
 from marl_uav.machine import machine
 from marl_uav.outputs import check_creatable
 from marl_uav.schema import ConfigError, dump_yaml, to_dict
-from marl_uav.sim.observe import ObsLayout
+from marl_uav.sim.observe import ObsLayout, ratio_fractions
 from marl_uav.sim.rng import stream
 from marl_uav.sim.world import World
 from marl_uav.training import rundir
@@ -126,6 +126,7 @@ def build_learner(cfg: RunConfig, world: World | None = None) -> tuple[Learner, 
         max_offload=world.cfg.offload.max_offload,
         frame=reference_frame(world),
         gd_geometry=GDGeometry.of(world) if cfg.train.critic_arch == "factorised" else None,
+        ratio_fractions=ratio_fractions(world),
     )
     return learner, world
 
