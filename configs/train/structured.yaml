@@ -1,0 +1,12 @@
+# HDRL-MoE with the structured learner (ours, issue 21; docs/results/structured_learner.md): the
+# per-GD factorised critic, GD-equivariant router and experts (one network shared over GDs, any K)
+# and the GDs' rates and positions in o[n]. Chosen on the validation split at K = 4, 8, 16 of the
+# paper's scenario. Combine with a scenario or a K, e.g.
+#   marl-uav train --config configs/train/structured.yaml --set scenario.gds.count=16 --set scenario.offload.max_offload=8 --out DIR
+# The paper's learner (flat critic, separate experts) stays the default.
+scenario:
+  observation:
+    extra_features: true
+train:
+  critic_arch: factorised
+  actor_arch: equivariant

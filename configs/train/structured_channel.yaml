@@ -1,0 +1,13 @@
+# The structured learner (configs/train/structured.yaml) plus what the router and experts need
+# where the channel decides (ours, issue 21 items 3 and 5; docs/results/structured_learner.md):
+# each GD's channel outlook for the period on the duty path in o[n] (causal), and experts that
+# choose only the ratios that outlook says fit. For the trade-off scenario, e.g.
+#   marl-uav train --config configs/tradeoff.yaml --set ... (see the results file for the command)
+scenario:
+  observation:
+    extra_features: true
+    outlook: true
+train:
+  critic_arch: factorised
+  actor_arch: equivariant
+  expert_mask: outlook
