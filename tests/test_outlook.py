@@ -174,8 +174,9 @@ def test_expert_mask_needs_its_inputs_and_masks_what_does_not_fit() -> None:
     assert (table[:, k:] < 1.0).any()
 
 
-def test_ft_with_the_expert_mask_never_loses_an_upload(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from marl_uav.training.evaluate import evaluate_run
+def test_masked_experts_attempt_only_ratios_the_outlook_allows(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
+    from marl_uav.training.evaluate import load_policy
 
     over = [
         *TINY_TRAIN,
@@ -185,10 +186,14 @@ def test_ft_with_the_expert_mask_never_loses_an_upload(tmp_path) -> None:  # typ
         "train.critic_arch=factorised",
         "train.expert_mask=outlook",
         "train.team.heading=reference_follower",
-        "eval.episodes=8",
     ]
     run = train(load_run_config(None, over), tmp_path / "ft", progress=False)
-    m = evaluate_run(run).metrics
-    # on the duty path the outlook is the window's capacity: every allowed upload fits
-    assert sum(m["offload_attempts_per_gd"]) > 0
-    assert m["offload_success_ratio"] == 1.0
+    cfg, team = load_policy(run)
+    world = evaluation_world(cfg.scenario, cfg.eval)
+    ro = evaluate_team(world, team, episodes=8, seed=cfg.eval.seed, explore=True).rollout
+    k = world.num_gds
+    fit_PK = duty_outlook(world)[:, k:]
+    frac_BPK = ro.ratio_BPK / world.ratios_W[-1]
+    assert ro.offloaded_BPK.any() and (fit_PK < 1.0).any()  # the tiny scenario's channel binds
+    # exploring too (Gumbel noise on the logits), no attempt exceeds what the outlook allows
+    assert np.all(frac_BPK[ro.offloaded_BPK] <= np.broadcast_to(fit_PK, frac_BPK.shape)[ro.offloaded_BPK] + 1e-6)
