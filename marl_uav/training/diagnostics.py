@@ -17,7 +17,10 @@ reference path. It uses the labels; it is a diagnostic, never a training signal.
   does not follow the entropies).
 
 `rank_corr_ceiling` gives `critic_rank_corr`'s reference on the same states: greedy-entropy's own
-score's correlation with the (noisy) realised gains.
+score's correlation with the (noisy) realised gains; with `channel=True`, the channel-aware
+heuristic's — the entropies of the GDs whose upload fits along the reference path (what
+`bayes_foresight` knows beside the entropies), which is the higher reference where the channel
+binds (the trade-off scenario).
 """
 
 from __future__ import annotations
@@ -56,6 +59,8 @@ class DiagnosticStates:
     entropy_DK: np.ndarray
     candidates_CK: torch.Tensor
     gain_DC: np.ndarray
+    fits_DK: np.ndarray
+    """Whether GD k's smallest upload fits along the reference follower's flight at each state."""
 
     @classmethod
     def build(
@@ -106,6 +111,7 @@ class DiagnosticStates:
             entropy_DK=out.entropy_S[samples].reshape(-1, k),
             candidates_CK=cand,
             gain_DC=gain,
+            fits_DK=fits.reshape(-1, k),
         )
 
 
@@ -156,11 +162,15 @@ def diagnose(learner: Learner, states: DiagnosticStates, expl: Exploration, prog
     return out
 
 
-def rank_corr_ceiling(states: DiagnosticStates) -> float:
+def rank_corr_ceiling(states: DiagnosticStates, *, channel: bool = False) -> float:
     """`critic_rank_corr`'s reference on the same states: the correlation of greedy-entropy's own
-    score of each candidate, Σ_{k∈S} t_k, with the realised gains. The gains are noisy labels
-    (one sample per GD), so no scorer reaches 1; a critic is read beside this number."""
-    score_DC = states.entropy_DK.astype(np.float64) @ states.candidates_CK.numpy().T.astype(np.float64)
+    score of each candidate, Σ_{k∈S} t_k, with the realised gains (with `channel`: Σ_{k∈S} t_k
+    over the GDs whose upload fits, the channel-aware score). The gains are noisy labels (one
+    sample per GD), so no scorer reaches 1; a critic is read beside the larger of the two."""
+    t_DK = states.entropy_DK.astype(np.float64)
+    if channel:
+        t_DK = np.where(states.fits_DK, t_DK, 0.0)
+    score_DC = t_DK @ states.candidates_CK.numpy().T.astype(np.float64)
     return _row_corr(score_DC, states.gain_DC)
 
 
