@@ -39,7 +39,7 @@ from agents.base import ComposedTeam
 from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from marl_uav.config import ScenarioConfig
 from marl_uav.envs.episode import Episode, resolve_scenario
-from marl_uav.inference.table import LogitTable
+from marl_uav.logits.table import LogitTable
 from marl_uav.sim.offload import top_u
 
 AGENTS = ("router", "experts", "uav")

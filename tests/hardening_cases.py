@@ -555,7 +555,7 @@ def route_too_long(_: Path) -> str:
 # -- tables, checkpoints and files at the command line -------------------------------------------
 def _save_table(path: Path, **change: Any) -> Path:
     """The synthetic table as an .npz, with entries replaced (`None` drops one)."""
-    from marl_uav.inference.synthetic import synthetic_table
+    from marl_uav.logits.synthetic import synthetic_table
 
     t = synthetic_table(samples_per_split=200)
     t.save(path)
@@ -572,7 +572,7 @@ def _save_table(path: Path, **change: Any) -> Path:
 
 
 def _small_split(name: str, n: int) -> dict[str, Any]:
-    from marl_uav.inference.synthetic import synthetic_table
+    from marl_uav.logits.synthetic import synthetic_table
 
     s = synthetic_table(samples_per_split=200).split(name)
     return {
@@ -684,7 +684,7 @@ def train_cli(extra: list[str], out: str = "run", setup: Callable[[Path], None] 
 
 
 def _file_cases() -> list[Case]:
-    from marl_uav.inference.synthetic import synthetic_table
+    from marl_uav.logits.synthetic import synthetic_table
 
     t = synthetic_table(samples_per_split=200)
     c = [

@@ -21,7 +21,7 @@ from agents.heuristics import (
     trajectory_capacity,
 )
 from marl_uav.config import load_scenario
-from marl_uav.inference.table import LogitSplit, LogitTable
+from marl_uav.logits.table import LogitSplit, LogitTable
 from marl_uav.sim import World, advance, decide, reset
 from marl_uav.sim.geometry import path_deviation
 

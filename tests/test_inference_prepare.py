@@ -19,7 +19,6 @@ from marl_uav.inference.build import infer_split
 from marl_uav.inference.config import CONFIG_DIR, PrepareConfig, load_prepare_config
 from marl_uav.inference.datasets import ImageDataset, read_dataset, split_dataset
 from marl_uav.inference.model import state_hash
-from marl_uav.inference.table import LogitTable
 from marl_uav.inference.train import (
     ONEDNN_MIN_STEM_WIDTH,
     conv_backend,
@@ -28,6 +27,7 @@ from marl_uav.inference.train import (
     resolve_device,
     uses_onednn,
 )
+from marl_uav.logits.table import LogitTable
 from marl_uav.schema import ConfigError
 from tests.test_inference_datasets import write_idx
 

@@ -15,9 +15,9 @@ import pytest
 from marl_uav.cli import main
 from marl_uav.config import OffloadConfig
 from marl_uav.inference.build import auroc, table_metrics
-from marl_uav.inference.resolve import resolve_table
-from marl_uav.inference.synthetic import synthetic_table
-from marl_uav.inference.table import (
+from marl_uav.logits.resolve import resolve_table
+from marl_uav.logits.synthetic import synthetic_table
+from marl_uav.logits.table import (
     TABLE_VERSION,
     LogitSplit,
     LogitTable,

@@ -21,7 +21,7 @@ from marl_uav.config import (
     db_to_linear,
     dbm_to_watt,
 )
-from marl_uav.inference.synthetic import synthetic_table
+from marl_uav.logits.synthetic import synthetic_table
 from marl_uav.sim import World, advance, decide, reset
 from marl_uav.sim.channel import rates
 from marl_uav.sim.feasibility import feasible_share, period_capacity

@@ -168,7 +168,7 @@ from marl_uav.envs.episode import (
 from marl_uav.envs.joint import CoInferenceJointEnv
 from marl_uav.envs.parallel import CoInferenceParallelEnv
 from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
-from marl_uav.inference.table import LogitTable
+from marl_uav.logits.table import LogitTable
 from marl_uav.sim.schedule import ROUTER, UAV
 
 ENV_ID = "marl_uav/CoInference-v0"

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from marl_uav.config import ScenarioConfig, load_scenario
-from marl_uav.inference.table import LogitTable
+from marl_uav.logits.table import LogitTable
 from marl_uav.sim import core
 from marl_uav.sim.observe import ObsLayout, global_state, observation, uav_observation
 from marl_uav.sim.offload import top_u

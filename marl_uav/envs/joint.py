@@ -37,7 +37,7 @@ from marl_uav.envs.episode import (
     resolve_scenario,
 )
 from marl_uav.envs.spaces import F32, EnvSpaces, expert_bin, heading_of
-from marl_uav.inference.table import LogitTable
+from marl_uav.logits.table import LogitTable
 
 
 class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):  # type: ignore[misc, unused-ignore]  # render(mode)

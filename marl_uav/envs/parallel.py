@@ -54,7 +54,7 @@ from marl_uav.envs.episode import (
     resolve_scenario,
 )
 from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
-from marl_uav.inference.table import LogitTable
+from marl_uav.logits.table import LogitTable
 from marl_uav.sim.schedule import ROUTER, UAV, expert_name
 
 

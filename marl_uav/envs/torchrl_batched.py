@@ -62,7 +62,7 @@ from torchrl.envs import EnvBase
 
 from marl_uav.config import ScenarioConfig
 from marl_uav.envs.episode import resolve_scenario
-from marl_uav.inference.table import LogitTable
+from marl_uav.logits.table import LogitTable
 from marl_uav.sim import World, advance, decide, observation, reset, uav_observation
 from marl_uav.sim.observe import ObsLayout
 from marl_uav.sim.offload import top_u

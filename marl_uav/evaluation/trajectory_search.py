@@ -24,6 +24,7 @@ import numpy as np
 
 from agents.heuristics import ExpectedGain, expected_gain_decision
 from marl_uav.evaluation.flight_families import Flights
+from marl_uav.evaluation.on_paths import bayes_on_paths
 from marl_uav.sim.feasibility import period_capacity
 from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.mobility import step_positions
@@ -115,8 +116,6 @@ def reference_headings(world: World, ref_traj_N2: np.ndarray) -> np.ndarray:
 
 def score_flights(world: World, gain: ExpectedGain, cand_EMN2: np.ndarray, seeds: list[int], seed: int) -> np.ndarray:
     """(E, M) bayes_foresight's accuracy on M candidate flights per episode (`bayes_on_paths`)."""
-    from marl_uav.evaluation.bounds import bayes_on_paths
-
     e, m = cand_EMN2.shape[:2]
     flat = cand_EMN2.reshape(e * m, world.num_slots, 2)
     flat_seeds = [s for s in seeds for _ in range(m)]

@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from tqdm import tqdm
 
 from marl_uav.schema import ConfigError
 
@@ -61,22 +64,20 @@ def init_ray(workers: int, cpus_per_run: float) -> Any:
 def run_ray(
     specs: list[Any],
     sweep_dir: Path,
+    run: Callable[..., dict[str, Any]],
     fns: tuple[Any, Any, Any],
     *,
     workers: int,
     cpus_per_run: float = 1.0,
     progress: bool = True,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
-    """Run `specs` as Ray tasks, at most `workers` at a time; returns (records of the finished
-    runs, [(run id, error)] of the failed ones)."""
-    from tqdm import tqdm
-
-    from marl_uav.experiments.runner import run_one
-
+    """`run(spec, sweep_dir, *fns)` of every spec as a Ray task (the sweep's `runner.run_one`), at
+    most `workers` at a time; returns (records of the finished runs, [(run id, error)] of the
+    failed ones)."""
     if not cpus_per_run > 0:
         raise ConfigError(f"--cpus-per-run: must be > 0, got {cpus_per_run}")
     ray = init_ray(workers, cpus_per_run)
-    task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(run_one)
+    task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(run)
     pending = list(specs)
     running: dict[Any, Any] = {}
     records: list[dict[str, Any]] = []

@@ -22,20 +22,29 @@ real trainer.
 
 from __future__ import annotations
 
+import ctypes
 import json
+import multiprocessing as mp
 import os
 import re
+import signal
+import threading
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import ExitStack
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from marl_uav.evaluation.bounds import with_headroom
 from marl_uav.evaluation.table import ComparisonTable
 from marl_uav.experiments.config import ExperimentConfig
+from marl_uav.experiments.ray_backend import SweepFailed, run_ray
 from marl_uav.files import atomic_write, remove_temp_files, write_text_atomic
 from marl_uav.locks import dir_lock
 from marl_uav.machine import machine
@@ -43,6 +52,7 @@ from marl_uav.outputs import check_creatable, removed_on_failure
 from marl_uav.schema import ConfigError, dump_yaml, to_dict, write_json_atomic
 from marl_uav.training.config import PRESETS, load_run_config
 from marl_uav.training.evaluate import LoadFn, evaluate_run, load_policy
+from marl_uav.training.population import MEMBER_FIELDS, flat_config, train_population
 from marl_uav.training.trainer import train
 
 RESULT = "result.json"
@@ -212,10 +222,6 @@ def _run_local(
 ) -> list[dict[str, Any]]:
     """Every run in this process (`workers` = 1) or a spawn pool; with `groups` (population
     mode, `population_groups`) each job is one population (`run_population`), else one run."""
-    from functools import partial
-
-    from tqdm import tqdm
-
     jobs: list[list[RunSpec]] = groups if groups is not None else [[s] for s in specs]
     job: Callable[..., list[dict[str, Any]]] = (
         partial(run_population, threads=population_threads) if groups is not None else _run_single
@@ -228,9 +234,6 @@ def _run_local(
                 out.extend(job(g, str(sweep_dir), *fns))
                 bar.update(len(g))
             return out
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
         with ProcessPoolExecutor(
             max_workers=workers,
             mp_context=mp.get_context("spawn"),
@@ -255,10 +258,6 @@ def die_with_parent(parent_pid: int) -> None:
     must not leave workers writing into its directory). On Linux the kernel sends SIGKILL when
     the parent dies (`prctl(PR_SET_PDEATHSIG)`); a daemon thread also polls the parent pid every
     0.2 s (other systems, and a parent that died before the prctl)."""
-    import ctypes
-    import signal
-    import threading
-
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
@@ -286,8 +285,6 @@ def population_groups(
     configs are equal outside `MEMBER_FIELDS` (seed, exploration schedule, d_max) train together;
     groups in plan order, members in plan order; a group larger than `max_members` is cut into
     near-equal populations of at most that many (so `--workers` can share the work out)."""
-    from marl_uav.training.population import MEMBER_FIELDS, flat_config
-
     config_fn = config_fn or default_config
     groups: dict[str, list[RunSpec]] = {}
     for s in specs:
@@ -320,10 +317,6 @@ def run_population(
     `result.json` exactly as `run_one` writes it (its `train_s` is the population's wall time).
     `threads`: `train_population`'s. A custom `train_fn` trains the members one by one (it has
     no population form)."""
-    from contextlib import ExitStack
-
-    from marl_uav.training.population import train_population
-
     config_fn = config_fn or default_config
     load_fn = load_fn or default_load
     records: dict[str, dict[str, Any]] = {}
@@ -408,10 +401,8 @@ def run_sweep(
         dump_yaml(exp, sweep_dir / "experiment.yaml")
         fns = (train_fn, load_fn, config_fn)
         if backend == "ray":  # marl_uav.experiments.ray_backend: workers cap, per-run CPUs, failures kept apart
-            from marl_uav.experiments.ray_backend import SweepFailed, run_ray
-
             records, failed = run_ray(
-                specs, sweep_dir, fns, workers=workers, cpus_per_run=cpus_per_run, progress=progress
+                specs, sweep_dir, run_one, fns, workers=workers, cpus_per_run=cpus_per_run, progress=progress
             )
             path = write_results(exp, sweep_dir, records, command=command, extra_overrides=extra_overrides)
             if failed:

@@ -1,2 +1,3 @@
-"""Cooperative inference pipeline: the logit table contract (numpy), and (torch, imported
-lazily) datasets, the split ResNet-18, compression and the table builder."""
+"""The split-CNN pipeline (torch): datasets, the split ResNet-18, compression, training
+(`marl-uav prepare`) and building a logit table from the model. The table format itself, which
+the simulator reads, is `marl_uav.logits` (numpy only)."""

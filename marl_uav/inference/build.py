@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from marl_uav.inference.datasets import ImageDataset
-from marl_uav.inference.table import TABLE_VERSION, LogitSplit, LogitTable
+from marl_uav.logits.table import TABLE_VERSION, LogitSplit, LogitTable
 
 if TYPE_CHECKING:
     import torch

@@ -31,7 +31,6 @@ from marl_uav.inference.build import format_step, paired_change
 from marl_uav.inference.config import PrepareConfig, load_prepare_config
 from marl_uav.inference.datasets import ImageDataset, read_dataset, split_dataset
 from marl_uav.inference.model import SplitResNet, state_hash
-from marl_uav.inference.table import SPLITS
 from marl_uav.inference.train import (
     CONFIG_FILE,
     MODEL,
@@ -44,6 +43,7 @@ from marl_uav.inference.train import (
     train_model,
     uav_correct,
 )
+from marl_uav.logits.table import SPLITS
 from marl_uav.schema import ConfigError
 
 DEFAULT_GRID = (0.05, 0.1, 0.2, 0.3, 0.4, 0.55, 0.7, 1.0)

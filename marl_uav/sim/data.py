@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marl_uav.inference.table import LogitSplit, TableError
+from marl_uav.logits.table import LogitSplit, TableError
 from marl_uav.sim.rng import raw_draws, stream
 
 

@@ -20,6 +20,8 @@ import numpy as np
 
 from marl_uav.config import ScenarioConfig
 from marl_uav.schema import ConfigError
+from marl_uav.sim.channel import rate_from_distance
+from marl_uav.sim.geometry import gd_positions
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 """Rewards and observations are float32 in the replay and the networks."""
@@ -59,9 +61,6 @@ def _channel_inputs(cfg: ScenarioConfig) -> tuple[str, ...]:
 
 def check_derived(cfg: ScenarioConfig) -> None:
     """Raise ConfigError unless every build-time quantity of `cfg` is finite and in range."""
-    from marl_uav.sim.channel import rate_from_distance
-    from marl_uav.sim.geometry import gd_positions
-
     ar, fl, ch = cfg.area, cfg.flight, cfg.channel
     area_in = _inputs(cfg, "area.x_min", "area.x_max", "area.y_min", "area.y_max")
     w, h_y = ar.x_max - ar.x_min, ar.y_max - ar.y_min

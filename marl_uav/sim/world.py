@@ -8,8 +8,8 @@ from functools import cached_property
 import numpy as np
 
 from marl_uav.config import ScenarioConfig
-from marl_uav.inference.resolve import resolve_table
-from marl_uav.inference.table import LogitTable
+from marl_uav.logits.resolve import resolve_table
+from marl_uav.logits.table import LogitTable
 from marl_uav.sim.channel import SHADOWING_MAX_Z, rate_from_distance, rates
 from marl_uav.sim.data import Outcomes, gd_pools
 from marl_uav.sim.derived import check_derived
@@ -47,7 +47,7 @@ class World:
         else:
             if not isinstance(table, LogitTable):
                 raise ValueError(
-                    f"table: expected a LogitTable (marl_uav.inference.table) or None, got {type(table).__name__}"
+                    f"table: expected a LogitTable (marl_uav.logits.table) or None, got {type(table).__name__}"
                 )
             table.check_ratios(cfg.offload.nonzero_ratios)
         split = split or cfg.data.split

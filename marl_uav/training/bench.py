@@ -1,9 +1,11 @@
-"""Training sections of `marl-uav bench` (registered with `marl_uav.tools.bench` on import).
+"""Training sections of `marl-uav bench` (listed in `marl_uav.tools.bench.SECTIONS`).
 
 * `train` — steady-state HDRL-MoE training throughput (episodes/s, one collected episode plus one
   64-episode update each, the paper's loop) at K ∈ {4, 16, 64} with U = K/2, plus K = 4 with
   `episodes_per_collect = 4`; the replay is pre-filled so every timed episode includes its
-  update. Also the projected wall time of 5,000 episodes at K = 4.
+  update. Beside each K (E = 1) the median time to collect one episode and of one
+  `Learner.update` on `train.batch_episodes` (64) episodes. Also the projected wall time of
+  5,000 episodes at K = 4.
 * `train_full` — a real 5,000-episode HDRL-MoE run at K = 4 (the main job's training budget, no
   evaluation, synthetic table: the data do not change the cost), timed end to end. About two
   minutes; `--quick` runs 100 episodes and reports their time scaled to 5,000.
@@ -23,25 +25,30 @@ from pathlib import Path
 
 import torch
 
-from marl_uav.tools.bench import BenchOptions, Row, register_section
-from marl_uav.training.collector import Exploration
+from marl_uav.timing import BenchOptions, Row
+from marl_uav.training.collector import Exploration, collect_batched
 from marl_uav.training.config import RunConfig, load_run_config
+from marl_uav.training.population import train_population
+from marl_uav.training.rundir import read_log
+from marl_uav.training.trainer import _Run, episode_seeds, fingerprint_of, train, with_fingerprint
 
 
 def _cfg(options: BenchOptions, extra: list[str]) -> RunConfig:
     return load_run_config(None, [f"scenario.{o}" for o in options.overrides] + extra)
 
 
-def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[float, tuple[float, ...]]:
-    from marl_uav.training.trainer import _Run, episode_seeds, fingerprint_of, with_fingerprint
+def _median(values: list[float]) -> float:
+    return sorted(values)[len(values) // 2]
 
+
+def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[float, tuple[float, ...], float, float]:
+    """(median episodes/s, every timed run's, median ms collecting one episode, median ms of one
+    `Learner.update`) in steady state: the replay pre-filled, each chunk collected then updated."""
     t = cfg.train
     torch.set_num_threads(max(1, t.threads))
     run = _Run(cfg)
     seeds = [int(s) for s in episode_seeds(cfg)]
     expl = Exploration(*t.temperatures(0))
-    from marl_uav.training.collector import collect_batched
-
     batch, _ = collect_batched(
         run.world,
         run.actors.frozen(),
@@ -54,8 +61,12 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
     e = t.batch_episodes
     e_per = t.episodes_per_collect
 
+    collect_ms: list[float] = []
+    update_ms: list[float] = []
+
     def chunk() -> None:
         nonlocal e
+        t0 = time.perf_counter()
         b, _ = collect_batched(
             run.world,
             run.actors.frozen(),
@@ -65,6 +76,8 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
             critic_state=t.critic_input == "state",
         )
         run.replay.add(with_fingerprint(b, e, cfg))
+        t1 = time.perf_counter()
+        collect_ms.append(1e3 * (t1 - t0) / e_per)
         for _ in range(e_per * t.updates_per_episode):
             run.learner.update(
                 run.replay.get(run.replay.sample_indices(t.batch_episodes, run.replay_rng)),
@@ -72,9 +85,14 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
                 expl,
                 fingerprint_of(e),
             )
+            t2 = time.perf_counter()
+            update_ms.append(1e3 * (t2 - t1))
+            t1 = t2
         e = (e + e_per) % (len(seeds) - e_per)
 
     chunk()  # warm-up
+    collect_ms.clear()
+    update_ms.clear()
     runs = []
     for _ in range(repeats):
         n, t0 = 0, time.perf_counter()
@@ -85,8 +103,7 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
             if dt >= budget_s:
                 break
         runs.append(n / dt)
-    runs_sorted = sorted(runs)
-    return runs_sorted[len(runs) // 2], tuple(runs)
+    return _median(runs), tuple(runs), _median(collect_ms), _median(update_ms)
 
 
 def train_section(options: BenchOptions) -> list[Row]:
@@ -96,9 +113,12 @@ def train_section(options: BenchOptions) -> list[Row]:
     k4 = None
     for k, extra in ((4, []), (16, []), (64, []), (4, ["train.episodes_per_collect=4"])):
         cfg = _cfg(options, [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *extra])
-        value, runs = _episodes_per_s(cfg, budget, repeats)
-        tag = f"episodes/s K={k}" + (" E=4" if extra else "")
-        rows.append(Row("train", tag, value, "ep/s", runs))
+        value, runs, collect, update = _episodes_per_s(cfg, budget, repeats)
+        tag = f"K={k}" + (" E=4" if extra else "")
+        rows.append(Row("train", f"episodes/s {tag}", value, "ep/s", runs))
+        if not extra:
+            rows.append(Row("train", f"collect one episode {tag}", collect, "ms", (collect,)))
+            rows.append(Row("train", f"one update (64 episodes) {tag}", update, "ms", (update,)))
         if k == 4 and not extra:
             k4 = (value, runs)
     assert k4 is not None
@@ -107,8 +127,6 @@ def train_section(options: BenchOptions) -> list[Row]:
 
 
 def train_full_section(options: BenchOptions) -> list[Row]:
-    from marl_uav.training.trainer import train
-
     episodes = 100 if options.quick else 5000
     cfg = _cfg(options, [f"train.episodes={episodes}", "train.checkpoint_every=0", "train.tensorboard=false"])
     with tempfile.TemporaryDirectory() as tmp:
@@ -120,15 +138,9 @@ def train_full_section(options: BenchOptions) -> list[Row]:
     return [Row("train", name, wall * scale, "s", (wall * scale,))]
 
 
-register_section("train", train_section)
-register_section("train_full", train_full_section)
-
-
 def _steady_rate(run_dir: Path, after: int) -> float:
     """Episodes/s of one run after episode `after` (from log.csv's wall_s column)."""
-    from marl_uav.training.rundir import read_log
-
-    rows = [r for r in read_log(run_dir / "log.csv", 1 << 62) if int(float(r["episode"])) >= after]
+    rows = [r for r in read_log(run_dir / "log.csv") if int(float(r["episode"])) >= after]
     if len(rows) < 2:
         return float("nan")
     de = float(rows[-1]["episode"]) - float(rows[0]["episode"])
@@ -138,9 +150,6 @@ def _steady_rate(run_dir: Path, after: int) -> float:
 
 def _population_pair(cfgs: list[RunConfig], tmp: Path, tag: str, steady_after: int, threads: int) -> list[Row]:
     """Three sequential single runs, then the same members as one population, back to back."""
-    from marl_uav.training.population import train_population
-    from marl_uav.training.trainer import train
-
     total = sum(c.train.episodes for c in cfgs)
     t0 = time.perf_counter()
     singles = [train(c, tmp / f"{tag}-single{i}", progress=False) for i, c in enumerate(cfgs)]
@@ -181,8 +190,6 @@ def train_population_section(options: BenchOptions) -> list[Row]:
     rows: list[Row] = []
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            from marl_uav.training.trainer import train
-
             # warm-up: the first run of a process pays the imports (plots, the optimiser's); time neither side with it
             train(_cfg(options, [*common[1:], "train.episodes=3"]), Path(tmp) / "warm-up", progress=False)
             for tag, extra, threads in cases:
@@ -191,6 +198,3 @@ def train_population_section(options: BenchOptions) -> list[Row]:
     finally:
         torch.set_num_threads(1)
     return rows
-
-
-register_section("train_population", train_population_section)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marl_uav.inference.table import SPLITS, TABLE_VERSION, LogitSplit, LogitTable
+from marl_uav.logits.table import SPLITS, TABLE_VERSION, LogitSplit, LogitTable
 
 
 def _softmax(x: np.ndarray) -> np.ndarray:

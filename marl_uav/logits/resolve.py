@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from marl_uav.inference.synthetic import synthetic_table
-from marl_uav.inference.table import HOW_TO_BUILD, SHIPPED_TABLES, LogitTable, TableError, shipped_table_path
+from marl_uav.logits.synthetic import synthetic_table
+from marl_uav.logits.table import HOW_TO_BUILD, SHIPPED_TABLES, LogitTable, TableError, shipped_table_path
 
 
 def resolve_table(spec: str, *, ratios: tuple[float, ...], samples: int = 2000, seed: int = 0) -> LogitTable:
