@@ -35,31 +35,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module, attr in _COMMANDS:
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name == module:  # not built yet in this checkout
-                continue
-            raise
-        getattr(mod, attr)(sub)
+        getattr(importlib.import_module(module), attr)(sub)
     return parser
 
 
 def expected_errors() -> tuple[type[BaseException], ...]:
     """The exceptions that mean bad input or a bad file (not a bug): one line, exit status 2."""
     from marl_uav.inference.datasets import DatasetError
-    from marl_uav.inference.table import TableError
+    from marl_uav.logits.table import TableError
     from marl_uav.schema import ConfigError
+    from marl_uav.training.checkpoint import CheckpointError
+    from marl_uav.training.rundir import NonFiniteError
 
-    errors: list[type[BaseException]] = [ConfigError, TableError, DatasetError, OSError]
-    try:  # the training side may be absent from a partial checkout
-        from marl_uav.training.checkpoint import CheckpointError
-        from marl_uav.training.rundir import NonFiniteError
-
-        errors += [CheckpointError, NonFiniteError]
-    except ModuleNotFoundError:
-        pass
-    return tuple(errors)
+    return (ConfigError, TableError, DatasetError, OSError, CheckpointError, NonFiniteError)
 
 
 def one_line(exc: BaseException) -> str:

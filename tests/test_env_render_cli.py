@@ -104,7 +104,7 @@ def test_cli_scenario(tmp_path, capsys) -> None:
     assert main(["scenario", "--set", "gds.count=3", "--set", "offload.max_offload=2", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "GD2:" in text and "GD3:" not in text
+    assert "GD 3:" in text and "GD 4:" not in text and "GD 0" not in text  # GD 1 … GD K, as on the maps
     assert "feasibility along the reference path" in text and "ω=0.55" in text
     assert "d_max = 0.4 km" in text and "d_max = 1.0 km" in text
     assert not list(tmp_path.glob("pic/.*"))  # no temp file left behind
@@ -134,14 +134,36 @@ def test_cli_bench_quick(tmp_path, capsys) -> None:
     assert all(r["value"] > 0 for r in rows)
 
 
-def test_bench_sections_registry() -> None:
+def test_bench_sections_table(monkeypatch) -> None:
+    from marl_uav.timing import BenchOptions, Row
     from marl_uav.tools import bench
 
-    bench.register_section("dummy", lambda opt: [bench.Row("dummy", "x", 1.0, "u")])
-    try:
-        rows = bench.run(bench.BenchOptions(quick=True), ["dummy"])
-        assert rows == [bench.Row("dummy", "x", 1.0, "u")]
-        with pytest.raises(ValueError, match="unknown section"):
-            bench.run(bench.BenchOptions(quick=True), ["nope"])
-    finally:
-        bench.SECTIONS.pop("dummy")
+    assert {"env", "train", "train_full", "train_population"} <= set(bench.SECTIONS)
+    monkeypatch.setitem(bench.SECTIONS, "dummy", lambda opt: [Row("dummy", "x", 1.0, "u")])
+    rows = bench.run(BenchOptions(quick=True), ["dummy"])
+    assert rows == [Row("dummy", "x", 1.0, "u")]
+    with pytest.raises(ValueError, match="unknown section"):
+        bench.run(BenchOptions(quick=True), ["nope"])
+
+
+def test_bench_page_is_rendered_from_its_json(tmp_path, monkeypatch) -> None:
+    """`--json` + `--markdown`: the dated page with the machine, the load and the command, each
+    row once; --markdown alone is refused."""
+    from marl_uav.timing import Row
+    from marl_uav.tools import bench
+
+    monkeypatch.setitem(bench.SECTIONS, "dummy", lambda opt: [Row("dummy", "x per s", 2.5, "u", (2.0, 2.5, 3.0))])
+    js, md = tmp_path / "results" / "bench.json", tmp_path / "results" / "perf.md"
+    assert main(["bench", "--section", "dummy", "--json", str(js), "--markdown", str(md), "--note", "quiet"]) == 0
+    payload = json.loads(js.read_text())
+    assert payload["machine"]["cpu_capability"] and payload["machine"]["cores"] >= 1
+    assert payload["note"] == "quiet" and payload["command"].startswith("marl-uav bench --section dummy --json")
+    assert "--note" not in payload["command"]
+    assert payload["rows"] == [
+        {"section": "dummy", "name": "x per s", "value": 2.5, "unit": "u", "runs": [2.0, 2.5, 3.0]}
+    ]
+    page = md.read_text()
+    assert payload["generated_utc"] in page and payload["machine"]["cpu_model"] in page
+    assert "| x per s | 2.5 | u | 2, 2.5, 3 |" in page and "(bench.json)" in page and "conditions: quiet" in page
+    with pytest.raises(SystemExit, match="--markdown renders the rows --json writes"):
+        main(["bench", "--section", "dummy", "--markdown", str(md)])

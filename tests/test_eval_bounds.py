@@ -19,7 +19,7 @@ from agents.heuristics import (
 )
 from marl_uav.config import load_scenario
 from marl_uav.evaluation import compare_teams, evaluate_team, reference_points, relaxed_world
-from marl_uav.inference.table import LogitSplit, LogitTable
+from marl_uav.logits.table import LogitSplit, LogitTable
 from marl_uav.sim import World
 
 SMALL = [

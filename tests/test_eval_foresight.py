@@ -20,7 +20,7 @@ from marl_uav.evaluation.bounds import (
     reference_points,
 )
 from marl_uav.evaluation.flight_families import flight_families
-from marl_uav.evaluation.metrics import episode_seeds
+from marl_uav.evaluation.metrics import eval_episode_seeds
 from marl_uav.evaluation.trajectory_search import SearchConfig, search_flights
 from marl_uav.sim import World, reset
 from marl_uav.sim.data import Outcomes
@@ -94,7 +94,7 @@ def test_bayes_decision_is_the_exact_expected_gain_optimum_on_a_hand_built_table
 
 def test_bayes_team_in_the_sim_is_the_expected_gain_optimum_every_period() -> None:
     w = _world()
-    seeds = episode_seeds(5, 6)
+    seeds = eval_episode_seeds(5, 6)
     st = reset(w, seeds)
     gain = fitted_gain(w)
     ref = flight_families(w, grid=1).traj_XN2[0]
@@ -131,7 +131,7 @@ def test_bayes_foresight_never_beats_the_genie_on_the_same_flight() -> None:
 @pytest.mark.parametrize("d_max", [40.0, 120.0])
 def test_flight_search_respects_d_max_and_ends_at_the_destination(d_max: float) -> None:
     w = _world()
-    seeds = episode_seeds(2, 5)
+    seeds = eval_episode_seeds(2, 5)
     fam = flight_families(w, grid=3)
     res = search_flights(w, fitted_gain(w), seeds, 2, fam, d_max, SMALL_SEARCH)
     traj = res.traj_EN2

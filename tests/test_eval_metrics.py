@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from marl_uav.config import load_scenario
-from marl_uav.evaluation import REQUIRED_METRICS, EvalResult, episode_seeds, evaluate_team, rollout
+from marl_uav.evaluation import REQUIRED_METRICS, EvalResult, eval_episode_seeds, evaluate_team, rollout
 from marl_uav.evaluation.metrics import compute_metrics
-from marl_uav.inference.table import LogitSplit, LogitTable
+from marl_uav.logits.table import LogitSplit, LogitTable
 from marl_uav.sim import BatchState, World
 
 RIGHT, WRONG = [0.7, 0.2, 0.1], [0.2, 0.7, 0.1]
@@ -104,7 +104,7 @@ def test_hand_built_episode_metrics_are_exact() -> None:
     assert m["reward_deviation_mean"] == pytest.approx(-lam * sum(dev_sq) / 1e6, rel=1e-9)
     assert m["reward_mean"] == pytest.approx(-ce.sum() - lam * sum(dev_sq) / 1e6, rel=1e-9)
     assert res.d_dev_B.shape == (3,) and res.accuracy_B.tolist() == [0.5] * 3
-    assert res.episode_seeds == tuple(episode_seeds(5, 3))
+    assert res.eval_episode_seeds == tuple(eval_episode_seeds(5, 3))
 
 
 def test_d_max_share_counts_episodes_within_the_limit() -> None:
@@ -127,11 +127,11 @@ def test_metrics_are_json_ready_and_nan_free() -> None:
 
 
 def test_episode_seeds_are_fixed_and_validated() -> None:
-    assert episode_seeds(3, 4) == episode_seeds(3, 4)
-    assert episode_seeds(3, 4) != episode_seeds(4, 4)
-    assert episode_seeds(3, 6)[:4] != [] and len(set(episode_seeds(3, 50))) == 50
+    assert eval_episode_seeds(3, 4) == eval_episode_seeds(3, 4)
+    assert eval_episode_seeds(3, 4) != eval_episode_seeds(4, 4)
+    assert eval_episode_seeds(3, 6)[:4] != [] and len(set(eval_episode_seeds(3, 50))) == 50
     with pytest.raises(ValueError, match="episodes"):
-        episode_seeds(0, 0)
+        eval_episode_seeds(0, 0)
 
 
 def test_from_rollout_matches_compute_metrics() -> None:

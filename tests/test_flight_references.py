@@ -23,7 +23,7 @@ from marl_uav.evaluation.bounds import (
 )
 from marl_uav.evaluation.flight_bound import closest_reachable, flight_bound
 from marl_uav.evaluation.flight_families import Flights, flight_families
-from marl_uav.evaluation.metrics import episode_seeds
+from marl_uav.evaluation.metrics import eval_episode_seeds
 from marl_uav.evaluation.trajectory_search import (
     SearchConfig,
     expected_gain_of_flights,
@@ -91,7 +91,7 @@ def _every_flight(world: World, d_max: float, seeds: list[int]) -> np.ndarray:
 def test_flight_bound_is_above_every_flight_thrown_at_it(channel: str, k: int, d_max: float) -> None:
     # free space at the default payload never binds; a large payload makes it bind
     w = _world(channel, k, payload=400e6 if channel == "free_space" else 40e6)
-    seeds = episode_seeds(3, 4)
+    seeds = eval_episode_seeds(3, 4)
     st = reset(w, seeds)
     gain = fitted_gain(w)
     fb = flight_bound(w, gain, st.samples_BPK, d_max, st.shadow_db_BNK)
@@ -125,7 +125,7 @@ def test_no_feasible_flight_comes_closer_to_a_gd_than_the_relaxation_says(d_max:
 
 def test_search_is_above_every_seeded_family_on_every_episode() -> None:
     w = _world("log_distance", 4)
-    seeds = episode_seeds(5, 6)
+    seeds = eval_episode_seeds(5, 6)
     gain = fitted_gain(w)
     fam = flight_families(w, grid=4)
     d_max = 150.0

@@ -23,7 +23,7 @@ from marl_uav.evaluation.metrics import (
     REQUIRED_METRICS,
     EvalResult,
     compute_metrics,
-    episode_seeds,
+    eval_episode_seeds,
     evaluate_team,
     evaluation_world,
 )
@@ -41,7 +41,7 @@ __all__ = [
     "aggregate_metrics",
     "compare_teams",
     "compute_metrics",
-    "episode_seeds",
+    "eval_episode_seeds",
     "evaluate_team",
     "evaluation_world",
     "headroom",

@@ -49,10 +49,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import ComposedTeam, TeamPolicy
+from agents.base import ComposedTeam
 from agents.heuristics import (
     BayesForesightTeam,
-    ExpectedGain,
     FixedRatio,
     FlyTo,
     GenieTeam,
@@ -66,7 +65,14 @@ from agents.heuristics import (
 from marl_uav.evaluation.config import EvalConfig
 from marl_uav.evaluation.flight_bound import flight_bound
 from marl_uav.evaluation.flight_families import Flights, flight_families
-from marl_uav.evaluation.metrics import EvalResult, episode_seeds
+from marl_uav.evaluation.metrics import EvalResult, eval_episode_seeds
+from marl_uav.evaluation.on_paths import (
+    bayes_on_paths,
+    fitted_gain,
+    genie_on_paths,
+    reflown,
+    run_team,
+)
 from marl_uav.evaluation.rollout import rollout
 from marl_uav.evaluation.trajectory_search import (
     BATCH_EPISODES,
@@ -74,8 +80,7 @@ from marl_uav.evaluation.trajectory_search import (
     expected_gain_of_flights,
     search_flights,
 )
-from marl_uav.sim import World
-from marl_uav.sim.data import Outcomes
+from marl_uav.sim import World, reset
 from marl_uav.sim.feasibility import episode_shadowing
 from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.rng import child_seeds
@@ -93,11 +98,6 @@ BOUNDS = (
     "bayes_foresight",
     "bayes_foresight_policy_path",
 )
-GAIN_FIT_SPLIT = "drl_train"
-"""The split `bayes_foresight`'s expected gains are fitted on."""
-GAIN_BINS = 20
-"""Entropy bins of the expected-gain fit (quantiles of the fitting split: 250 samples a bin on
-5,000)."""
 
 
 def relaxed_world(world: World, *, no_u_limit: bool = False) -> World:
@@ -111,53 +111,12 @@ def relaxed_world(world: World, *, no_u_limit: bool = False) -> World:
     return World.build(dataclasses.replace(cfg, offload=offload), table=world.table, split=world.split)
 
 
-def _run(world: World, team: TeamPolicy, seeds: list[int], seed: int) -> EvalResult:
-    team.reset(seed)
-    return EvalResult.from_rollout(world, rollout(world, team, seeds, explore=False))
-
-
 def _check_relaxed(name: str, real: World, relaxed: World, res: EvalResult) -> None:
     ro = res.rollout
     if np.any(ro.offloaded_BPK & ~ro.upload_ok_BPK):
         raise RuntimeError(f"{name}: an upload failed in the relaxed world (payload {NEGLIGIBLE_PAYLOAD_BITS} bits)")
-    from marl_uav.sim import reset
-
     if not np.array_equal(reset(real, ro.seeds[:1]).samples_BPK, ro.samples_BPK[:1]):
         raise RuntimeError(f"{name}: the relaxed world draws other samples than the scenario")
-
-
-def _reflown(world: World, trajectories_BN2: np.ndarray, seeds: list[int]) -> np.ndarray:
-    traj = np.asarray(trajectories_BN2, dtype=np.float64)
-    if traj.shape[0] != len(seeds):
-        raise ValueError(f"policy_trajectories: {traj.shape[0]} trajectories for {len(seeds)} episodes")
-    return rollout(world, ComposedTeam(TrajectoryReplay(traj), GreedyEntropyRouter(), LocalOnly()), seeds).traj_BN2
-
-
-def genie_on_paths(world: World, trajectories_BN2: np.ndarray, seeds: list[int], seed: int) -> EvalResult:
-    """The genie restricted to uploads feasible along `trajectories_BN2` (one per episode seed).
-
-    The paths are re-flown with `TrajectoryReplay`; capacities are taken from the re-flown path
-    (identical up to rounding), so every upload the genie picks succeeds in the sim."""
-    flown = _reflown(world, trajectories_BN2, seeds)
-    cap = trajectory_capacity(world, flown, episode_shadowing(world, seeds))
-    return _run(world, GenieTeam(heading_part=TrajectoryReplay(flown), capacity_BPK=cap), seeds, seed)
-
-
-def fitted_gain(world: World) -> ExpectedGain:
-    """`bayes_foresight`'s expected gains, fitted on the table's DRL-train split."""
-    return ExpectedGain.fit(
-        Outcomes.from_split(world.table.split(GAIN_FIT_SPLIT), world.cfg.reward.ce_floor), GAIN_BINS
-    )
-
-
-def bayes_on_paths(
-    world: World, trajectories_BN2: np.ndarray, seeds: list[int], seed: int, gain: ExpectedGain | None = None
-) -> EvalResult:
-    """`BayesForesightTeam` on `trajectories_BN2` (re-flown, as `genie_on_paths`)."""
-    flown = _reflown(world, trajectories_BN2, seeds)
-    cap = trajectory_capacity(world, flown, episode_shadowing(world, seeds))
-    team = BayesForesightTeam(gain or fitted_gain(world), cap, heading_part=TrajectoryReplay(flown))
-    return _run(world, team, seeds, seed)
 
 
 def reference_points(
@@ -167,13 +126,15 @@ def reference_points(
     seed: int = EvalConfig.seed,
     policy_trajectories: np.ndarray | None = None,
     wall_s: dict[str, float] | None = None,
+    on_row: Callable[[str], None] | None = None,
 ) -> dict[str, EvalResult]:
-    """The bounds on the fixed episodes `episode_seeds(seed, episodes)` (see the module docstring).
+    """The bounds on the fixed episodes `eval_episode_seeds(seed, episodes)` (see the module docstring).
 
     `policy_trajectories` (B = episodes, N, 2): a policy's flown paths on the same episodes (its
     `EvalResult.trajectories_BN2`), for `genie_policy_path` and `bayes_foresight_policy_path`.
-    `wall_s`, if given, receives each row's wall time (s)."""
-    seeds = episode_seeds(seed, episodes)
+    `wall_s`, if given, receives each row's wall time (s); `on_row(name)` is called as each row
+    is finished (progress)."""
+    seeds = eval_episode_seeds(seed, episodes)
     out: dict[str, EvalResult] = {}
     times: dict[str, float] = {} if wall_s is None else wall_s
     clock = time.perf_counter
@@ -182,21 +143,25 @@ def reference_points(
         t0 = clock()
         out[name] = fn()
         times[name] = clock() - t0
+        if on_row is not None:
+            on_row(name)
 
     timed(
         "local_only",
-        lambda: _run(world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), LocalOnly()), seeds, seed),
+        lambda: run_team(world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), LocalOnly()), seeds, seed),
     )
 
     def ceiling() -> EvalResult:
         ceiling_world = relaxed_world(world, no_u_limit=True)
-        res = _run(ceiling_world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), FixedRatio(-1)), seeds, seed)
+        res = run_team(
+            ceiling_world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), FixedRatio(-1)), seeds, seed
+        )
         _check_relaxed("ceiling", world, ceiling_world, res)
         return res
 
     def genie() -> EvalResult:
         genie_world = relaxed_world(world)
-        res = _run(genie_world, GenieTeam(), seeds, seed)
+        res = run_team(genie_world, GenieTeam(), seeds, seed)
         _check_relaxed("genie", world, genie_world, res)
         return res
 
@@ -206,14 +171,16 @@ def reference_points(
     ref_cap = trajectory_capacity(world, ref_path, episode_shadowing(world, seeds))
     timed(
         "genie_reference_path",
-        lambda: _run(world, GenieTeam(heading_part=ReferenceFollower(), capacity_BPK=ref_cap), seeds, seed),
+        lambda: run_team(world, GenieTeam(heading_part=ReferenceFollower(), capacity_BPK=ref_cap), seeds, seed),
     )
     timed(
         "greedy_reference_path",
-        lambda: _run(world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio()), seeds, seed),
+        lambda: run_team(
+            world, ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio()), seeds, seed
+        ),
     )
     gain = fitted_gain(world)
-    timed("bayes_foresight", lambda: _run(world, BayesForesightTeam(gain, ref_cap), seeds, seed))
+    timed("bayes_foresight", lambda: run_team(world, BayesForesightTeam(gain, ref_cap), seeds, seed))
     if policy_trajectories is not None:
         timed("genie_policy_path", lambda: genie_on_paths(world, policy_trajectories, seeds, seed))
         timed("bayes_foresight_policy_path", lambda: bayes_on_paths(world, policy_trajectories, seeds, seed, gain))
@@ -229,9 +196,9 @@ FIXED_FLIGHT_SEED_STREAM = "fixed_flight_selection"
 def _greedy_on_paths(world: World, trajectories_BN2: np.ndarray, seeds: list[int], seed: int) -> EvalResult:
     """GI's inference (`greedy_reference_path`'s parts) on given flights, re-flown."""
     team = ComposedTeam(
-        TrajectoryReplay(_reflown(world, trajectories_BN2, seeds)), GreedyEntropyRouter(), MaxFeasibleRatio()
+        TrajectoryReplay(reflown(world, trajectories_BN2, seeds)), GreedyEntropyRouter(), MaxFeasibleRatio()
     )
-    return _run(world, team, seeds, seed)
+    return run_team(world, team, seeds, seed)
 
 
 def _mean_accuracy_of(
@@ -273,14 +240,12 @@ def flight_references(
     bayes_foresight row, its label-free objective: local accuracy + expected gain; the bound's is
     the relaxation's), `fixed_flight_names` and `seed_flights` (how many family flights are
     within d_max). `wall_s` gets each row's time."""
-    from marl_uav.sim import reset
-
     d_max = world.cfg.reward.d_max_m if d_max_m is None else float(d_max_m)
     if not d_max > 0:
         raise ValueError(f"flight_references: d_max must be > 0 m, got {d_max}")
     times: dict[str, float] = {} if wall_s is None else wall_s
     clock = time.perf_counter
-    seeds = episode_seeds(seed, episodes)
+    seeds = eval_episode_seeds(seed, episodes)
     gain = fitted_gain(world)
     t0 = clock()
     fam = flights or flight_families(world)

@@ -17,10 +17,12 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from marl_uav.cliargs import add_common
 from marl_uav.schema import ConfigError
 
 _HELP = "every reference row (floor, ceiling, genies, greedy, bayes_foresight, flight references) of a scenario"
@@ -37,14 +39,11 @@ _DESCRIPTION = (
 def register(subparsers: Any) -> None:
     """Add `bounds` to the `marl-uav` subcommands."""
     p = subparsers.add_parser("bounds", help=_HELP, description=_DESCRIPTION)
-    p.add_argument("--config", default=None, help="scenario YAML (default: the paper's scenario)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="scenario override, e.g. --set channel.model=al_hourani (repeatable)",
+    add_common(
+        p,
+        config="scenario YAML (default: the paper's scenario)",
+        overrides="override a scenario value",
+        example="channel.model=al_hourani",
     )
     p.add_argument("--episodes", type=int, default=None, help="fixed test episodes (default: evaluation's 200)")
     p.add_argument(
@@ -79,7 +78,7 @@ def _d_max_list(text: str | None) -> list[float] | None:
 
 
 def bounds_report(
-    scenario_path: str | None,
+    scenario_path: str | Path | None,
     overrides: list[str],
     episodes: int | None = None,
     d_max: list[float] | None = None,
@@ -134,7 +133,7 @@ def bounds_report(
         fixed |= {f"{k}@{dm:g}m": v for k, v in fr["fixed_flight_names"].items()}
         checks.append(_orderings(fr))
     return {
-        "scenario": scenario_path or "defaults",
+        "scenario": str(scenario_path) if scenario_path is not None else "defaults",
         "overrides": list(overrides),
         "episodes": ev.episodes,
         "seed": ev.seed,

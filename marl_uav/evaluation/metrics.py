@@ -34,7 +34,7 @@ from agents.base import TeamPolicy
 from marl_uav.config import ScenarioConfig
 from marl_uav.evaluation.config import EvalConfig
 from marl_uav.evaluation.rollout import Rollout, rollout
-from marl_uav.inference.table import LogitTable
+from marl_uav.logits.table import LogitTable
 from marl_uav.sim import World
 from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.rng import child_seeds
@@ -55,7 +55,7 @@ REQUIRED_METRICS = (
 )
 
 
-def episode_seeds(seed: int, episodes: int) -> list[int]:
+def eval_episode_seeds(seed: int, episodes: int) -> list[int]:
     """The fixed evaluation episode seeds: the same list for every method and bound."""
     if episodes < 1:
         raise ValueError(f"episodes: must be >= 1, got {episodes}")
@@ -187,11 +187,11 @@ def evaluate_team(
     seed: int = EvalConfig.seed,
     explore: bool = False,
 ) -> EvalResult:
-    """Evaluate `team` on `episodes` fixed episodes (seeds from `episode_seeds(seed, episodes)`,
+    """Evaluate `team` on `episodes` fixed episodes (seeds from `eval_episode_seeds(seed, episodes)`,
     the same for every method), all in one batch through the sim. The team is `reset(seed)` first
     (random parts then act the same on every call). Use a test-split world
     (`evaluation_world`)."""
-    seeds = episode_seeds(seed, episodes)
+    seeds = eval_episode_seeds(seed, episodes)
     team.reset(seed)
     return EvalResult.from_rollout(world, rollout(world, team, seeds, explore=explore))
 

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from marl_uav.cliargs import add_common
+from marl_uav.progress import bars_wanted
 from marl_uav.schema import ConfigError
 
 
@@ -16,7 +18,7 @@ def _command(args: argparse.Namespace) -> list[str]:
     cmd = ["marl-uav", "sweep", "--config", str(args.config)]
     if args.out:
         cmd += ["--out", str(args.out)]
-    for s in args.set:
+    for s in args.overrides:
         cmd += ["--set", s]
     if args.workers != 1:
         cmd += ["--workers", str(args.workers)]
@@ -42,7 +44,7 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         from marl_uav.training.config import load_run_config
 
-        specs = plan_runs(exp, args.set)
+        specs = plan_runs(exp, args.overrides)
         for spec in specs:  # a dry run checks what a run would: the base file and every run's config
             load_run_config(spec.base, list(spec.overrides))
         for spec in specs:
@@ -55,9 +57,9 @@ def _sweep(args: argparse.Namespace) -> int:
             out,
             workers=args.workers,
             backend=args.backend,
-            extra_overrides=args.set,
+            extra_overrides=args.overrides,
             command=command,
-            progress=not args.no_progress,
+            progress=bars_wanted(not args.no_progress),
             cpus_per_run=args.cpus_per_run,
             population=args.population,
             population_threads=args.population_threads,
@@ -94,8 +96,15 @@ def register(subparsers: Any) -> None:
         "trained, evaluated on the fixed test episodes with all bounds, and aggregated into results.json / "
         "results.md. Finished runs are skipped, so re-running resumes.",
     )
-    p.add_argument("--config", required=True, help="experiment YAML, e.g. configs/experiments/default_table.yaml")
-    p.add_argument("--out", default=None, help="sweep directory (default runs/<experiment name>)")
+    add_common(
+        p,
+        config="experiment YAML, e.g. configs/experiments/default_table.yaml",
+        config_required=True,
+        overrides="run-config override for every run, applied last",
+        example="train.episodes=20",
+        out="sweep directory (default runs/<experiment name>)",
+        progress=True,
+    )
     p.add_argument(
         "--workers", type=int, default=1, help="parallel runs: local processes, or Ray tasks in flight (default 1)"
     )
@@ -106,13 +115,6 @@ def register(subparsers: Any) -> None:
         help="local process pool or Ray (a local instance, or the cluster RAY_ADDRESS names)",
     )
     p.add_argument("--cpus-per-run", type=float, default=1.0, help="Ray: CPUs each run's task reserves (default 1)")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="run-config override for every run, applied last (e.g. train.episodes=20)",
-    )
     p.add_argument(
         "--population",
         action="store_true",
@@ -137,7 +139,6 @@ def register(subparsers: Any) -> None:
         "near-equal ones, so --workers can share it out)",
     )
     p.add_argument("--dry-run", action="store_true", help="list the runs and their overrides, run nothing")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_sweep)
 
     q = subparsers.add_parser(
@@ -148,7 +149,7 @@ def register(subparsers: Any) -> None:
     )
     q.add_argument("target", nargs="?", default=None, help="a run directory, a sweep directory or its results.json")
     q.add_argument("--results", default=None, help="a sweep's results.json (or its directory); same as TARGET")
-    q.add_argument("--out", default=None, help="folder for the PNGs (default: beside the results file)")
+    add_common(q, out="folder for the PNGs (default: beside the results file)")
     q.add_argument("--axis", default=None, help="grid key for the x axis (default: the first)")
     q.add_argument("--group", default=None, help="grid point label for the per-GD bars (default: d_max_m=800)")
     q.set_defaults(func=_plot)

@@ -28,7 +28,6 @@ grid point beside the paper's, Table IV per GD, Table V per K, Table III per set
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import math
@@ -38,13 +37,25 @@ from typing import Any
 
 import numpy as np
 
-from marl_uav.evaluation.metrics import convergence_episode
+from marl_uav.config import ScenarioConfig
+from marl_uav.evaluation.bounds import flight_references, headroom
+from marl_uav.evaluation.config import EvalConfig
+from marl_uav.evaluation.metrics import convergence_episode, evaluation_world
+from marl_uav.evaluation.table import ComparisonTable
 from marl_uav.experiments.claims import paired
 from marl_uav.experiments.config import ExperimentConfig, load_experiment
 from marl_uav.experiments.paper_values import paper_values
-from marl_uav.experiments.runner import TRAJECTORIES, collect_records, grid_label, group_tables
+from marl_uav.experiments.runner import (
+    TRAJECTORIES,
+    _yaml_value,
+    collect_records,
+    default_config,
+    grid_label,
+    group_tables,
+)
 from marl_uav.files import write_text_atomic
 from marl_uav.schema import from_dict, read_yaml, to_dict, write_json_atomic
+from marl_uav.training.rundir import log_columns
 
 CACHE = "report_cache.json"
 AGGREGATE_KEYS = (
@@ -75,14 +86,7 @@ _GROUP_KEYS = ("fixed_flights", "expected_accuracy", "wall_s")
 
 
 def _log(train_dir: Path) -> dict[str, np.ndarray] | None:
-    path = train_dir / "log.csv"
-    if not path.is_file():
-        return None
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        return None
-    return {k: np.array([float(r[k]) for r in rows]) for k in ("episode", "reward", "accuracy")}
+    return log_columns(train_dir / "log.csv", ("episode", "reward", "accuracy")) or None
 
 
 def _binned(x: np.ndarray) -> list[float]:
@@ -117,8 +121,6 @@ def flight_reference_rows(scenario: Any, eval_cfg: Any) -> dict[str, Any] | None
     metrics), `fixed_flights` (which family flight each fixed row flies), `expected_accuracy`
     (bayes_foresight's label-free objective of the bound and of each bayes row, the reference
     path's included) and `wall_s` per row; None where K > FLIGHT_REFERENCES_MAX_K."""
-    from marl_uav.evaluation.bounds import flight_references
-    from marl_uav.evaluation.metrics import evaluation_world
 
     if scenario.gds.count > FLIGHT_REFERENCES_MAX_K:
         return None
@@ -151,8 +153,6 @@ def _cache_key(scenario: dict[str, Any], eval_cfg: dict[str, Any]) -> str:
 def _cached_rows(
     cache: dict[str, Any], scenario: dict[str, Any], eval_cfg: dict[str, Any], compute: bool
 ) -> dict[str, Any] | None:
-    from marl_uav.config import ScenarioConfig
-    from marl_uav.evaluation.config import EvalConfig
 
     key = _cache_key(scenario, eval_cfg)
     if key not in cache and compute:
@@ -177,8 +177,6 @@ def flight_references_of(records: list[dict[str, Any]], sweep_dir: Path, *, comp
 
 def _flight_table(refs: dict[str, Any], local_accuracy: float | None, genie_accuracy: float | None) -> Any:
     """The flight reference rows as a ComparisonTable (headroom from the group's local / genie)."""
-    from marl_uav.evaluation.bounds import headroom
-    from marl_uav.evaluation.table import ComparisonTable
 
     table = ComparisonTable()
     for name in FLIGHT_ROWS:
@@ -410,6 +408,19 @@ def _base_name(base: str | None) -> str | None:
     return str(Path(*parts[parts.index("configs") + 1 :])) if "configs" in parts else Path(base).name
 
 
+def eval_episodes_text(experiment: dict[str, Any]) -> str:
+    """How many evaluation episodes on which split, as the experiment's overrides set them
+    (`eval.episodes`, `eval.split`; the last one wins, as when the runs were built), e.g.
+    "200 validation episodes"."""
+    ev = {"episodes": str(EvalConfig.episodes), "split": EvalConfig.split}
+    for o in experiment.get("overrides", []):
+        key, _, value = str(o).partition("=")
+        if key in ("eval.episodes", "eval.split"):
+            ev[key.split(".")[1]] = value.strip()
+    name = {"test": "test", "val": "validation", "drl_train": "DRL-train"}.get(ev["split"], ev["split"])
+    return f"{ev['episodes']} {name} episodes"
+
+
 def report_markdown(data: dict[str, Any]) -> str:
     methods = data["experiment_config"]["methods"]
     md = [
@@ -425,8 +436,9 @@ def report_markdown(data: dict[str, Any]) -> str:
     ]
     wall = "" if data["wall_s"] is None else f"; sweep wall time {data['wall_s'] / 60:.1f} min"
     md += [
-        f"{data['runs_finished']} of {data['runs_planned']} runs finished; seeds {data['seeds']}; 200 test "
-        f"episodes per run; compute {data['compute_s'] / 3600:.2f} h of one core (train + evaluation){wall}.",
+        f"{data['runs_finished']} of {data['runs_planned']} runs finished; seeds {data['seeds']}; "
+        f"{eval_episodes_text(data['experiment_config'])} per run; "
+        f"compute {data['compute_s'] / 3600:.2f} h of one core (train + evaluation){wall}.",
         "",
     ]
     name = data["experiment"]
@@ -491,8 +503,6 @@ def refresh_flight_references(
     overrides and the group's grid point, as `plan_runs` builds a run — and the old rows (the
     trajectory bound included) are replaced; nothing is retrained. `cache_path`: a JSON file
     shared between reports (scenarios repeat across them). Returns the JSON's path."""
-    from marl_uav.evaluation.table import ComparisonTable
-    from marl_uav.experiments.runner import _yaml_value, default_config
 
     path = Path(report_path)
     data = json.loads(path.read_text())

@@ -1,4 +1,5 @@
-"""`marl-uav report`: a sweep folder as `docs/results/<experiment>.{json,md}` (marl_uav.experiments.report)."""
+"""`marl-uav report`: a sweep folder as `<out>/<experiment>.{json,md}` (marl_uav.experiments.report);
+`--out` defaults to runs/report, and the committed reports are written with `--out docs/results`."""
 
 from __future__ import annotations
 
@@ -6,7 +7,12 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from marl_uav.cliargs import add_common
 from marl_uav.schema import ConfigError
+
+DEFAULT_OUT = "runs/report"
+"""Where `marl-uav report` writes unless told: beside the other outputs, never into the committed
+docs/results (which takes `--out docs/results`)."""
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -85,17 +91,17 @@ def register(subparsers: Any) -> None:
         "episodes, seed-0 test flights, the compute and the paper's numbers.",
     )
     p.add_argument("--sweep", default=None, help="the sweep folder (`marl-uav sweep --out`)")
-    p.add_argument(
-        "--config",
-        default=None,
-        help="the experiment file whose plan to report (a sweep run in parts; default: the sweep's own)",
+    add_common(
+        p,
+        config="the experiment file whose plan to report (a sweep run in parts; default: the sweep's own)",
+        out=f"folder of the report files (default {DEFAULT_OUT}; the committed reports: --out docs/results)",
+        out_default=DEFAULT_OUT,
     )
     p.add_argument(
         "--claims",
         action="store_true",
         help="(re)write <out>/claims.md: every §V claim checked against the reports in <out>",
     )
-    p.add_argument("--out", default="docs/results", help="folder of the report files (default: docs/results)")
     p.add_argument(
         "--wall-min",
         dest="wall_min",

@@ -16,14 +16,17 @@ reports hold: an unfinished grid point is simply absent.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 
+from marl_uav.envs.render import GD_COLOUR, REFERENCE_STYLE, Z_FLIGHT, Z_GD, gd_label
 from marl_uav.experiments.paper_values import TABLE_III, TABLE_IV, TABLE_V
+from marl_uav.training.config import METHODS
 
-METHOD_ORDER = ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
 BOUND_STYLE: dict[str, tuple[str, str | tuple[int, tuple[int, ...]]]] = {  # row: (label, line style)
     "flight_bound": ("flight bound (any flight, upper bound)", (0, (1, 1))),
     "best_found_flight": ("best found flight (per episode, hindsight)", ":"),
@@ -44,10 +47,13 @@ def load_reports(folder: str | Path) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _pyplot() -> Any:
-    import matplotlib.pyplot as plt
-
-    return plt
+def _legend_below(fig: Figure, ax: Any, height_in: float) -> None:
+    """One legend for the figure, below its panels (never over a curve or a bar)."""
+    handles, labels = ax.get_legend_handles_labels()
+    rows = math.ceil(len(labels) / 4)
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0.0, min(0.5, (0.17 * rows + 0.05) / height_in), 1.0, 1.0))
 
 
 def _row(group: dict[str, Any], name: str) -> dict[str, Any] | None:
@@ -64,13 +70,13 @@ def _acc(group: dict[str, Any], name: str) -> tuple[float, float] | None:
 
 def _methods(report: dict[str, Any]) -> list[str]:
     have = report["experiment_config"]["methods"]
-    return [m for m in METHOD_ORDER if m in have]
+    return [m for m in METHODS if m in have]
 
 
 def fig3(reports: list[dict[str, Any]]) -> Any:
     """Accuracy vs d_max, one panel per report (a Fig. 3 sweep each)."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, len(reports), figsize=(6.5 * len(reports), 4.2), squeeze=False)
+    fig = Figure(figsize=(6.5 * len(reports), 5.2))
+    axes = fig.subplots(1, len(reports), squeeze=False)
     for ax, rep in zip(axes[0], reports):
         groups = sorted(rep["groups"], key=lambda g: g["grid"]["scenario.reward.d_max_m"])
         xs = [g["grid"]["scenario.reward.d_max_m"] / 1000 for g in groups]
@@ -88,8 +94,7 @@ def fig3(reports: list[dict[str, Any]]) -> Any:
         ax.set_ylabel("accuracy (%)")
         ax.set_title(f"{rep['experiment']} (3 seeds, mean ± std)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
+    _legend_below(fig, axes[0][0], 5.2)
     return fig
 
 
@@ -103,7 +108,7 @@ def table4(report: dict[str, Any], label: str = "d_max_m=800") -> str:
     if g is None:
         return f"{report['experiment']}: no {label} group yet"
     k = max(len(r["metrics"]["offload_success_ratio_per_gd"]) for r in report["runs"])
-    lines = ["| method | " + " | ".join(f"GD {i + 1}" for i in range(k)) + " | mean |", "|---|" + "---:|" * (k + 1)]
+    lines = ["| method | " + " | ".join(gd_label(i) for i in range(k)) + " | mean |", "|---|" + "---:|" * (k + 1)]
     for m in _methods(report):
         row = _row(g, m)
         if row is None:
@@ -122,23 +127,23 @@ def table4(report: dict[str, Any], label: str = "d_max_m=800") -> str:
 
 def fig4(report: dict[str, Any]) -> Any:
     """Non-IID: the seed-0 test flights per method, and the offload share per GD with accuracy."""
-    plt = _pyplot()
     methods = [m for m in _methods(report) if any(r["method"] == m and "flights" in r for r in report["runs"])]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8))
+    fig = Figure(figsize=(12, 5.6))
+    a, b = fig.subplots(1, 2)
     ref = gd = None
     for m in methods:
         r = next(r for r in report["runs"] if r["method"] == m and "flights" in r)
         f = np.asarray(r["flights"][0])
-        a.plot(f[:, 0], f[:, 1], label=m)
+        a.plot(f[:, 0], f[:, 1], zorder=Z_FLIGHT, label=m)
         ref, gd = np.asarray(r["reference"]), np.asarray(r["gd_xy"])
     if ref is not None and gd is not None:
-        a.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference path")
+        a.plot(ref[:, 0], ref[:, 1], **REFERENCE_STYLE, label="reference path")
+        a.scatter(gd[:, 0], gd[:, 1], s=60, marker="s", color=GD_COLOUR, edgecolors="k", zorder=Z_GD, label="GDs")
         for i, (x, y) in enumerate(gd):
-            a.scatter([x], [y], c="k", marker="^")
-            a.annotate(f"GD {i + 1}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+            a.annotate(gd_label(i), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8, zorder=Z_GD)
     a.set_aspect("equal")
     a.set_title("(a) first test flight, seed 0")
-    a.legend(fontsize=7)
+    a.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, frameon=False)
     g = report["groups"][0]
     width = 0.8 / max(1, len(methods))
     for j, m in enumerate(methods):
@@ -149,10 +154,10 @@ def fig4(report: dict[str, Any]) -> Any:
         x = np.arange(len(share)) + j * width
         acc = _acc(g, m)
         b.bar(x, share, width, label=f"{m} ({acc[0]:.2f} %)" if acc else m)
-    b.set_xticks(np.arange(len(share)) + 0.4 - width / 2, [f"GD {i + 1}" for i in range(len(share))])
+    b.set_xticks(np.arange(len(share)) + 0.4 - width / 2, [gd_label(i) for i in range(len(share))])
     b.set_ylabel("offloaded share of periods (%)")
     b.set_title("(b) offload share per GD (legend: accuracy)")
-    b.legend(fontsize=7)
+    b.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, frameon=False)
     fig.suptitle(report["experiment"])
     fig.tight_layout()
     return fig
@@ -194,8 +199,8 @@ def table5(reports: list[dict[str, Any]]) -> str:
 
 def fig5(report: dict[str, Any], ks: tuple[int, ...] = (2, 4, 8, 16)) -> Any:
     """Training reward (50-episode bins; mean ± std over seeds) per K, HDRL-MoE vs HDRL."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, len(ks), figsize=(4 * len(ks), 3.4), squeeze=False)
+    fig = Figure(figsize=(4 * len(ks), 4.0))
+    axes = fig.subplots(1, len(ks), squeeze=False)
     for ax, k in zip(axes[0], ks):
         for m in ("hdrl_moe", "hdrl"):
             curves = [
@@ -223,10 +228,9 @@ def fig5(report: dict[str, Any], ks: tuple[int, ...] = (2, 4, 8, 16)) -> Any:
         ax.set_title(f"K = {k}")
         ax.set_xlabel("episode")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
     axes[0][0].set_ylabel("training reward")
     fig.suptitle(f"{report['experiment']}: convergence (dotted: 95 % episode)")
-    fig.tight_layout()
+    _legend_below(fig, axes[0][0], 4.0)
     return fig
 
 

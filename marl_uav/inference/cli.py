@@ -13,8 +13,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from marl_uav.cliargs import add_common
 from marl_uav.inference.config import default_config_path, load_prepare_config
 from marl_uav.inference.datasets import DATASETS, DatasetError
+from marl_uav.progress import bars_wanted
 from marl_uav.schema import ConfigError
 
 
@@ -32,26 +34,21 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--dataset", choices=DATASETS, default=None, help="dataset (default: the config's, fashion-mnist)")
     p.add_argument("--data-dir", default=None, help="folder holding the dataset files")
-    p.add_argument("--out", default=None, help="table path (default runs/prepare/<dataset>/table.npz)")
     p.add_argument(
         "--work-dir",
         default=None,
         help="checkpoints, model.pt and resolved config (default <out stem>_work/ beside --out)",
     )
-    p.add_argument(
-        "--config", default=None, help="PrepareConfig YAML (default configs/prepare/<dataset>.yaml when present)"
-    )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config field, e.g. --set epochs_full=2 (repeatable)",
+    add_common(
+        p,
+        config="PrepareConfig YAML (default configs/prepare/<dataset>.yaml when present)",
+        overrides="override a prepare-config value",
+        example="epochs_full=2",
+        out="table path (default runs/prepare/<dataset>/table.npz)",
+        progress=True,
     )
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="torch device")
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_prepare)
 
     t = subparsers.add_parser(
@@ -96,7 +93,7 @@ def register(subparsers: Any) -> None:
         help="comma-separated ratio set to retrain the UAV part on (repeatable)",
     )
     q.add_argument("--json", action="store_true", help="print JSON")
-    q.add_argument("--out", default=None, help="also write the JSON report here (write-then-rename)")
+    add_common(q, out="also write the JSON report here (write-then-rename)")
     q.set_defaults(func=_probe)
 
 
@@ -117,7 +114,9 @@ def _prepare(args: argparse.Namespace) -> int:
     from marl_uav.inference.train import prepare
 
     try:
-        res = prepare(cfg, out, work_dir=args.work_dir, progress=not args.no_progress, restart=args.restart)
+        res = prepare(
+            cfg, out, work_dir=args.work_dir, progress=bars_wanted(not args.no_progress), restart=args.restart
+        )
     except DatasetError as exc:
         print(f"marl-uav prepare: error: {exc}", file=sys.stderr)
         return 2
@@ -161,7 +160,7 @@ def _print_summary(prov: dict[str, Any], source: str) -> None:
 
 
 def _table(args: argparse.Namespace) -> int:
-    from marl_uav.inference.table import SHIPPED_TABLES
+    from marl_uav.logits.table import SHIPPED_TABLES
 
     if args.path is not None:
         report = _table_report(args.path)
@@ -182,11 +181,11 @@ def _table(args: argparse.Namespace) -> int:
 
 def _table_report(spec: str) -> dict[str, Any]:
     from marl_uav.inference.build import table_metrics
-    from marl_uav.inference.resolve import resolve_table
-    from marl_uav.inference.table import SHIPPED_TABLES, LogitTable, shipped_table_path
+    from marl_uav.logits.resolve import resolve_table
+    from marl_uav.logits.table import SHIPPED_TABLES, LogitTable, shipped_table_path
 
     if spec == "synthetic":
-        from marl_uav.inference.synthetic import synthetic_table
+        from marl_uav.logits.synthetic import synthetic_table
 
         table = synthetic_table()
     elif spec in SHIPPED_TABLES:

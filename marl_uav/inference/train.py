@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from marl_uav.files import atomic_write
+from marl_uav.inference.build import build_table
 from marl_uav.inference.compression import compress
 from marl_uav.inference.config import PrepareConfig
 from marl_uav.inference.datasets import ImageDataset, read_dataset, split_dataset
@@ -37,6 +37,7 @@ from marl_uav.inference.model import ModelSpec, SplitResNet, state_hash
 from marl_uav.machine import machine
 from marl_uav.outputs import check_creatable, removed_on_failure
 from marl_uav.schema import ConfigError, dump_yaml, to_dict
+from marl_uav.torchio import torch_save_atomic
 
 STAGES = ("full", "uav", "local")
 CHECKPOINT = "checkpoint.pt"
@@ -104,13 +105,9 @@ class PrepareResult:
     provenance: dict[str, Any]
 
 
-def _atomic_save(obj: Any, path: Path) -> None:
-    atomic_write(path, lambda tmp: torch.save(obj, tmp))
-
-
 def save_model(model: SplitResNet, path: Path, extra: dict[str, Any]) -> None:
     """model.pt: the spec, the weights and the feature shape (weights_only-loadable)."""
-    _atomic_save(
+    torch_save_atomic(
         {
             "spec": model.spec.to_json(),
             "state": model.state_dict(),
@@ -180,7 +177,7 @@ class _Checkpointer:
         return blob
 
     def save(self, **fields: Any) -> None:
-        _atomic_save({"config": self.cfg_json, **fields}, self.path)
+        torch_save_atomic({"config": self.cfg_json, **fields}, self.path)
 
 
 ONEDNN_MIN_STEM_WIDTH = 8
@@ -381,7 +378,7 @@ def _train_stages(
             )
             if nxt_stage != si:  # a snapshot of the model after each stage, for inspection
                 snapshot = work_dir / SNAPSHOT.format(stage=stage)
-                _atomic_save({"spec": spec.to_json(), "state": model.state_dict()}, snapshot)
+                torch_save_atomic({"spec": spec.to_json(), "state": model.state_dict()}, snapshot)
             if on_epoch is not None:
                 on_epoch(stage, epoch + 1)
         opt_state = None
@@ -442,8 +439,6 @@ def _prepare(
     on_epoch: Callable[[str, int], None] | None,
     log: Callable[[str], None],
 ) -> PrepareResult:
-    from marl_uav.inference.build import build_table
-
     log(
         f"prepare {cfg.dataset}: {len(ds)} images {tuple(ds.images.shape[1:])}, splits "
         + ", ".join(f"{k}={len(v)}" for k, v in parts.items())

@@ -1,10 +1,12 @@
 """`marl-uav bench`: throughput of the envs and the batched simulator, against tic-tac-toe.
 
-A bench is a list of *sections*; each section is a function `(BenchOptions) -> list[Row]`
-registered with `register_section(name, fn)`. `marl-uav bench` runs every registered section
-(or those named by `--section`); this module registers `env`, `marl_uav.training.bench` registers
-the trainer's sections when imported (the command imports it). Every figure is the median over
-`repeats` timed runs, each of `budget_s` seconds (or a fixed amount of work in `quick` mode).
+A bench is a table of *sections* (`SECTIONS`); each section is a function
+`(BenchOptions) -> list[Row]` (`marl_uav.timing`). `marl-uav bench` runs every section (or those
+named by `--section`): this module's `env` and `torchrl` and the trainer's `train`, `train_full`
+and `train_population` (`marl_uav.training.bench`). Every figure is the median over `repeats`
+timed runs, each of `budget_s` seconds (or a fixed amount of work in `quick` mode).
+`bench_payload` / `perf_markdown` turn the rows into the committed, dated performance table
+(docs/results/bench.json and docs/results/perf.md).
 
 The `env` section measures, in one process:
 * AEC agent-turns/s at K = 4 with random actions through `marl_uav.env()` (PettingZoo's standard
@@ -24,105 +26,36 @@ and prints the ratios AEC / tic-tac-toe and batched(B=1024) / AEC slots/s.
 from __future__ import annotations
 
 import importlib.util
-import statistics
+import os
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict
+from datetime import datetime, timezone
 from typing import Any
 
 import numpy as np
 
-DEFAULT_OVERRIDES = ("data.table=synthetic",)
-"""The bench never needs the real logit table: the data do not change the cost per slot."""
-
-
-@dataclass(frozen=True)
-class BenchOptions:
-    repeats: int = 5
-    """Timed runs per figure; the median is reported."""
-    budget_s: float = 1.0
-    """Seconds per timed run."""
-    quick: bool = False
-    """Tiny fixed budget (smoke tests): figures are indicative only."""
-    overrides: tuple[str, ...] = DEFAULT_OVERRIDES
-    """`--set` overrides applied to the scenario of every measurement."""
-    seed: int = 0
-
-
-@dataclass(frozen=True)
-class Row:
-    section: str
-    name: str
-    value: float
-    unit: str
-    runs: tuple[float, ...] = field(default=())
-    """Every timed run's value (the row's value is their median)."""
-
-
-Section = Callable[[BenchOptions], list[Row]]
-SECTIONS: dict[str, Section] = {}
-
-
-def register_section(name: str, fn: Section) -> None:
-    """Add a bench section (a later registration under the same name replaces the earlier)."""
-    SECTIONS[name] = fn
+import marl_uav
+from marl_uav.config import load_scenario
+from marl_uav.envs.coinference import CoInferenceEnv
+from marl_uav.machine import machine
+from marl_uav.sim import World, advance, decide, observation, reset, uav_observation
+from marl_uav.sim.offload import top_u
+from marl_uav.timing import BenchOptions, Row, Section, Work, measure, whole_episodes
+from marl_uav.training import bench as training_bench
 
 
 def run(options: BenchOptions, sections: list[str] | None = None) -> list[Row]:
-    """The rows of the registered sections named (default: all, in registration order)."""
-    available = SECTIONS
-    names = list(available) if not sections else sections
-    unknown = [s for s in names if s not in available]
+    """The rows of the sections named (default: all of `SECTIONS`, in its order)."""
+    names = list(SECTIONS) if not sections else sections
+    unknown = [s for s in names if s not in SECTIONS]
     if unknown:
-        raise ValueError(f"bench: unknown section(s) {unknown}; available: {list(available)}")
+        raise ValueError(f"bench: unknown section(s) {unknown}; available: {list(SECTIONS)}")
     rows: list[Row] = []
     for s in names:
-        rows += available[s](options)
+        rows += SECTIONS[s](options)
     return rows
-
-
-def format_rows(rows: list[Row]) -> str:
-    w = max([len(r.name) for r in rows] + [10])
-    lines = [f"{'section':<8} {'measure':<{w}} {'median':>14}  unit   (runs)"]
-    for r in rows:
-        runs = ", ".join(f"{x:.4g}" for x in r.runs)
-        lines.append(f"{r.section:<8} {r.name:<{w}} {r.value:>14.4g}  {r.unit}   ({runs})")
-    return "\n".join(lines)
-
-
-# -- timing helpers ---------------------------------------------------------------------------
-
-
-Work = Callable[[float], tuple[int, float]]
-"""`work(budget_s)` runs for about budget_s seconds and returns (count, seconds)."""
-
-
-def measure(works: dict[str, Work], options: BenchOptions) -> dict[str, tuple[float, tuple[float, ...]]]:
-    """Median count/second of each work over `repeats` runs. The runs are interleaved (one run of
-    every work per round), so a background job slowing the machine hits all figures alike and
-    the ratios stay fair."""
-    budget = 0.05 if options.quick else options.budget_s
-    repeats = 1 if options.quick else options.repeats
-    for w in works.values():
-        w(min(budget, 0.2))  # warm-up: caches, lazy imports, allocator
-    runs: dict[str, list[float]] = {name: [] for name in works}
-    for _ in range(repeats):
-        for name, w in works.items():
-            count, secs = w(budget)
-            runs[name].append(count / secs)
-    return {name: (statistics.median(v), tuple(v)) for name, v in runs.items()}
-
-
-def _whole_episodes(budget: float, episode: Callable[[], int]) -> tuple[int, float]:
-    """Run whole episodes until `budget` seconds have passed: (units counted, seconds)."""
-    count = 0
-    t0 = time.perf_counter()
-    while True:
-        count += episode()
-        elapsed = time.perf_counter() - t0
-        if elapsed >= budget:
-            return count, elapsed
 
 
 def aec_turns(make_env: Callable[[], Any], seed: int, masked: bool) -> Callable[[float], tuple[int, float]]:
@@ -147,7 +80,7 @@ def aec_turns(make_env: Callable[[], Any], seed: int, masked: bool) -> Callable[
             turns += 1
         return turns
 
-    return lambda budget: _whole_episodes(budget, episode)
+    return lambda budget: whole_episodes(budget, episode)
 
 
 def parallel_slots(make_env: Callable[[], Any], seed: int) -> Callable[[float], tuple[int, float]]:
@@ -164,16 +97,13 @@ def parallel_slots(make_env: Callable[[], Any], seed: int) -> Callable[[float], 
             i += 1
         return i
 
-    return lambda budget: _whole_episodes(budget, episode)
+    return lambda budget: whole_episodes(budget, episode)
 
 
 def batched_slots(world: Any, batch: int, seed: int, *, include_reset: bool = True) -> Work:
     """Episode-slots/s of the batched core: per slot `decide` (at decision slots), `advance` and
     the observation vectors. With include_reset=False the timer stops around each episode's
     `reset` (B named data streams drawn per episode: most of the cost at large B)."""
-    from marl_uav.sim import advance, decide, observation, reset, uav_observation
-    from marl_uav.sim.offload import top_u
-
     n, k = world.num_slots, world.num_gds
     rng = np.random.default_rng(seed)
     theta = rng.uniform(-np.pi, np.pi, size=(n, batch))
@@ -203,11 +133,6 @@ def batched_slots(world: Any, batch: int, seed: int, *, include_reset: bool = Tr
 
 
 def env_section(options: BenchOptions) -> list[Row]:
-    import marl_uav
-    from marl_uav.config import load_scenario
-    from marl_uav.envs.coinference import CoInferenceEnv
-    from marl_uav.sim import World
-
     warnings.filterwarnings("ignore", module="pettingzoo")
     from pettingzoo.classic import tictactoe_v3
     from pettingzoo.utils.wrappers import OrderEnforcingWrapper
@@ -248,9 +173,6 @@ def env_section(options: BenchOptions) -> list[Row]:
     return rows
 
 
-register_section("env", env_section)
-
-
 def torchrl_steps(make_env: Callable[[], Any], seed: int) -> Work:
     """Env-slots/s of a TorchRL env under random actions from its own spec (`rand_action`), one
     whole episode per timed unit: `reset`, then `rand_action` + `step` + `step_mdp` per slot."""
@@ -272,15 +194,12 @@ def torchrl_steps(make_env: Callable[[], Any], seed: int) -> Work:
                 return slots * width
             td = step_mdp(td)
 
-    return lambda budget: _whole_episodes(budget, episode)
+    return lambda budget: whole_episodes(budget, episode)
 
 
 def torchrl_section(options: BenchOptions) -> list[Row]:
     """The batched TorchRL env (`marl_uav.torchrl_env`) at B = 1, 64, 1024 against TorchRL's
     `PettingZooWrapper` over the parallel env (K = 4; the `ecosystem` extra)."""
-    import marl_uav
-    from marl_uav.config import load_scenario
-
     warnings.filterwarnings("ignore", module="torchrl")
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
@@ -306,5 +225,82 @@ def torchrl_section(options: BenchOptions) -> list[Row]:
     return rows
 
 
-if importlib.util.find_spec("torchrl") is not None:  # the `ecosystem` extra
-    register_section("torchrl", torchrl_section)
+SECTIONS: dict[str, Section] = {
+    "env": env_section,
+    **({"torchrl": torchrl_section} if importlib.util.find_spec("torchrl") is not None else {}),  # `ecosystem` extra
+    "train": training_bench.train_section,
+    "train_full": training_bench.train_full_section,
+    "train_population": training_bench.train_population_section,
+}
+"""Every section `marl-uav bench` runs, in order (`--section NAME` picks some)."""
+
+
+# -- the committed performance table -----------------------------------------------------------
+
+
+def load_average() -> tuple[float, float, float] | None:
+    """The 1/5/15-minute load average (None where the OS has none): how busy the cores were."""
+    try:
+        one, five, fifteen = os.getloadavg()
+    except OSError:
+        return None
+    return (one, five, fifteen)
+
+
+def bench_payload(
+    options: BenchOptions,
+    rows: list[Row],
+    *,
+    command: str,
+    note: str = "",
+    started_utc: str,
+    load_before: tuple[float, float, float] | None,
+) -> dict[str, Any]:
+    """What `marl-uav bench --json` writes: when, where (`marl_uav.machine`, the cores and their
+    load before and after), how (`command`, `note`, the options) and the rows."""
+    return {
+        "generated_utc": started_utc,
+        "finished_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "command": command,
+        "note": note,
+        "machine": {**machine(), "cores": os.cpu_count()},
+        "load_average_before": load_before,
+        "load_average_after": load_average(),
+        "options": asdict(options),
+        "rows": [asdict(r) for r in rows],
+    }
+
+
+def perf_markdown(payload: dict[str, Any], json_name: str = "bench.json") -> str:
+    """The performance page (docs/results/perf.md) rendered from a `bench_payload`: a header
+    saying when, on what and under which load it was measured, then one table per section."""
+    m = payload["machine"]
+
+    def load(v: Any) -> str:
+        return "not recorded" if v is None else " / ".join(f"{x:.1f}" for x in v)
+
+    lines = [
+        "# Performance: `marl-uav bench`",
+        "",
+        f"Generated by `{payload['command']}` ({payload['generated_utc']} – {payload['finished_utc']});",
+        f"the rows are in [{json_name}]({json_name}). Every figure is the median of the timed runs listed",
+        "beside it (the runs of a section are interleaved, so a background job slows them alike).",
+        "",
+        f"* machine: {m['cpu_model']}, {m['cores']} cores, torch {m['torch']} (CPU capability "
+        f"{m['cpu_capability']}), numpy {m['numpy']}",
+        f"* load average (1 / 5 / 15 min) before: {load(payload['load_average_before'])}; "
+        f"after: {load(payload['load_average_after'])}",
+        f"* options: {payload['options']['repeats']} repeats of {payload['options']['budget_s']:g} s"
+        + (" (quick: indicative only)" if payload["options"]["quick"] else ""),
+    ]
+    if payload.get("note"):
+        lines.append(f"* conditions: {payload['note']}")
+    sections: dict[str, list[dict[str, Any]]] = {}
+    for r in payload["rows"]:
+        sections.setdefault(r["section"], []).append(r)
+    for name, rows in sections.items():
+        lines += ["", f"## {name}", "", "| measure | median | unit | runs |", "|---|---:|---|---|"]
+        for r in rows:
+            runs = ", ".join(f"{x:.4g}" for x in r["runs"])
+            lines.append(f"| {r['name']} | {r['value']:.4g} | {r['unit']} | {runs} |")
+    return "\n".join(lines) + "\n"

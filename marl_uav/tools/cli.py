@@ -8,8 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shlex
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
+
+from marl_uav.cliargs import add_common
 
 
 def register(subparsers: Any) -> None:
@@ -24,19 +29,13 @@ def register(subparsers: Any) -> None:
             "of the scenario. Needs no logit table."
         ),
     )
-    p.add_argument("--config", default=None, help="scenario YAML (default: the paper's defaults)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field, e.g. --set gds.count=8 (repeatable)",
-    )
-    p.add_argument(
-        "--out",
-        default="runs/scenario.png",
-        help="picture to write (PNG; default runs/scenario.png, beside the other outputs)",
+    add_common(
+        p,
+        config="scenario YAML (default: the paper's defaults)",
+        overrides="override a scenario value",
+        example="gds.count=8",
+        out="picture to write (PNG; default runs/scenario.png, beside the other outputs)",
+        out_default="runs/scenario.png",
     )
     p.set_defaults(func=_scenario)
 
@@ -59,15 +58,24 @@ def register(subparsers: Any) -> None:
         metavar="NAME",
         help="run only this section (repeatable; default: all registered sections)",
     )
-    b.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="scenario override for the env measurements (data.table=synthetic is always set first)",
+    add_common(
+        b,
+        overrides="override a scenario value of the measurements (data.table=synthetic is always set first)",
+        example="gds.count=8",
     )
-    b.add_argument("--json", default=None, metavar="PATH", help="also write the rows as JSON")
+    b.add_argument(
+        "--json",
+        default=None,
+        metavar="PATH",
+        help="also write the rows as JSON, with the date, the machine, the load and the command",
+    )
+    b.add_argument(
+        "--markdown",
+        default=None,
+        metavar="PATH",
+        help="also render them as a Markdown page (with --json; docs/results/perf.md is this page)",
+    )
+    b.add_argument("--note", default="", help="the conditions of the measurement, recorded beside the rows")
     b.set_defaults(func=_bench)
 
 
@@ -75,7 +83,7 @@ def _scenario(args: argparse.Namespace) -> int:
     from matplotlib.figure import Figure
 
     from marl_uav.config import load_scenario
-    from marl_uav.envs.render import draw_scenario
+    from marl_uav.envs.render import draw_scenario, gd_label
     from marl_uav.files import atomic_write
     from marl_uav.tools.scenario_report import detour_trajectory, geometry_world, report_text, serve_reports
 
@@ -93,7 +101,7 @@ def _scenario(args: argparse.Namespace) -> int:
         world.gd_xy_K2,
         world.ref_xy_N2,
         [] if detour is None else [detour],
-        trajectory_labels=[f"detour serving GD{far.gd} (d_dev {far.rms_m or 0:.0f} m)"],
+        trajectory_labels=[f"detour serving {gd_label(far.gd)} (d_dev {far.rms_m or 0:.0f} m)"],
         area=(a.x_min, a.x_max, a.y_min, a.y_max),
         title=f"K = {cfg.num_gds}, seed {cfg.seed}, {cfg.path.kind} reference path",
     )
@@ -103,26 +111,55 @@ def _scenario(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from dataclasses import asdict
+def _bench_command(args: argparse.Namespace) -> str:
+    """The command line that reproduces this bench (recorded in its JSON and page; the `--note`
+    is recorded on its own)."""
+    cmd = ["marl-uav", "bench"]
+    if args.repeats != 5:
+        cmd += ["--repeats", str(args.repeats)]
+    if args.budget != 1.0:
+        cmd += ["--budget", f"{args.budget:g}"]
+    if args.quick:
+        cmd.append("--quick")
+    for s in args.section or []:
+        cmd += ["--section", s]
+    for o in args.overrides:
+        cmd += ["--set", o]
+    if args.json:
+        cmd += ["--json", str(args.json)]
+    if args.markdown:
+        cmd += ["--markdown", str(args.markdown)]
+    return shlex.join(cmd)  # --note is recorded beside it, not in it
 
-    import marl_uav.training.bench  # noqa: F401  (registers the trainer's sections)
+
+def _bench(args: argparse.Namespace) -> int:
     from marl_uav.files import write_text_atomic
-    from marl_uav.tools.bench import DEFAULT_OVERRIDES, BenchOptions, format_rows, run
+    from marl_uav.timing import DEFAULT_OVERRIDES, BenchOptions, format_rows
+    from marl_uav.tools.bench import bench_payload, load_average, perf_markdown, run
 
     if args.repeats < 1:
         raise SystemExit("marl-uav bench: error: --repeats must be >= 1")
     if args.budget <= 0:
         raise SystemExit("marl-uav bench: error: --budget must be > 0")
+    if args.markdown and not args.json:
+        raise SystemExit("marl-uav bench: error: --markdown renders the rows --json writes: give --json PATH too")
     options = BenchOptions(
         repeats=args.repeats, budget_s=args.budget, quick=args.quick, overrides=(*DEFAULT_OVERRIDES, *args.overrides)
     )
+    started = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    before = load_average()
     try:
         rows = run(options, args.section)
     except ValueError as exc:
         raise SystemExit(f"marl-uav bench: error: {exc}") from exc
     print(format_rows(rows))
+    payload = bench_payload(
+        options, rows, command=_bench_command(args), note=args.note, started_utc=started, load_before=before
+    )
     if args.json:
-        payload = {"options": asdict(options), "rows": [asdict(r) for r in rows]}
-        write_text_atomic(Path(args.json), json.dumps(payload, indent=2))
+        write_text_atomic(Path(args.json), json.dumps(payload, indent=2) + "\n")
+    if args.markdown:
+        md = Path(args.markdown)
+        link = os.path.relpath(Path(args.json).resolve(), md.resolve().parent)
+        write_text_atomic(md, perf_markdown(payload, json_name=link))
     return 0

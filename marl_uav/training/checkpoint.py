@@ -4,7 +4,7 @@ A checkpoint is everything needed to continue bit-identically (CPU): networks, t
 optimisers, the replay, the RNG streams (numpy exploration and replay generators, the torch
 actor-noise generator), the episode counter (annealing is a function of it) and λ. It holds only
 tensors and plain Python values, so `torch.load(path, weights_only=True)` reads it. Files are
-written atomically (`marl_uav.files.atomic_write`), so a kill never leaves half a checkpoint; the
+written atomically (`marl_uav.torchio.torch_save_atomic`), so a kill never leaves half a checkpoint; the
 previous checkpoint is kept beside the latest (`checkpoint.prev.pt`), and a latest that cannot be
 read (truncated, damaged) falls back to it.
 
@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from marl_uav.files import atomic_write
+from marl_uav.torchio import torch_save_atomic
 
 CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"
@@ -33,10 +33,6 @@ PREVIOUS = "checkpoint.prev.pt"
 POLICY = "policy.pt"
 CONFIG = "config.yaml"
 FORMAT_VERSION = 1
-
-
-def save_atomic(obj: Any, path: Path) -> None:
-    atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
 class CheckpointError(ValueError):
@@ -80,7 +76,7 @@ def save_checkpoint(state: dict[str, Any], run_dir: Path) -> None:
     latest = run_dir / CHECKPOINT
     if latest.is_file():
         os.replace(latest, run_dir / PREVIOUS)
-    save_atomic(state, latest)
+    torch_save_atomic(state, latest)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

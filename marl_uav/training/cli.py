@@ -21,17 +21,29 @@ import time
 from pathlib import Path
 from typing import Any
 
+from marl_uav.cliargs import add_common
+from marl_uav.progress import Steps, bars_wanted
 from marl_uav.schema import dump_yaml
+
+RUN_CONFIG = "run config YAML (sections scenario, train, eval, run; values only); default: the paper's"
+RUN_SET = "override a run-config value"
+RUN_EXAMPLE = "train.episodes=50"
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "train", help="train one team (HDRL-MoE, a preset or any mix of parts) into a run directory"
     )
-    _config_args(p)
-    p.add_argument("--out", required=True, type=Path, help="run directory (created)")
+    add_common(
+        p,
+        config=RUN_CONFIG,
+        overrides=RUN_SET,
+        example=RUN_EXAMPLE,
+        out="run directory (created)",
+        out_required=True,
+        progress=True,
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--seeds",
         default=None,
@@ -52,13 +64,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("run_dir", type=Path, help="a directory written by `marl-uav train`")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
     p.add_argument("--episodes", type=int, default=None, help="override eval.episodes")
+    add_common(p, progress=True)
     p.set_defaults(func=_evaluate)
 
     p = subparsers.add_parser("run", help="the main job: train HDRL-MoE, FT, GI; compare with baselines and bounds")
-    _config_args(p)
-    p.add_argument("--out", type=Path, default=None, help="output directory (default runs/run-<UTC time>)")
+    add_common(
+        p,
+        config=RUN_CONFIG,
+        overrides=RUN_SET,
+        example=RUN_EXAMPLE,
+        out="output directory (default runs/run-<UTC time>)",
+        progress=True,
+    )
     p.add_argument("--resume", action="store_true", help="continue unfinished trainings in --out")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_run)
 
     p = subparsers.add_parser(
@@ -103,30 +121,14 @@ def _config(args: argparse.Namespace) -> int:
     return 0
 
 
-def _config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--config",
-        type=Path,
-        default=None,
-        help="run config YAML (sections scenario, train, eval, run; values only); default: the paper's",
-    )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override a config value, e.g. --set train.episodes=50 (repeatable)",
-    )
-
-
 def _train(args: argparse.Namespace) -> int:
     from marl_uav.training.config import load_run_config
     from marl_uav.training.trainer import METRICS, train
 
     if args.seeds is not None:
         return _train_population(args)
-    cfg = load_run_config(args.config, args.set)
-    out = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+    cfg = load_run_config(args.config, args.overrides)
+    out = train(cfg, args.out, resume=args.resume, progress=bars_wanted(not args.no_progress))
     summary = json.loads((out / METRICS).read_text())["training"]
     if not summary["trained"]:
         print(
@@ -158,12 +160,12 @@ def _train_population(args: argparse.Namespace) -> int:
     from marl_uav.training.population import train_population
 
     seeds = parse_seeds(args.seeds)
-    cfgs = [load_run_config(args.config, [*args.set, f"train.seed={s}"]) for s in seeds]
+    cfgs = [load_run_config(args.config, [*args.overrides, f"train.seed={s}"]) for s in seeds]
     outs = train_population(
         cfgs,
         [args.out / f"seed{s}" for s in seeds],
         resume=args.resume,
-        progress=not args.no_progress,
+        progress=bars_wanted(not args.no_progress),
         threads=args.population_threads,
     )
     print(
@@ -177,14 +179,18 @@ def _evaluate(args: argparse.Namespace) -> int:
     from marl_uav.evaluation import ComparisonTable
     from marl_uav.locks import dir_lock
     from marl_uav.schema import ConfigError
-    from marl_uav.training.evaluate import evaluate_run
+    from marl_uav.training.evaluate import EVALUATE_STEPS, evaluate_run
     from marl_uav.training.trainer import merge_metrics
 
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
-    with dir_lock(args.run_dir, "run directory"):  # it writes metrics.json: not while a train writes it
-        ev = evaluate_run(args.run_dir, episodes=args.episodes).record()
-        merge_metrics(args.run_dir, {"evaluation": ev})
+    steps = Steps(EVALUATE_STEPS, f"evaluate {args.run_dir}", enabled=not args.no_progress)
+    try:
+        with dir_lock(args.run_dir, "run directory"):  # it writes metrics.json: not while a train writes it
+            ev = evaluate_run(args.run_dir, episodes=args.episodes, on_step=steps.done).record()
+            merge_metrics(args.run_dir, {"evaluation": ev})
+    finally:
+        steps.close()
     if args.json:
         print(json.dumps(ev, indent=2, default=float))
         return 0
@@ -202,13 +208,13 @@ def _run(args: argparse.Namespace) -> int:
     from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS
     from marl_uav.training.config import load_run_config
 
-    cfg = load_run_config(args.config, args.set)
+    cfg = load_run_config(args.config, args.overrides)
     out = args.out or Path("runs") / time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
     with (
         dir_lock(out),
         removed_on_failure(out, keep=(CHECKPOINT, PREVIOUS)),
     ):  # a failed run leaves only resumable trainings
-        result = main_job(cfg, out, resume=args.resume, progress=not args.no_progress)
+        result = main_job(cfg, out, resume=args.resume, progress=bars_wanted(not args.no_progress))
     print(result["markdown"])
     print(f"results in {out}: metrics.json, comparison.md, trajectories.png, training_curve.png")
     return 0

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from agents.team_spec import TeamSpec
 from marl_uav.config import ScenarioConfig
@@ -25,7 +25,9 @@ from marl_uav.evaluation.config import EvalConfig
 from marl_uav.schema import ConfigError, apply_overrides, check_finite, from_dict, read_yaml, to_dict
 
 Method = Literal["hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised"]
-METHODS: tuple[str, ...] = ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
+"""The paper's methods, in the order every table lists them: the one list of them (`METHODS`,
+`PRESETS` and the reports follow it)."""
+METHODS: tuple[Method, ...] = get_args(Method)
 
 
 def _team(**parts: str) -> tuple[str, ...]:
@@ -457,7 +459,7 @@ class RunConfig:
     def method(self) -> str:
         """The preset this config trains (`hdrl_ue` before `hdrl_moe`: without the entropies an
         HDRL-MoE team is HDRL-UE), else `team:` and the team's fields that differ from HDRL-MoE."""
-        for name in ("hdrl_ue", "hdrl_moe", "hdrl", "ft", "gi", "decentralised"):
+        for name in ("hdrl_ue", *(m for m in METHODS if m != "hdrl_ue")):
             try:
                 if self.with_method(name) == self:
                     return name

@@ -23,8 +23,8 @@ from typing import Any
 
 from agents.base import TeamPolicy
 from agents.team import build_team
-from marl_uav.evaluation.bounds import genie_on_paths, reference_points, with_headroom
-from marl_uav.evaluation.metrics import EvalResult, episode_seeds, evaluate_team, evaluation_world
+from marl_uav.evaluation.bounds import BOUNDS, genie_on_paths, reference_points, with_headroom
+from marl_uav.evaluation.metrics import EvalResult, eval_episode_seeds, evaluate_team, evaluation_world
 from marl_uav.schema import ConfigError, from_dict, read_yaml
 from marl_uav.sim.world import World
 from marl_uav.training.checkpoint import (
@@ -132,24 +132,34 @@ class RunEvaluation:
         }
 
 
+EVALUATE_STEPS = len(BOUNDS)
+"""The steps of `evaluate_run`: the team, the scenario's reference rows, the genie on the team's
+paths (`BOUNDS` less the two policy-path rows, plus those two)."""
+
+
 def evaluate_run(
     run_dir: str | Path,
     *,
     episodes: int | None = None,
     shared: dict[str, EvalResult] | None = None,
     load: LoadFn = load_policy,
+    on_step: Callable[[str], None] | None = None,
 ) -> RunEvaluation:
     """Evaluate the team of `run_dir` (see the module docstring). `shared`: the reference points
     of the same scenario on the same episodes (they do not depend on the team or on what the
-    observation shows), to compute them once for several runs."""
+    observation shows), to compute them once for several runs. `on_step(name)` is called after
+    each of the `EVALUATE_STEPS` steps (progress)."""
+    step = on_step or (lambda name: None)
     cfg, team = load(Path(run_dir))
     n = episodes or cfg.eval.episodes
     seed = cfg.eval.seed
     world = evaluation_world(cfg.scenario, cfg.eval)
     res = evaluate_team(world, team, episodes=n, seed=seed)
+    step(cfg.method)
     if shared is None:
-        shared = reference_points(world, episodes=n, seed=seed)
-    own = genie_on_paths(world, res.trajectories_BN2, episode_seeds(seed, n), seed)
+        shared = reference_points(world, episodes=n, seed=seed, on_row=step)
+    own = genie_on_paths(world, res.trajectories_BN2, eval_episode_seeds(seed, n), seed)
+    step("genie_policy_path")
     return RunEvaluation(cfg, world, res, {**shared, "genie_policy_path": own}, n, seed, _training(Path(run_dir)))
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import numpy as np
 import torch
 
 from marl_uav.files import atomic_write, remove_temp_files
@@ -94,9 +95,11 @@ class RunStaging:
             shutil.rmtree(self._created, ignore_errors=True)
 
 
-def read_log(path: Path, upto: int) -> list[dict[str, str]]:
-    """The complete rows of `log.csv` with episode < upto; rows a kill tore (too few or too many
-    fields, a value that is not a number) are dropped."""
+def read_log(path: Path, upto: int | None = None) -> list[dict[str, str]]:
+    """The complete rows of `log.csv` (with episode < upto, if given): the one reader of the log.
+    Rows a kill tore (too few or too many fields, a value that is not a number) are dropped —
+    only the last row of a killed run can be torn, and `cut_log` removes it on resume."""
+    path = Path(path)
     if not path.is_file():
         return []
     with path.open(newline="") as fh:
@@ -111,9 +114,22 @@ def read_log(path: Path, upto: int) -> list[dict[str, str]]:
             values = [float(v) for v in row]
         except ValueError:
             continue
-        if values[0] < upto:
+        if upto is None or values[0] < upto:
             out.append(dict(zip(header, row)))
     return out
+
+
+def log_columns(path: Path, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """`read_log(path)` as float arrays, one per column (`keys`: only these; each must be a
+    column); {} when the log is missing or holds no complete row."""
+    rows = read_log(path)
+    if not rows:
+        return {}
+    names = tuple(rows[0]) if keys is None else keys
+    missing = [k for k in names if k not in rows[0]]
+    if missing:
+        raise ValueError(f"{path}: log.csv has no column(s) {missing}; it has {list(rows[0])}")
+    return {k: np.array([float(r[k]) for r in rows]) for k in names}
 
 
 def cut_log(path: Path, upto: int, fields: tuple[str, ...]) -> None:

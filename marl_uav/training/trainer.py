@@ -62,6 +62,7 @@ from marl_uav.schema import ConfigError, dump_yaml, to_dict
 from marl_uav.sim.observe import ObsLayout, ratio_fractions
 from marl_uav.sim.rng import stream
 from marl_uav.sim.world import World
+from marl_uav.torchio import torch_save_atomic
 from marl_uav.training import rundir
 from marl_uav.training.checkpoint import (
     CONFIG,
@@ -69,7 +70,6 @@ from marl_uav.training.checkpoint import (
     POLICY,
     CheckpointError,
     load_latest_checkpoint,
-    save_atomic,
 )
 from marl_uav.training.collector import EpisodeStats, Exploration, collect_aec, collect_batched
 from marl_uav.training.config import RunConfig, upgrade_saved_config
@@ -467,7 +467,7 @@ class RunLoop:
         cfg, run, t = self.cfg, self.run, self.cfg.train
         wall = time.perf_counter() - self.t0 if wall is None else wall
         out = self.stage.path
-        save_atomic(run.policy_state(), out / POLICY)
+        torch_save_atomic(run.policy_state(), out / POLICY)
         trained = run.done - self.start_done
         summary = {
             "method": cfg.method,
@@ -505,7 +505,7 @@ def _untrained(cfg: RunConfig, out: Path, *, resume: bool) -> Path:
     _check_evaluable(cfg)
     out.mkdir(parents=True, exist_ok=True)
     dump_yaml(cfg, out / CONFIG)
-    save_atomic({}, out / POLICY)
+    torch_save_atomic({}, out / POLICY)
     merge_metrics(out, {"training": {"method": cfg.method, "trained": False, "episodes": 0}})
     return out
 

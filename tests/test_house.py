@@ -1,0 +1,212 @@
+"""Each concept spelled once: the methods, the shared command-line options, the log reader, the
+atomic torch write; and progress that never writes carriage returns into a piped log."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from marl_uav.cli import build_parser
+from marl_uav.experiments import section_v
+from marl_uav.files import TEMP_PREFIX
+from marl_uav.progress import Steps, bars_wanted, is_terminal
+from marl_uav.torchio import torch_save_atomic
+from marl_uav.training.config import METHODS, PRESETS, RunConfig
+from marl_uav.training.rundir import log_columns, read_log
+
+from .conftest import TINY_TRAIN
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_the_methods_are_listed_once() -> None:
+    assert METHODS == ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
+    assert tuple(PRESETS) == METHODS  # one preset per method, in the same order
+    report = {"experiment_config": {"methods": list(reversed(METHODS))}}
+    assert section_v._methods(report) == list(METHODS)  # the §V figures list them in that order
+    for m in METHODS:
+        assert RunConfig().with_method(m).method == m
+
+
+def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+@pytest.mark.parametrize(
+    ("command", "options"),
+    [
+        ("train", {"--config", "--set", "--out", "--no-progress"}),
+        ("run", {"--config", "--set", "--out", "--no-progress"}),
+        ("evaluate", {"--no-progress"}),
+        ("sweep", {"--config", "--set", "--out", "--no-progress"}),
+        ("plot", {"--out"}),
+        ("report", {"--config", "--out"}),
+        ("bounds", {"--config", "--set"}),
+        ("prepare", {"--config", "--set", "--out", "--no-progress"}),
+        ("probe-ratios", {"--out"}),
+        ("scenario", {"--config", "--set", "--out"}),
+        ("bench", {"--set"}),
+    ],
+)
+def test_shared_options_mean_the_same_everywhere(command: str, options: set[str]) -> None:
+    """Every command's --config / --set / --out / --no-progress land in the same attributes."""
+    sub = _subparsers(build_parser())[command]
+    by_flag = {flag: a for a in sub._actions for flag in a.option_strings}
+    assert options <= set(by_flag), sorted(options - set(by_flag))
+    dests = {"--config": "config", "--set": "overrides", "--out": "out", "--no-progress": "no_progress"}
+    for flag in options:
+        assert by_flag[flag].dest == dests[flag], (command, flag)
+    if "--set" in options:
+        assert isinstance(by_flag["--set"], argparse._AppendAction) and by_flag["--set"].metavar == "KEY=VALUE"
+    if "--config" in options:
+        assert by_flag["--config"].type is Path
+    if "--out" in options:
+        assert by_flag["--out"].type is Path
+
+
+def test_report_writes_beside_the_runs_by_default() -> None:
+    parser = build_parser()
+    args = parser.parse_args(["report", "--sweep", "runs/x"])
+    assert args.out == Path("runs/report")
+    assert parser.parse_args(["report", "--sweep", "runs/x", "--out", "docs/results"]).out == Path("docs/results")
+
+
+def _write_log(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_the_log_reader_drops_torn_rows(tmp_path: Path) -> None:
+    """A kill can tear the last row: too few fields, an empty or half-written number, an extra
+    field. The one reader keeps the complete rows only, for resume, plots and reports alike."""
+    log = _write_log(
+        tmp_path / "log.csv",
+        "episode,reward,accuracy\n0,1.5,0.8\n1,2.5,0.9\n2,x,0.7\n3,1.0\n4,1,1,1\n5,3.5,0.95\n6,4.",
+    )
+    assert [r["episode"] for r in read_log(log)] == ["0", "1", "5"]
+    assert [r["episode"] for r in read_log(log, upto=5)] == ["0", "1"]
+    cols = log_columns(log)
+    np.testing.assert_array_equal(cols["episode"], [0, 1, 5])
+    np.testing.assert_array_equal(cols["reward"], [1.5, 2.5, 3.5])
+    assert set(log_columns(log, ("episode", "accuracy"))) == {"episode", "accuracy"}
+    with pytest.raises(ValueError, match="no column"):
+        log_columns(log, ("episode", "lambda"))
+    assert log_columns(tmp_path / "missing.csv") == {}
+    assert log_columns(_write_log(tmp_path / "torn_only.csv", "episode,reward\n0,")) == {}
+
+
+def test_plots_and_reports_read_a_torn_log(tmp_path: Path) -> None:
+    from marl_uav.experiments.report import _log
+    from marl_uav.training.plots import plot_training_curve
+
+    train_dir = tmp_path / "train"
+    train_dir.mkdir()
+    rows = "\n".join(f"{e},{e / 10:.2f},{0.5 + e / 100:.3f},{10.0 * e:.1f}" for e in range(30))
+    _write_log(train_dir / "log.csv", f"episode,reward,accuracy,d_dev_m\n{rows}\n30,0.")
+    out = plot_training_curve(train_dir / "log.csv", tmp_path / "curve.png", window=5)
+    assert out.is_file() and out.stat().st_size > 0
+    log = _log(train_dir)
+    assert log is not None and len(log["episode"]) == 30 and log["episode"][-1] == 29  # "30,0." dropped
+
+
+def test_torch_save_atomic_writes_whole_files_only(tmp_path: Path) -> None:
+    path = torch_save_atomic({"w": torch.arange(3)}, tmp_path / "sub" / "x.pt")
+    assert torch.equal(torch.load(path, weights_only=True)["w"], torch.arange(3))
+
+    class Unpicklable:
+        def __reduce__(self) -> str:
+            raise RuntimeError("no")
+
+    with pytest.raises(RuntimeError):
+        torch_save_atomic(Unpicklable(), path)
+    assert torch.equal(torch.load(path, weights_only=True)["w"], torch.arange(3))  # the old file stands
+    assert not [p for p in path.parent.iterdir() if p.name.startswith(TEMP_PREFIX)]
+
+
+class _Tty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_steps_draw_a_bar_on_a_terminal_and_plain_lines_in_a_pipe() -> None:
+    tty = _Tty()
+    steps = Steps(3, "evaluate x", stream=tty)
+    for name in ("a", "b", "c"):
+        steps.done(name)
+    steps.close()
+    assert "\r" in tty.getvalue()  # tqdm's bar
+    pipe = io.StringIO()
+    steps = Steps(3, "evaluate x", stream=pipe, min_interval_s=3600)
+    for name in ("a", "b", "c"):
+        steps.done(name)
+    steps.close()
+    assert "\r" not in pipe.getvalue()
+    assert pipe.getvalue().splitlines() == [pipe.getvalue().splitlines()[0]]  # rate-limited: only the last
+    assert pipe.getvalue().startswith("evaluate x: 3/3 steps (c done,")
+    quiet = io.StringIO()
+    steps = Steps(2, "x", stream=quiet, enabled=False)
+    steps.done("a")
+    steps.done("b")
+    assert quiet.getvalue() == ""
+    assert not is_terminal(io.StringIO()) and is_terminal(_Tty())
+
+
+def test_bars_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    assert bars_wanted(True) is False
+    monkeypatch.setattr(sys, "stderr", _Tty())
+    assert bars_wanted(True) is True and bars_wanted(False) is False
+
+
+def test_piped_train_and_evaluate_leave_no_carriage_returns(tmp_path: Path) -> None:
+    """The commands as a user pipes them (`… > log 2>&1`): no tqdm redraws in the file, and
+    `evaluate` says it is working."""
+    exe = [sys.executable, "-m", "marl_uav.cli"]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    run = tmp_path / "run"
+    sets = [a for s in TINY_TRAIN for a in ("--set", s)]
+    with (tmp_path / "train.log").open("w") as fh:
+        subprocess.run([*exe, "train", "--out", str(run), *sets], stdout=fh, stderr=fh, env=env, check=True)
+    with (tmp_path / "evaluate.log").open("w") as fh:
+        subprocess.run([*exe, "evaluate", str(run)], stdout=fh, stderr=fh, env=env, check=True)
+    train_log = (tmp_path / "train.log").read_text()
+    eval_log = (tmp_path / "evaluate.log").read_text()
+    assert "\r" not in train_log and "trained hdrl_moe" in train_log
+    assert "\r" not in eval_log
+    assert f"evaluate {run}: 8/8 steps (genie_policy_path done," in eval_log
+
+
+def test_the_performance_page_is_generated_from_its_json() -> None:
+    """docs/results/perf.md is exactly what `marl-uav bench --markdown` renders from the committed
+    bench.json (one table of performance figures, dated, with the machine)."""
+    import json
+
+    from marl_uav.tools.bench import perf_markdown
+
+    results = REPO / "docs" / "results"
+    payload = json.loads((results / "bench.json").read_text())
+    assert payload["generated_utc"] and payload["machine"]["cpu_model"] and payload["rows"]
+    assert (results / "perf.md").read_text() == perf_markdown(payload, json_name="bench.json")
+    assert {r["section"] for r in payload["rows"]} >= {"env", "train", "train_population"}
+    assert "5000-episode run K=4 (wall)" in {r["name"] for r in payload["rows"]}  # train_full
+    training = (REPO / "docs" / "training.md").read_text()
+    assert "results/perf.md" in training
+    assert "marl-uav bench --json docs/results/bench.json --markdown docs/results/perf.md" in training
+
+
+def test_training_doc_says_what_is() -> None:
+    import re
+
+    text = (REPO / "docs" / "training.md").read_text()
+    for pattern in (r"\b20\d\d-\d\d-\d\d\b", r"\bused to\b", r"\bAn earlier run\b", r"default since", r", was 0\."):
+        assert not re.search(pattern, text), pattern
+    assert not re.search(r"\b\d+(\.\d+)? ep/s\b", text)  # throughput figures live in results/perf.md
