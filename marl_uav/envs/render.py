@@ -12,17 +12,42 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
-if TYPE_CHECKING:
-    from marl_uav.envs.episode import Episode
+from marl_uav.sim.state import BatchState
+from marl_uav.sim.world import World
 
 Area = tuple[float, float, float, float]
+
+Z_FLIGHT, Z_REFERENCE, Z_GD = 2, 3, 4
+"""Drawing order: flights, then the reference path above them, then the GDs on top."""
+REFERENCE_STYLE: dict[str, Any] = {"ls": "--", "lw": 1.1, "color": "k", "marker": ".", "ms": 3, "zorder": Z_REFERENCE}
+GD_COLOUR = "gold"
+"""The GDs' fill: outside matplotlib's default colour cycle, so no method's flight shares it."""
+
+
+def gd_label(k: int) -> str:
+    """GD k's label on every map, table and bar plot: GD 1 … GD K (the paper's numbering)."""
+    return f"GD {k + 1}"
+
+
+class RenderedEpisode(Protocol):
+    """What `EpisodeRenderer` reads of an env's episode (`marl_uav.envs.episode.Episode` is one):
+    the renderer stands below the envs and never imports them."""
+
+    world: World
+    seed: int | None
+
+    @property
+    def state_(self) -> BatchState: ...
+
+    def obs(self) -> np.ndarray: ...
 
 
 def draw_scenario(
@@ -68,16 +93,17 @@ def draw_scenario(
         pad = 0.03 * max(x1 - x0, y1 - y0)
         ax.set_xlim(x0 - pad, x1 + pad)
         ax.set_ylim(y0 - pad, y1 + pad)
-    ax.plot(ref[:, 0], ref[:, 1], ls="--", lw=1.0, color="0.45", marker=".", ms=3, label="reference path")
     labels = list(trajectory_labels) if trajectory_labels is not None else ["flown"] * len(trajs)
     for t, lab in zip(trajs, labels):
-        ax.plot(t[:, 0], t[:, 1], lw=1.8, marker="o", ms=2.5, label=lab)
-    style: dict[str, Any] = {"s": 70, "marker": "s", "edgecolors": "k", "zorder": 3, "label": "GDs"}
+        ax.plot(t[:, 0], t[:, 1], lw=1.8, marker="o", ms=2.5, alpha=0.85, zorder=Z_FLIGHT, label=lab)
+    # Above the flights, thin and black: the path a flight is measured against stays visible.
+    ax.plot(ref[:, 0], ref[:, 1], **REFERENCE_STYLE, label="reference path")
+    style: dict[str, Any] = {"s": 70, "marker": "s", "edgecolors": "k", "zorder": Z_GD, "label": "GDs"}
     if entropy is not None:
         ent = np.clip(np.asarray(entropy, dtype=float), 0.0, 1.0)
         sc = ax.scatter(gd[:, 0], gd[:, 1], c=ent, cmap="viridis", vmin=0.0, vmax=1.0, **style)
     else:
-        sc = ax.scatter(gd[:, 0], gd[:, 1], color="tab:orange", **style)
+        sc = ax.scatter(gd[:, 0], gd[:, 1], color=GD_COLOUR, **style)
     if entropy is not None:
         ax.figure.colorbar(sc, ax=ax, fraction=0.04, pad=0.02, label="local entropy / log C")
     off = np.zeros(len(gd), dtype=bool) if offloading is None else np.asarray(offloading, dtype=bool)
@@ -91,20 +117,18 @@ def draw_scenario(
             ax.plot([q[0], gd[j, 0]], [q[1], gd[j, 1]], color="tab:red", lw=1.0, alpha=0.8)
         ax.scatter([q[0]], [q[1]], marker="^", s=110, color="tab:blue", edgecolors="k", zorder=5, label="UAV")
     for k, (x, y) in enumerate(gd):
-        ax.annotate(f"GD{k}", (x, y), textcoords="offset points", xytext=(6, 6), fontsize=7)
+        ax.annotate(gd_label(k), (x, y), textcoords="offset points", xytext=(6, 6), fontsize=7, zorder=Z_GD)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     if title:
         ax.set_title(title, fontsize=9)
-    if legend:
-        ax.legend(loc="best", fontsize=7, framealpha=0.6)
+    if legend:  # below the map: it never covers a GD or a flight
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=7, frameon=False)
     return ax
 
 
 def _rect(x: float, y: float, w: float, h: float) -> Any:
-    from matplotlib.patches import Rectangle
-
     return Rectangle((x, y), w, h, fill=False, lw=1.0, ls=":", edgecolor="k")
 
 
@@ -118,7 +142,7 @@ def figure_to_rgb(fig: Figure) -> np.ndarray:
 class EpisodeRenderer:
     """Frames of one env's episode: rgb arrays, or a pygame window for human mode."""
 
-    def __init__(self, episode: Episode, *, fps: int = 4, size_px: int = 480) -> None:
+    def __init__(self, episode: RenderedEpisode, *, fps: int = 4, size_px: int = 480) -> None:
         self.ep = episode
         self.fps = fps
         dpi = 80

@@ -7,7 +7,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+from marl_uav.envs.render import gd_label
 from marl_uav.schema import ConfigError
+from marl_uav.training.plots import plot_training_curve
 
 
 def _pyplot() -> Any:
@@ -103,7 +105,7 @@ def success_per_gd(data: dict[str, Any], out: Path, group: str | None = None) ->
         lo = [min(s, m) if m == m else 0.0 for s, m in zip(stds, means)]  # keep the bars inside [0, 100]
         hi = [min(s, 100 - m) if m == m else 0.0 for s, m in zip(stds, means)]
         ax.bar([j + i * width for j in range(len(per))], means, width, yerr=[lo, hi], capsize=2, label=name)
-    ax.set_xticks([j + 0.4 - width / 2 for j in range(k)], [f"GD {j + 1}" for j in range(k)])
+    ax.set_xticks([j + 0.4 - width / 2 for j in range(k)], [gd_label(j) for j in range(k)])
     ax.set_ylabel("successful offloading ratio (%)")
     ax.set_title(f"{data['experiment']} ({group}): per-GD offloading success (no bar: never attempted)")
     ax.set_ylim(0, 105)
@@ -130,8 +132,6 @@ def plot(
     """`marl-uav plot TARGET`: a training run or `marl-uav run` directory → its training curve(s)
     (`training_curve.png`, the methods overlaid); a sweep directory or results.json → every
     sweep figure (`plot_results`). PNGs go to `out_dir` (default: beside TARGET's files)."""
-    from marl_uav.training.plots import plot_training_curve
-
     path = Path(target)
     logs = run_logs(path)
     if not logs:

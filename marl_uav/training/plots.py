@@ -1,23 +1,26 @@
-"""Plots of a run: the training curve (from `log.csv`) and trajectories against the reference
-path (drawn by the env's `draw_scenario`). matplotlib with the Agg backend; no work at import."""
+"""Plots of a run: the training curve (from `log.csv`) and the flown paths against the reference
+path (drawn by the env's `draw_scenario`). Plain matplotlib Figures on the Agg canvas (no
+pyplot, no display); `*_figure` builds the figure, `plot_*` writes it.
+
+The training curve shows what a reader needs first — accuracy in %, the UAV's path deviation,
+the episode reward — then λ only when it moves (a fixed λ is a constant line) and the learning
+diagnostics only when the log holds values that change (`diagnostics_every = 0` logs none).
+One legend, below the panels, so it never covers a curve.
+"""
 
 from __future__ import annotations
 
-import csv
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 
-
-def _figure(nrows: int, ncols: int, size: tuple[float, float]) -> tuple[Any, Any]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt.subplots(nrows, ncols, figsize=size, squeeze=False)
+from marl_uav.envs.render import draw_scenario
+from marl_uav.training.rundir import log_columns
 
 
 def rolling(x: np.ndarray, window: int) -> np.ndarray:
@@ -41,12 +44,79 @@ def _fill(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def read_log(path: str | Path) -> dict[str, np.ndarray]:
-    with Path(path).open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        return {}
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+@dataclass(frozen=True)
+class Panel:
+    key: str
+    """The log.csv column."""
+    title: str
+    scale: float = 1.0
+    """Multiplies the column (100: a share shown in %)."""
+    partner: str | None = None
+    """A column drawn dashed in the same colour (e.g. the Monte-Carlo return beside Q)."""
+    always: bool = False
+    """Shown whenever the column exists; otherwise only when it holds values that change."""
+    raw: bool = False
+    """Drawn as logged (a state such as λ), not as a rolling mean."""
+
+
+PANELS = (
+    Panel("accuracy", "accuracy (%)", scale=100.0, always=True),
+    Panel("d_dev_m", "UAV path deviation d_dev (m)", always=True),
+    Panel("reward", "episode reward", always=True),
+    Panel("lambda", "λ (Lagrange multiplier of the d_max constraint)", raw=True),
+    Panel("upload_ok_share", "upload success (%)", scale=100.0),
+    Panel("critic_rank_corr", "critic: rank correlation over candidate selections"),
+    Panel("gating_greedy_agreement", "router: agreement with greedy-entropy (%)", scale=100.0),
+    Panel("q0_mean", "Q at slot 0 (solid) vs Monte-Carlo return (dashed)", partner="return0_mean"),
+)
+"""The training curve's panels, in order."""
+
+
+def _changes(values: np.ndarray) -> bool:
+    v = values[np.isfinite(values)]
+    return len(v) >= 2 and float(np.ptp(v)) > 1e-12 * max(1.0, float(np.abs(v).max()))
+
+
+def training_curve_figure(
+    logs: dict[str, str | Path], *, title: str = "", window: int = 100, max_cols: int = 3
+) -> Figure:
+    """The training-curve figure of the runs `logs` (label → log.csv), overlaid (see the module
+    docstring for which panels are drawn)."""
+    data = {label: d for label, path in logs.items() if (d := log_columns(Path(path)))}
+    shown = [
+        p
+        for p in PANELS
+        if any(p.key in d for d in data.values())
+        and (p.always or any(p.key in d and _changes(d[p.key]) for d in data.values()))
+    ]
+    cols = max(1, min(max_cols, len(shown)))
+    rows = max(1, math.ceil(len(shown) / cols))
+    fig = Figure(figsize=(4.6 * cols, 3.3 * rows + 0.9), dpi=110)
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    for ax in axes[len(shown) :]:
+        ax.set_visible(False)
+    for label, d in data.items():
+        for ax, p in zip(axes, shown):
+            if p.key not in d or not np.isfinite(d[p.key]).any():  # this run logged none
+                continue
+            y = d[p.key] if p.raw else rolling(_fill(d[p.key]), window)
+            (line,) = ax.plot(d["episode"], p.scale * y, label=label, lw=1.3)
+            if p.partner is not None and p.partner in d and np.isfinite(d[p.partner]).any():
+                other = rolling(_fill(d[p.partner]), window)
+                ax.plot(d["episode"], p.scale * other, ls="--", lw=1.0, color=line.get_color())
+    for ax, p in zip(axes, shown):
+        ax.set_title(p.title, fontsize=10)
+        ax.set_xlabel("episode")
+        ax.grid(alpha=0.3)
+        if p.raw:
+            ax.ticklabel_format(axis="y", useOffset=False)
+    if shown and data:
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=9, frameon=False)
+    if title:
+        fig.suptitle(f"{title} (rolling mean over {window} episodes)", fontsize=11)
+    fig.tight_layout(rect=(0.0, 0.9 / (3.3 * rows + 0.9), 1.0, 1.0))
+    return fig
 
 
 def plot_training_curve(
@@ -57,70 +127,22 @@ def plot_training_curve(
     logs: dict[str, str | Path] | None = None,
     window: int = 100,
 ) -> Path:
-    """Reward, accuracy, d_dev and λ against the episode (rolling mean over `window`), then the
-    learning diagnostics where the log has them: the critic's ranking of candidate selections,
-    the gating's agreement with greedy-entropy and its logit spread, Q at the first slot against
-    the Monte-Carlo return, the TD error, and the served distance against the reference path's.
-    `logs` (label → log.csv) overlays several runs (e.g. the methods of `marl-uav run`)."""
-    series = logs or {title or "run": log_path}
-    fig, axes = _figure(3, 4, (16, 9.5))
-    panels = (
-        ("reward", "episode reward"),
-        ("accuracy", "accuracy"),
-        ("d_dev_m", "d_dev (m)"),
-        ("lambda", "λ"),
-        ("critic_rank_corr", "critic: rank corr. over candidate subsets"),
-        ("gating_greedy_agreement", "gating: agreement with greedy-entropy"),
-        ("gating_logit_spread", "gating: logit spread"),
-        ("offload_share_max", "largest per-GD offload share"),
-        ("q0_mean", "Q at slot 0 (solid) vs MC return (dashed)"),
-        ("td_error", "mean |TD error|"),
-        ("served_dist_m", "served distance (solid) vs reference's (dashed), m"),
-        ("upload_ok_share", "upload success share"),
-    )
-    partner = {"q0_mean": "return0_mean", "served_dist_m": "served_dist_ref_m"}
-    for label, path in series.items():
-        data = read_log(path)
-        if not data:
-            continue
-        for ax, (key, name) in zip(axes.ravel(), panels):
-            if key not in data:
-                ax.set_visible(False)
-                continue
-            # λ is a state, not a noisy per-episode sample: plot it raw (a rolling mean of a
-            # constant shows float noise as structure).
-            y = data[key] if key == "lambda" else rolling(_fill(data[key]), window)
-            (line,) = ax.plot(data["episode"], y, label=label, lw=1.2)
-            if key in partner and partner[key] in data:
-                ax.plot(
-                    data["episode"], rolling(_fill(data[partner[key]]), window), ls="--", lw=1.0, color=line.get_color()
-                )
-            if key == "lambda":
-                ax.ticklabel_format(axis="y", useOffset=False)
-            ax.set_title(name)
-            ax.set_xlabel("episode")
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
+    """Write `training_curve_figure` of `log_path` (or of the runs `logs`: label → log.csv,
+    e.g. the methods of `marl-uav run`) to `out_path` (PNG)."""
+    fig = training_curve_figure(logs or {title or "run": log_path}, title=title, window=window)
     out = Path(out_path)
-    fig.savefig(out, dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    fig.savefig(out)
     return out
 
 
-def plot_trajectories(
-    world: Any, trajectories: Sequence[np.ndarray], labels: Sequence[str], out_path: str | Path, *, title: str = ""
-) -> Path:
-    """Trajectories (each (N, 2), metres) over the GDs and the reference path."""
-    from marl_uav.envs.render import draw_scenario
-
+def trajectories_figure(
+    world: Any, trajectories: Sequence[np.ndarray], labels: Sequence[str], *, title: str = ""
+) -> Figure:
+    """The flown paths (each (N, 2), metres) over the GDs and the reference path (drawn above
+    the flights, `draw_scenario`)."""
     cfg = world.cfg
-    fig, axes = _figure(1, 1, (6.5, 6.5))
-    ax = axes[0, 0]
+    fig = Figure(figsize=(6.5, 6.5), dpi=110)
+    ax = fig.add_subplot(1, 1, 1)
     draw_scenario(
         ax,
         world.gd_xy_K2,
@@ -131,9 +153,13 @@ def plot_trajectories(
         title=title or None,
     )
     fig.tight_layout()
-    out = Path(out_path)
-    fig.savefig(out, dpi=110)
-    import matplotlib.pyplot as plt
+    return fig
 
-    plt.close(fig)
+
+def plot_trajectories(
+    world: Any, trajectories: Sequence[np.ndarray], labels: Sequence[str], out_path: str | Path, *, title: str = ""
+) -> Path:
+    """Write `trajectories_figure` to `out_path` (PNG)."""
+    out = Path(out_path)
+    trajectories_figure(world, trajectories, labels, title=title).savefig(out)
     return out
