@@ -327,8 +327,8 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
 
 # -- numpy snapshots for acting ---------------------------------------------------------------------
 # Collecting steps the actors at tiny batches (B = 1 … E) every slot, where torch's per-call
-# overhead (~100 µs per MLP) dominates; a float32 numpy copy of the weights, taken once per
-# collection (the weights change only in updates), runs the same MLP in ~10 µs.
+# overhead per MLP call dominates; a float32 numpy copy of the weights, taken once per
+# collection (the weights change only in updates), runs the same MLP in a fraction of that.
 class NumpyMLP:
     """A frozen float32 copy of an `mlp` (Linear/ReLU stack)."""
 

@@ -79,9 +79,9 @@ class PrepareConfig:
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """Torch device, resolved at run time (auto = cuda if available, else cpu)."""
     threads: int = 1
-    """torch intra-op threads on CPU (0 = torch's default). **(ours)** 1: on a shared 2-core
-    machine two threads ran an epoch up to 20× slower whenever another process held a core
-    (measured: 98 s instead of 5 s); one thread degrades gracefully."""
+    """torch intra-op threads on CPU (0 = torch's default). **(ours)** 1: on shared cores two
+    threads slow an epoch down by an order of magnitude whenever another process holds a core;
+    one thread degrades gracefully (docs/inference.md)."""
     seed: int = 0
     """Seed of weight init, batch order, augmentation and ratio draws."""
 

@@ -11,11 +11,11 @@ single run's order (`_StackedTeam`). Everything else is the member's own single-
 ends **bit-identical** to its single run (same parameter hash, same log; tested), its checkpoint
 is a single-run checkpoint, and `--resume` continues each member from its own.
 
-Why the updates are not batched (vmap / stacked weights): measured on this machine, one update
-at K = 4 on 64 episodes × 48 slots is ≈ 23 ms of which ≈ 7 ms is per-op overhead (the same update
-on 1 episode) — the rest is arithmetic proportional to the data (192 episodes: 49.5 ms), and
-`torch.func.vmap(grad(·))` of the critic MLP over 3 members was 1.3–1.7× *slower* than three
-plain backward passes, and not bit-identical (docs/training.md, "Population training").
+Why the updates are not batched (vmap / stacked weights): an update's cost is a fixed part plus
+arithmetic proportional to the data, so stacking members saves only the fixed part, and
+`torch.func.vmap(grad(·))` of the critic MLP over 3 members is *slower* than three plain
+backward passes and not bit-identical (docs/training.md, "Population training"; timings:
+docs/results/perf.md).
 
 Members (`check_members`) must have equal configs except `MEMBER_FIELDS`; anything else differing
 is a one-line `ConfigError` naming the fields, before anything is written.
