@@ -104,7 +104,7 @@ def test_hand_built_episode_metrics_are_exact() -> None:
     assert m["reward_deviation_mean"] == pytest.approx(-lam * sum(dev_sq) / 1e6, rel=1e-9)
     assert m["reward_mean"] == pytest.approx(-ce.sum() - lam * sum(dev_sq) / 1e6, rel=1e-9)
     assert res.d_dev_B.shape == (3,) and res.accuracy_B.tolist() == [0.5] * 3
-    assert res.eval_episode_seeds == tuple(eval_episode_seeds(5, 3))
+    assert res.episode_seeds == tuple(eval_episode_seeds(5, 3))
 
 
 def test_d_max_share_counts_episodes_within_the_limit() -> None:

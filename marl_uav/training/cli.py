@@ -180,13 +180,15 @@ def _evaluate(args: argparse.Namespace) -> int:
     from marl_uav.locks import dir_lock
     from marl_uav.schema import ConfigError
     from marl_uav.training.evaluate import EVALUATE_STEPS, evaluate_run
-    from marl_uav.training.trainer import merge_metrics
+    from marl_uav.training.trainer import METRICS, merge_metrics
 
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     steps = Steps(EVALUATE_STEPS, f"evaluate {args.run_dir}", enabled=not args.no_progress)
     try:
         with dir_lock(args.run_dir, "run directory"):  # it writes metrics.json: not while a train writes it
+            if (args.run_dir / METRICS).is_file():  # a torn one fails here, before the evaluation's work
+                merge_metrics(args.run_dir, {})
             ev = evaluate_run(args.run_dir, episodes=args.episodes, on_step=steps.done).record()
             merge_metrics(args.run_dir, {"evaluation": ev})
     finally:
