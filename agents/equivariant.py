@@ -16,10 +16,13 @@ the experts blind to the channel — train it with `scenario.observation.extra_f
 
 from __future__ import annotations
 
+import functools
+
+import numpy as np
 import torch
 from torch import nn
 
-from agents.networks import mlp
+from agents.networks import NumpyMLP, mlp
 
 CONTEXT_COLS = 3
 """o[n]'s shared columns: n/N and the UAV position (2)."""
@@ -40,22 +43,33 @@ def gd_feature_width(obs_dim: int, num_gds: int) -> int:
     return f
 
 
+@functools.lru_cache(maxsize=64)
+def input_columns(obs_dim: int, num_gds: int) -> np.ndarray:
+    """(K, 3 + F) int64: the o[n] columns of GD k's network input — the shared context
+    (columns 0..2), then its own columns in `per_gd_observation`'s order (t_k[, rate_k, Δx_k,
+    Δy_k][, capacity share_k, fitting ratio_k]). One gather `obs[:, cols]` builds the input of
+    every GD at once (torch or numpy: the same values); read-only."""
+    k = num_gds
+    f = gd_feature_width(obs_dim, k)
+    r = np.arange(k)
+    own = [CONTEXT_COLS + r]
+    at = CONTEXT_COLS + k
+    if f in (4, 6):  # rates (K), then (Δx, Δy) interleaved per GD (2K)
+        own += [at + r, at + k + 2 * r, at + k + 2 * r + 1]
+        at += 3 * k
+    if f in (3, 6):  # capacity shares (K), then fitting ratios (K)
+        own += [at + r, at + k + r]
+    ctx = np.broadcast_to(np.arange(CONTEXT_COLS), (k, CONTEXT_COLS))
+    cols = np.concatenate([ctx, np.stack(own, axis=1)], axis=1)
+    cols.setflags(write=False)
+    return cols
+
+
 def per_gd_observation(obs_BD: torch.Tensor, num_gds: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(context (B, 3), GD features (B, K, F)) read off o[n] = (n/N, q, t_1..t_K[, rates_K,
     (Δx, Δy)_K][, (cap share)_K, (fitting ratio)_K]) (`marl_uav.sim.observe.observation`)."""
-    k = num_gds
-    f = gd_feature_width(obs_BD.shape[1], k)
-    cols = [obs_BD[:, CONTEXT_COLS : CONTEXT_COLS + k].unsqueeze(-1)]
-    at = CONTEXT_COLS + k
-    if f in (4, 6):
-        cols.append(obs_BD[:, at : at + k].unsqueeze(-1))
-        cols.append(obs_BD[:, at + k : at + 3 * k].reshape(-1, k, 2))
-        at += 3 * k
-    if f in (3, 6):
-        cols.append(obs_BD[:, at : at + 2 * k].reshape(-1, 2, k).transpose(1, 2))
-    if len(cols) == 1:
-        return obs_BD[:, :CONTEXT_COLS], cols[0]
-    return obs_BD[:, :CONTEXT_COLS], torch.cat(cols, dim=-1)
+    cols = torch.from_numpy(input_columns(obs_BD.shape[1], num_gds)[:, CONTEXT_COLS:].copy())
+    return obs_BD[:, :CONTEXT_COLS], obs_BD[:, cols]
 
 
 MASKED_LOGIT = -1.0e9
@@ -106,12 +120,48 @@ class EquivariantMoE(nn.Module):
                     f"got {ratio_fractions}"
                 )
             self.fractions_W = torch.tensor(ratio_fractions, dtype=torch.float32)
+        self._cols_key: tuple[int, int] | None = None
+        self._cols = torch.zeros((0, 0), dtype=torch.long)
 
     def forward(self, obs_BD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        k = (obs_BD.shape[1] - CONTEXT_COLS) // self.feature_width  # any K: the weights do not depend on it
-        ctx, gd = per_gd_observation(obs_BD, k)
-        x = torch.cat([ctx.unsqueeze(1).expand(-1, k, -1), gd], dim=-1)
-        z_om = self.expert(x)
+        b, d = obs_BD.shape
+        k = (d - CONTEXT_COLS) // self.feature_width  # any K: the weights do not depend on it
+        # Every GD's input [context, own columns] in one gather, as (B·K, 3 + F) rows: the MLPs
+        # then do the same arithmetic as on (B, K, ·) (bit for bit, tested), but a 3-d input
+        # makes every in-place ReLU of `mlp` act on a view, which autograd pays for with a copy
+        # of the whole activation (CopySlices) — at K = 64 about a third of the actor's backward.
+        x = obs_BD[:, self._columns(d, k)].view(b * k, -1)
+        z_om = self.expert(x).view(b, k, -1)
         if self.fractions_W is not None:
             z_om = z_om.masked_fill(~feasible_ratios(obs_BD, k, self.fractions_W), MASKED_LOGIT)
-        return self.router(x).squeeze(-1), z_om
+        return self.router(x).view(b, k), z_om
+
+    def _columns(self, obs_dim: int, num_gds: int) -> torch.Tensor:
+        key = (obs_dim, num_gds)
+        if self._cols_key != key:
+            self._cols = torch.from_numpy(input_columns(obs_dim, num_gds).copy())
+            self._cols_key = key
+        return self._cols
+
+
+class NumpyEquivariantMoE:
+    """A frozen float32 numpy copy of an `EquivariantMoE` for acting (`TeamParts.frozen`):
+    obs (B, D) → (z_ξ (B, K), z_ω (B, K, W)), the same gather and MLPs (pinned to the torch
+    module by a test; float32 matmuls in another library, so equal to ~1e-6, not bit for bit)."""
+
+    masked = True
+
+    def __init__(self, actor: EquivariantMoE) -> None:
+        self.feature_width = actor.feature_width
+        self.router = NumpyMLP(actor.router)
+        self.expert = NumpyMLP(actor.expert)
+        self.fractions_W = None if actor.fractions_W is None else actor.fractions_W.numpy().copy()
+
+    def __call__(self, obs_BD: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, d = obs_BD.shape
+        k = (d - CONTEXT_COLS) // self.feature_width
+        x = obs_BD[:, input_columns(d, k)].reshape(b * k, -1)
+        z_om = self.expert(x).reshape(b, k, -1)
+        if self.fractions_W is not None:  # `feasible_ratios`' mask, on numpy
+            z_om = np.where(self.fractions_W <= obs_BD[:, -k:, None], z_om, np.float32(MASKED_LOGIT))
+        return self.router(x).reshape(b, k), z_om

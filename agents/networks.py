@@ -195,7 +195,8 @@ class MonolithicInference(nn.Module):
 
 InferenceActor = Union[MoEInference, MonolithicInference, "EquivariantMoE"]  # noqa: UP007
 """A learned inference actor: the paper's MoE or monolithic network, or the GD-equivariant one
-(`agents.equivariant`, `train.actor_arch = equivariant`; acts through torch, no numpy copy)."""
+(`agents.equivariant`, `train.actor_arch = equivariant`); each has a numpy snapshot
+(`NumpyInference`) for collecting."""
 
 
 def assemble_action(
@@ -380,11 +381,18 @@ class NumpyGroupedExperts:
 
 
 class NumpyInference:
-    """A frozen numpy copy of an inference actor (MoE or monolithic): obs → (z_ξ, z_ω)."""
+    """A frozen numpy copy of an inference actor (MoE, monolithic or GD-equivariant): obs →
+    (z_ξ, z_ω)."""
 
-    def __init__(self, actor: MoEInference | MonolithicInference) -> None:
+    def __init__(self, actor: InferenceActor) -> None:
+        from agents.equivariant import EquivariantMoE, NumpyEquivariantMoE  # it imports this module
+
         self.masked = actor.masked
-        if isinstance(actor, MoEInference):
+        self.equivariant: NumpyEquivariantMoE | None = None
+        if isinstance(actor, EquivariantMoE):
+            self.equivariant = NumpyEquivariantMoE(actor)
+            self.gating = self.experts = self.net = None
+        elif isinstance(actor, MoEInference):
             self.gating: NumpyMLP | None = NumpyMLP(actor.gating)
             self.experts: NumpyGroupedExperts | None = NumpyGroupedExperts(actor.experts)
             self.net: NumpyMLP | None = None
@@ -394,6 +402,8 @@ class NumpyInference:
             self.k, self.w = actor.num_gds, actor.num_ratios
 
     def __call__(self, obs_BD: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.equivariant is not None:
+            return self.equivariant(obs_BD)
         if self.net is not None:
             out = self.net(obs_BD)
             return out[:, : self.k], out[:, self.k :].reshape(-1, self.k, self.w)

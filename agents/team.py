@@ -27,6 +27,7 @@ import numpy as np
 
 from agents.aec import part_agents, rank_scores, sim_of
 from agents.base import Agent, ComposedTeam, ExpertPart, HeadingPart, RouterPart
+from agents.equivariant import EquivariantMoE
 from agents.heuristics import (
     FixedRatio,
     GreedyEntropyRouter,
@@ -99,7 +100,7 @@ class TeamParts:
             uav=NumpyUAVActor(self.uav) if isinstance(self.uav, UAVActor) else self.uav,
             inference=(
                 NumpyInference(self.inference)
-                if isinstance(self.inference, (MoEInference, MonolithicInference))
+                if isinstance(self.inference, (MoEInference, MonolithicInference, EquivariantMoE))
                 else self.inference
             ),
             heading_part=self.heading_part,

@@ -7,10 +7,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
-from agents.equivariant import EquivariantMoE, gd_feature_width, per_gd_observation
+from agents.equivariant import CONTEXT_COLS, EquivariantMoE, gd_feature_width, per_gd_observation
+from agents.networks import NumpyInference
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import load_run_config
 from marl_uav.training.trainer import build_learner, train
@@ -57,6 +59,59 @@ def test_per_gd_observation_reads_the_observation_layout() -> None:
     assert gd_feature_width(3 + k, k) == 1
     with pytest.raises(ValueError, match=r"is not 3 \+ F·K"):
         gd_feature_width(3 + 2 * k, k)
+
+
+def _reference_forward(net: EquivariantMoE, obs: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first spelling: context expanded K times beside the GD features, MLPs on (B, K, ·)."""
+    ctx, gd = per_gd_observation(obs, k)
+    x = torch.cat([ctx.unsqueeze(1).expand(-1, k, -1), gd], dim=-1)
+    return net.router(x).squeeze(-1), net.expert(x)
+
+
+@pytest.mark.parametrize(("k", "f"), [(4, 1), (5, 3), (8, 4), (16, 6)])
+def test_the_gathered_rows_are_bit_for_bit_the_expanded_spelling(k: int, f: int) -> None:
+    torch.manual_seed(3)
+    d = CONTEXT_COLS + f * k
+    net = EquivariantMoE(d, 16, k, 4, 8)
+    obs = torch.rand(7, d, generator=torch.Generator().manual_seed(4))  # no gradient to o[n] in training
+    zx, zo = net(obs)
+    rx, ro = _reference_forward(net, obs, k)
+    assert torch.equal(zx, rx) and torch.equal(zo, ro)
+    wts = torch.rand(zx.shape), torch.rand(zo.shape)
+    g = torch.autograd.grad((zx * wts[0]).sum() + (zo * wts[1]).sum(), list(net.parameters()))
+    rg = torch.autograd.grad((rx * wts[0]).sum() + (ro * wts[1]).sum(), list(net.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(g, rg))
+
+
+@pytest.mark.parametrize(("k", "f", "b"), [(4, 4, 1), (6, 6, 3), (64, 4, 2), (3, 1, 5)])
+def test_numpy_snapshot_matches_the_torch_actor(k: int, f: int, b: int) -> None:
+    torch.manual_seed(5)
+    d = CONTEXT_COLS + f * k
+    net = EquivariantMoE(d, 64, k, 4, 32)
+    obs = torch.rand(b, d, generator=torch.Generator().manual_seed(6)) * 2 - 1
+    snap = NumpyInference(net)
+    zx_np, zo_np = snap(obs.numpy())
+    with torch.no_grad():
+        zx, zo = net(obs)
+    assert zx_np.dtype == np.float32 and zx_np.shape == (b, k) and zo_np.shape == (b, k, 4)
+    np.testing.assert_allclose(zx_np, zx.numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(zo_np, zo.numpy(), rtol=1e-5, atol=1e-6)
+    assert snap.masked
+    # a snapshot: later changes to the module do not reach it
+    with torch.no_grad():
+        for prm in net.parameters():
+            prm.add_(1.0)
+    np.testing.assert_array_equal(snap(obs.numpy())[0], zx_np)
+
+
+def test_the_team_acts_through_the_numpy_snapshot() -> None:
+    cfg = load_run_config(None, [*TINY_RUN_SCENARIO, *EQ])
+    from marl_uav.training.trainer import build_actors
+
+    learner, _ = build_learner(cfg)
+    team = build_actors(cfg, learner)
+    assert isinstance(team.inference, EquivariantMoE)
+    assert isinstance(team.frozen().inference, NumpyInference)
 
 
 def test_one_set_of_weights_runs_at_any_k_and_a_gd_sees_only_its_own_columns() -> None:

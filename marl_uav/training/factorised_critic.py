@@ -84,16 +84,18 @@ class GDGeometry:
         rate at the UAV's position (the sim's `channel.rates`, no shadowing) over r_max and,
         with the outlook, o[n]'s two outlook columns of the GD (F = `feature_width`)."""
         o = obs_RD.detach().numpy()
-        k = self.num_gds
+        r, k = o.shape[0], self.num_gds
         q_R2 = o[:, 1:3].astype(np.float64) * self.half_2 + self.center_2
-        rel_RK2 = (self.gd_xy_K2[None] - q_R2[:, None, :]) / self.half_2
-        rate_RK = rates(q_R2, self.gd_xy_K2, self.altitude_m, self.channel) / self.max_rate
-        parts = [o[:, 3 : 3 + k, None], rel_RK2, rate_RK[:, :, None]]
+        # Written straight into the float32 output (float64 results rounded on assignment, as
+        # `astype` rounds them): no float64 (R, K, F) concatenation.
+        out = np.empty((r, k, self.feature_width), dtype=np.float32)
+        out[:, :, 0] = o[:, 3 : 3 + k]
+        out[:, :, 1:3] = (self.gd_xy_K2[None] - q_R2[:, None, :]) / self.half_2
+        out[:, :, 3] = rates(q_R2, self.gd_xy_K2, self.altitude_m, self.channel) / self.max_rate
         if self.outlook_col is not None:
             a = self.outlook_col
-            parts.append(o[:, a : a + 2 * k].reshape(-1, 2, k).transpose(0, 2, 1))
-        out = np.concatenate(parts, axis=2)
-        return torch.from_numpy(out.astype(np.float32))
+            out[:, :, 4:6] = o[:, a : a + 2 * k].reshape(-1, 2, k).transpose(0, 2, 1)
+        return torch.from_numpy(out)
 
 
 class FactorisedCritic(nn.Module):
@@ -114,7 +116,8 @@ class FactorisedCritic(nn.Module):
     ) -> None:
         super().__init__()
         self.value = mlp(critic_dim + heading_dim, hidden, 1)
-        self.per_gd = mlp(context_dim + heading_dim + gd_features + 1 + num_ratios, gd_hidden, 1)
+        self._own_width = gd_features + 1 + num_ratios
+        self.per_gd = mlp(context_dim + heading_dim + self._own_width, gd_hidden, 1)
 
     @property
     def num_critics(self) -> int:
@@ -134,16 +137,34 @@ class FactorisedCritic(nn.Module):
     ) -> torch.Tensor:
         """(R, K) g for every GD: shared context and heading, GD k's features, ẑ_ξ,k and its
         ratio vector (already masked where the critic sees ξ ⊙ ẑ_ω)."""
-        # g's first layer split in two: the shared part once per row (R, H), GD k's own part per
-        # GD (R, K, H) — the same affine map as on [shared, own], without copying the shared
-        # inputs K times.
+        own = torch.cat([gd_RKF, zx_RK.unsqueeze(-1), zom_RKW], dim=-1)
+        return self._tail(self._shared(ctx_RC, head_RH).unsqueeze(1) + own @ self._first_own().T)
+
+    # g's first layer split in two: the shared part once per row (R, H), GD k's own part per GD
+    # (R, K, H) — the same affine map as on [shared, own], without copying the shared inputs K
+    # times. Its columns: [context, heading | GD features, ẑ_ξ,k, ẑ_ω,k].
+    def _first(self) -> nn.Linear:
         first = self.per_gd[0]
         assert isinstance(first, nn.Linear)
-        c = ctx_RC.shape[1] + head_RH.shape[1]
-        shared = torch.cat([ctx_RC, head_RH], dim=-1)
-        own = torch.cat([gd_RKF, zx_RK.unsqueeze(-1), zom_RKW], dim=-1)
-        h = torch.addmm(first.bias, shared, first.weight[:, :c].T).unsqueeze(1) + own @ first.weight[:, c:].T
-        return self.per_gd[1:](h).squeeze(-1)
+        return first
+
+    def _first_own(self) -> torch.Tensor:
+        """(H, F + 1 + W) the first layer's weights on GD k's own inputs."""
+        first = self._first()
+        return first.weight[:, first.in_features - self._own_width :]
+
+    def _shared(self, ctx_RC: torch.Tensor, head_RH: torch.Tensor) -> torch.Tensor:
+        """(R, H) the first layer on the shared inputs, bias included."""
+        first = self._first()
+        c = first.in_features - self._own_width
+        return torch.addmm(first.bias, torch.cat([ctx_RC, head_RH], dim=-1), first.weight[:, :c].T)
+
+    def _tail(self, h_RKH: torch.Tensor) -> torch.Tensor:
+        """(R, K) g from its first layer's pre-activations. On (R·K, H) rows: bit for bit what
+        it gives on (R, K, H), without autograd's copy of each activation that an in-place ReLU
+        on a 3-d view costs (CopySlices)."""
+        r, k = h_RKH.shape[:2]
+        return self.per_gd[1:](h_RKH.reshape(r * k, -1)).view(r, k)
 
     def marginal_values(
         self,
@@ -156,11 +177,17 @@ class FactorisedCritic(nn.Module):
     ) -> torch.Tensor:
         """(R, K) m_k = g(·, ẑ_ξ,k = 1, ẑ_ω,k) − g(·, 0, 0 or ẑ_ω,k unmasked): what selecting
         GD k (with these ratio probabilities) adds to Q. Q(S) = const + Σ_{k∈S} m_k, so top-U(m)
-        is Q's exact argmax over the U-subsets."""
-        r, k, _ = gd_RKF.shape
-        on = self.gd_terms(ctx_RC, head_RH, gd_RKF, torch.ones(r, k), zom_RKW)
-        off_om = torch.zeros_like(zom_RKW) if masked else zom_RKW
-        return on - self.gd_terms(ctx_RC, head_RH, gd_RKF, torch.zeros(r, k), off_om)
+        is Q's exact argmax over the U-subsets. The two terms share the first layer's shared
+        and GD-feature parts (the same values as two `gd_terms` calls to float rounding, tested
+        to 1e-5); the rest of g runs on each (one batch of both would copy them, 2·R·K rows ×
+        H, which costs more than the second call saves)."""
+        f = gd_RKF.shape[2]
+        w_own = self._first_own()
+        base = self._shared(ctx_RC, head_RH).unsqueeze(1) + gd_RKF @ w_own[:, :f].T
+        w_xi, w_om = w_own[:, f], w_own[:, f + 1 :]
+        on = base + w_xi + zom_RKW @ w_om.T
+        off = base if masked else base + zom_RKW @ w_om.T
+        return self._tail(on) - self._tail(off)
 
     def score_subsets(
         self,

@@ -285,7 +285,12 @@ class Learner:
         return r_inf - lam * dev
 
     def _targets(
-        self, batch: dict[str, torch.Tensor], r: torch.Tensor, cobs: torch.Tensor, expl: Exploration
+        self,
+        batch: dict[str, torch.Tensor],
+        r: torch.Tensor,
+        cobs: torch.Tensor,
+        expl: Exploration,
+        gd_dec: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(G, B·N) critic targets y = R[n] + γ^h·Q'(o[nxt], â[nxt]) (no gradient): R the rewards
         from n up to nxt = n + 1 (`one_step`) or the next period's start (`period`); no bootstrap
@@ -305,7 +310,7 @@ class Learner:
                 th1 = theta[:, js].reshape(m)
             zx_j, zo_j, xi_j = self.target_decision(batch, js, expl)
             if self.factorised:
-                q1 = self._factorised_target(batch, cobs, js, th1, zx_j, zo_j, xi_j).view(1, b, nj)
+                q1 = self._factorised_target(batch, cobs, js, th1, zx_j, zo_j, xi_j, gd_dec).view(1, b, nj)
             else:
                 a1 = assemble_action(
                     self.head_features(th1),
@@ -456,25 +461,44 @@ class Learner:
         zx_BJK: torch.Tensor,
         zo_BJKW: torch.Tensor,
         xi_BJK: torch.Tensor,
+        gd_dec: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(B·J,) the target critic's Q at the bootstrap slots js with the target joint action:
         the per-GD terms at the decision slot of js's period, with the heading there — the
-        target UAV actor's where js is that decision slot, else the stored one."""
+        target UAV actor's where js is that decision slot, else the stored one.
+
+        The per-GD terms are evaluated only at the bootstrap slots where they count (active:
+        at/after their period's decision; elsewhere they are multiplied by 0 — with period
+        targets and N_local ≥ 1 that is every bootstrap slot, a period's first slot, so g is
+        not evaluated at all), and the GDs' features at the decision slots are `gd_dec`'s (the
+        update's own, (B·P, K, F)) when given: the same values as recomputing them."""
         critic = self.target_critics
         assert isinstance(critic, FactorisedCritic) and self.gd_geometry is not None
         ix = self.index
         b, nj = zx_BJK.shape[:2]
-        m, k, w = b * nj, self.k, self.w
-        dslot = ix.decision_P[ix.period_N[js]]
+        k, w = self.k, self.w
         head_j = self._head_RH(th1).view(b, nj, -1)
-        head_stored = self._head_RH(batch["theta"][:, dslot].reshape(m)).view(b, nj, -1)
-        head_dec = torch.where(ix.is_decision_N[js].view(1, -1, 1), head_j, head_stored)
-        gd = self.gd_geometry.features(batch["obs"][:, dslot].reshape(m, -1))
-        zom = zo_BJKW * xi_BJK.unsqueeze(-1) if self.masked else zo_BJKW
+        v = critic.state_value(cobs_BNC[:, js].reshape(b * nj, -1), head_j.reshape(b * nj, -1))
+        live = (ix.active_N[js] > 0).nonzero().squeeze(1)  # columns of js whose g counts
+        if len(live) == 0:
+            return v
+        ja = js[live]
+        m = b * len(ja)
+        per = ix.period_N[ja]
+        dslot = ix.decision_P[per]
+        head_stored = self._head_RH(batch["theta"][:, dslot].reshape(m)).view(b, len(ja), -1)
+        head_dec = torch.where(ix.is_decision_N[ja].view(1, -1, 1), head_j[:, live], head_stored)
+        if gd_dec is not None:
+            gd = gd_dec.view(b, ix.num_periods, k, -1)[:, per].reshape(m, k, -1)
+        else:
+            gd = self.gd_geometry.features(batch["obs"][:, dslot].reshape(m, -1))
+        zo, xi = zo_BJKW[:, live], xi_BJK[:, live]
+        zom = zo * xi.unsqueeze(-1) if self.masked else zo
         ctx = self.split.context(cobs_BNC[:, dslot]).reshape(m, -1)
-        g = critic.gd_terms(ctx, head_dec.reshape(m, -1), gd, zx_BJK.reshape(m, k), zom.reshape(m, k, w))
-        v = critic.state_value(cobs_BNC[:, js].reshape(m, -1), head_j.reshape(m, -1))
-        return v + g.sum(dim=-1) * ix.active_N[js].repeat(b)
+        g = critic.gd_terms(ctx, head_dec.reshape(m, -1), gd, zx_BJK[:, live].reshape(m, k), zom.reshape(m, k, w))
+        g_sum = torch.zeros(b, nj)
+        g_sum[:, live] = g.sum(dim=-1).view(b, len(ja)) * ix.active_N[ja]
+        return v + g_sum.view(-1)
 
     def _gating_step_factorised(
         self,
@@ -552,7 +576,7 @@ class Learner:
         gd_dec = self.decision_gd_features(obs) if self.factorised else None
 
         with torch.no_grad():
-            y = self._targets(batch, r, cobs, expl)
+            y = self._targets(batch, r, cobs, expl, gd_dec)
 
         if gd_dec is not None:
             q = self._factorised_q(cobs, theta, batch["zxi"], batch["zom"], batch["xi"], gd_dec)
