@@ -92,6 +92,46 @@ def test_top_u_of_the_marginal_values_is_the_brute_force_argmax_over_every_subse
     torch.testing.assert_close(scored, q_CR, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("masked", [True, False])
+def test_marginal_values_equal_the_two_term_spelling(masked: bool) -> None:
+    """m_k = g(·, 1, ẑ_ω) − g(·, 0, 0 or ẑ_ω): the shared-first-layer spelling agrees with two
+    `gd_terms` calls to float rounding."""
+    critic = _critic(seed=3)
+    _, ctx, head, gd, _, zom = _inputs(33, 9, seed=4)
+    ones, zeros = torch.ones(33, 9), torch.zeros(33, 9)
+    want = critic.gd_terms(ctx, head, gd, ones, zom) - critic.gd_terms(
+        ctx, head, gd, zeros, torch.zeros_like(zom) if masked else zom
+    )
+    got = critic.marginal_values(ctx, head, gd, zom, masked=masked)
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("outlook", [False, True])
+def test_gd_geometry_features_equal_the_concatenated_spelling(outlook: bool) -> None:
+    """`features` writes float32 directly; bit for bit the float64 concatenation it replaced."""
+    from marl_uav.sim.channel import rates
+
+    world = build_world(_cfg())
+    k = world.num_gds
+    geo = GDGeometry.of(world)
+    if outlook:
+        geo = dataclasses.replace(geo, outlook_col=3 + 4 * k)
+    obs = torch.rand(6, 3 + (6 if outlook else 1) * k, generator=torch.Generator().manual_seed(2)) * 2 - 1
+    o = obs.numpy()
+    q = o[:, 1:3].astype(np.float64) * geo.half_2 + geo.center_2
+    parts = [
+        o[:, 3 : 3 + k, None],
+        (geo.gd_xy_K2[None] - q[:, None, :]) / geo.half_2,
+        (rates(q, geo.gd_xy_K2, geo.altitude_m, geo.channel) / geo.max_rate)[:, :, None],
+    ]
+    if outlook:
+        parts.append(o[:, 3 + 4 * k : 3 + 6 * k].reshape(-1, 2, k).transpose(0, 2, 1))
+    want = np.concatenate(parts, axis=2).astype(np.float32)
+    got = geo.features(obs)
+    assert got.shape == (6, k, geo.feature_width)
+    np.testing.assert_array_equal(got.numpy(), want)
+
+
 def test_gd_geometry_features_permute_with_the_gds() -> None:
     cfg = _cfg()
     world = build_world(cfg)
@@ -261,6 +301,10 @@ def test_target_q_equals_the_per_slot_spelling(target: str) -> None:
                     terms = critic.gd_terms(ctx, learner._head_RH(th_d), gd, zx[i, c : c + 1], om)
                     want = want + terms.sum(-1)
                 torch.testing.assert_close(got[i, c : c + 1], want, rtol=1e-5, atol=1e-5)
+        # the update passes its own decision-slot features: the same values as recomputing them
+        gd_dec = learner.decision_gd_features(batch["obs"])
+        again = learner._factorised_target(batch, cobs, js, th1, zx, zo, xi, gd_dec).view(b, nj)
+        assert torch.equal(again, got)
     if target == "one_step":  # both branches were taken
         assert bool(ix.is_decision_N[js].any()) and bool((ix.active_N[js] * (~ix.is_decision_N[js]).float()).any())
     else:
