@@ -389,15 +389,15 @@ class NumpyInference:
 
         self.masked = actor.masked
         self.equivariant: NumpyEquivariantMoE | None = None
+        self.gating: NumpyMLP | None = None
+        self.experts: NumpyGroupedExperts | None = None
+        self.net: NumpyMLP | None = None
         if isinstance(actor, EquivariantMoE):
             self.equivariant = NumpyEquivariantMoE(actor)
-            self.gating = self.experts = self.net = None
         elif isinstance(actor, MoEInference):
-            self.gating: NumpyMLP | None = NumpyMLP(actor.gating)
-            self.experts: NumpyGroupedExperts | None = NumpyGroupedExperts(actor.experts)
-            self.net: NumpyMLP | None = None
+            self.gating = NumpyMLP(actor.gating)
+            self.experts = NumpyGroupedExperts(actor.experts)
         else:
-            self.gating = self.experts = None
             self.net = NumpyMLP(actor.net)
             self.k, self.w = actor.num_gds, actor.num_ratios
 

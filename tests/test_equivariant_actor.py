@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.equivariant import CONTEXT_COLS, EquivariantMoE, gd_feature_width, per_gd_observation
+from agents.equivariant import CONTEXT_COLS, MASKED_LOGIT, EquivariantMoE, gd_feature_width, per_gd_observation
 from agents.networks import NumpyInference
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import load_run_config
@@ -102,6 +102,22 @@ def test_numpy_snapshot_matches_the_torch_actor(k: int, f: int, b: int) -> None:
         for prm in net.parameters():
             prm.add_(1.0)
     np.testing.assert_array_equal(snap(obs.numpy())[0], zx_np)
+
+
+def test_numpy_snapshot_applies_the_expert_mask() -> None:
+    """With `train.expert_mask = outlook` the snapshot masks the same ratios as the module."""
+    k, f, w = 5, 6, 4
+    torch.manual_seed(7)
+    net = EquivariantMoE(CONTEXT_COLS + f * k, 16, k, w, 8, ratio_fractions=(0.0, 0.3, 0.6, 1.0))
+    obs = torch.rand(9, CONTEXT_COLS + f * k, generator=torch.Generator().manual_seed(8))
+    with torch.no_grad():
+        zx, zo = net(obs)
+    zx_np, zo_np = NumpyInference(net)(obs.numpy())
+    masked = zo.numpy() == np.float32(MASKED_LOGIT)
+    assert masked.any() and not masked.all()
+    np.testing.assert_array_equal(zo_np == np.float32(MASKED_LOGIT), masked)
+    np.testing.assert_allclose(zo_np, zo.numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(zx_np, zx.numpy(), rtol=1e-5, atol=1e-6)
 
 
 def test_the_team_acts_through_the_numpy_snapshot() -> None:

@@ -231,6 +231,7 @@ SECTIONS: dict[str, Section] = {
     "train": training_bench.train_section,
     "train_full": training_bench.train_full_section,
     "train_population": training_bench.train_population_section,
+    "train_ours": training_bench.train_ours_section,
 }
 """Every section `marl-uav bench` runs, in order (`--section NAME` picks some)."""
 

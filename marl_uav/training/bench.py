@@ -19,6 +19,7 @@ torch runs with `train.threads` (1) threads, as in training.
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 import time
 from pathlib import Path
@@ -126,9 +127,11 @@ def train_section(options: BenchOptions) -> list[Row]:
     return rows
 
 
-def train_full_section(options: BenchOptions) -> list[Row]:
+def train_full_section(options: BenchOptions, extra: tuple[str, ...] = ()) -> list[Row]:
+    from marl_uav.training.trainer import train
+
     episodes = 100 if options.quick else 5000
-    cfg = _cfg(options, [f"train.episodes={episodes}", "train.checkpoint_every=0", "train.tensorboard=false"])
+    cfg = _cfg(options, [f"train.episodes={episodes}", "train.checkpoint_every=0", "train.tensorboard=false", *extra])
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         train(cfg, tmp, progress=False)
@@ -197,4 +200,32 @@ def train_population_section(options: BenchOptions) -> list[Row]:
                 rows += _population_pair(cfgs, Path(tmp), tag.replace(" ", "_").replace("=", ""), after, threads)
     finally:
         torch.set_num_threads(1)
+    return rows
+
+
+OURS = ("train.critic_arch=factorised", "train.actor_arch=equivariant", "scenario.observation.extra_features=true")
+"""Issue 21's learner: the per-GD factorised critic, GD-equivariant actors, the GDs' features in o[n]."""
+
+
+def train_ours_section(options: BenchOptions) -> list[Row]:
+    """`train_ours`: issue 21's cost bars for its learner (`OURS`) — steady-state episodes/s as
+    `train` at K ∈ {4, 16, 64} (U = K/2) and K = 64's share of K = 4's (bar: ≥ 0.4), then a real
+    5,000-episode K = 4 run end to end as `train_full`, the default path's first and ours right
+    after (bar: ours no slower). `--quick`: 100-episode runs scaled to 5,000."""
+    budget = 0.3 if options.quick else max(2.0, options.budget_s * 3)
+    repeats = 1 if options.quick else options.repeats
+    rows: list[Row] = []
+    rate: dict[int, float] = {}
+    for k in (4, 16, 64):
+        cfg = _cfg(options, [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *OURS])
+        rate[k], runs, _, _ = _episodes_per_s(cfg, budget, repeats)
+        rows.append(Row("train", f"ours episodes/s K={k}", rate[k], "ep/s", runs))
+    rows.append(Row("train", "ours K=64 / K=4", rate[64] / rate[4], "x", (rate[64] / rate[4],)))
+    walls: dict[str, Row] = {}
+    for name, extra in (("default", ()), ("ours", OURS)):
+        wall = train_full_section(options, extra)[0]
+        walls[name] = wall
+        rows.append(dataclasses.replace(wall, name=f"{name}: {wall.name}"))
+    ratio = walls["ours"].value / walls["default"].value
+    rows.append(Row("train", "ours / default wall, 5000 ep K=4", ratio, "x", (ratio,)))
     return rows
