@@ -14,7 +14,17 @@
   action (its selection ẑ_ξ,k and its (masked) ratio vector ẑ_ω,k).
 * The per-GD terms are evaluated once per period (at its decision slot, B·P·K rows) and spread
   over the period's active slots (zero before the decision), not per slot: B·N·K rows would be
-  N_sync × more work for a decision that is a per-period one.
+  N_sync × more work for a decision that is a per-period one. The target critic evaluates them
+  only at the bootstrap slots where they count (with period targets and N_local ≥ 1 none: a
+  period's first slot is before its decision, so Q' = V' there).
+
+Cost (docs/results/factorised_critic.md, "Cost"): per update the per-GD rows are B·P·K (49,152
+at K = 64 with B = 64, P = 12) for g and for the equivariant actor's two MLPs. g's and the
+actor's MLPs run on 2-d (rows, ·) inputs — on a 3-d input every in-place ReLU acts on a view
+and autograd copies the whole activation (CopySlices): ≈ 25 % of a K = 64 update's profiled
+self time was those copies;
+GD features are written straight to float32 once per update and reused by the target. What is
+left at K = 64 is arithmetic: the actor's 64-wide router, g, V on B·N rows, the relaxed top-U.
 
 Because Q is additive over GDs, its argmax over the U-subsets S is exact and cheap: the top-U of
 the per-GD marginal values m_k = g(·, 1, ẑ_ω,k) − g(·, 0, 0) (`marginal_values`); the
