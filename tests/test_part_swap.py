@@ -64,3 +64,19 @@ def test_agreement_counts_the_attempts_the_other_also_makes() -> None:
     b = np.array([[[True, True, False]], [[False, False, True]]])
     assert agreement(a, b) == pytest.approx(2 / 3)
     assert agreement(np.zeros_like(a), b) is None
+
+
+def test_evaluate_parts_prints_and_records_the_part_report(
+    runs: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from marl_uav.cli import main
+
+    assert main(["evaluate", str(runs["moe"]), "--parts", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "part swap (points over the heuristic in its place): router " in out
+    assert "bayes_foresight on the team's flight" in out and "flight value" in out
+    parts = json.loads((runs["moe"] / "metrics.json").read_text())["evaluation"]["parts"]
+    assert set(parts["worth_points"]) == {"router", "experts", "heading"}
+    assert parts["episodes"] == 6

@@ -2,8 +2,9 @@
 
 * `train --config RUN.yaml [--set section.key=value …] --out DIR [--resume]` — one team
   (`train.team`; a team without a learned part is written as is, untrained);
-* `evaluate DIR [--json]` — the team of DIR on the fixed test episodes, beside the bounds
-  (`marl_uav.training.evaluate.evaluate_run`); adds `evaluation` to DIR/metrics.json;
+* `evaluate DIR [--json] [--parts]` — the team of DIR on the fixed test episodes, beside the bounds
+  (`marl_uav.training.evaluate.evaluate_run`; `--parts`: the part-swap test, router agreements
+  and flight value, `marl_uav.training.part_swap`); adds `evaluation` to DIR/metrics.json;
 * `run [--config …] [--set …] [--out DIR] [--resume]` — train every `run.methods` entry
   (default hdrl_moe, ft, gi) with the same budget, evaluate them beside the heuristic baselines
   and the reference points (local-only, ceiling, genie, genie on a path), print the table, write
@@ -64,6 +65,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("run_dir", type=Path, help="a directory written by `marl-uav train`")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
     p.add_argument("--episodes", type=int, default=None, help="override eval.episodes")
+    p.add_argument(
+        "--parts",
+        action="store_true",
+        help="also the part-swap test (each learned part against the heuristic in its place), router agreement "
+        "with greedy and bayes_foresight, and the flight value (marl_uav.training.part_swap)",
+    )
     add_common(p, progress=True)
     p.set_defaults(func=_evaluate)
 
@@ -180,6 +187,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from marl_uav.locks import dir_lock
     from marl_uav.schema import ConfigError
     from marl_uav.training.evaluate import EVALUATE_STEPS, evaluate_run
+    from marl_uav.training.part_swap import part_report
     from marl_uav.training.trainer import METRICS, merge_metrics
 
     if args.episodes is not None and args.episodes < 1:
@@ -190,6 +198,8 @@ def _evaluate(args: argparse.Namespace) -> int:
             if (args.run_dir / METRICS).is_file():  # a torn one fails here, before the evaluation's work
                 merge_metrics(args.run_dir, {})
             ev = evaluate_run(args.run_dir, episodes=args.episodes, on_step=steps.done).record()
+            if args.parts:
+                ev["parts"] = part_report(args.run_dir, episodes=args.episodes).to_dict()
             merge_metrics(args.run_dir, {"evaluation": ev})
     finally:
         steps.close()
@@ -201,7 +211,25 @@ def _evaluate(args: argparse.Namespace) -> int:
     for name, m in ev["bounds"].items():
         table.add(name, m, kind="bound")
     print(table.to_markdown())
+    if args.parts:
+        print(parts_text(ev["parts"]))
     return 0
+
+
+def parts_text(parts: dict[str, Any]) -> str:
+    """The part report (`PartReport.to_dict`) as lines of points and shares."""
+    worth = ", ".join(f"{g} {w:+.2f}" for g, w in parts["worth_points"].items()) or "no learned part"
+
+    def share(x: float | None) -> str:
+        return "—" if x is None else f"{x:.2f}"
+
+    return (
+        f"part swap (points over the heuristic in its place): {worth}\n"
+        f"router agreement: greedy {share(parts['greedy_agreement'])}, "
+        f"bayes_foresight on the team's flight {share(parts['bayes_agreement'])}\n"
+        f"flight value (bayes_foresight on the team's flight − on the reference path): "
+        f"{parts['flight_value_points']:+.2f} points"
+    )
 
 
 def _run(args: argparse.Namespace) -> int:
