@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.networks import NumpyMLP, mlp
+from agents.mlp import NumpyMLP, mlp
 
 CONTEXT_COLS = 3
 """o[n]'s shared columns: n/N and the UAV position (2)."""

@@ -16,14 +16,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Union
+from typing import Union
 
 import numpy as np
 import torch
 from torch import nn
 
-if TYPE_CHECKING:
-    from agents.equivariant import EquivariantMoE
+from agents.equivariant import EquivariantMoE, NumpyEquivariantMoE
+from agents.mlp import NumpyMLP, mlp
 
 
 def action_dim(num_gds: int, num_ratios: int, heading_dim: int = 1) -> int:
@@ -42,17 +42,6 @@ def heading_features(theta_B: torch.Tensor, encoding: str) -> torch.Tensor:
     if encoding == "unit":
         return torch.stack([torch.cos(theta_B), torch.sin(theta_B)], dim=-1)
     return theta_B.unsqueeze(-1)
-
-
-def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
-    """Two hidden ReLU layers."""
-    return nn.Sequential(
-        nn.Linear(inp, hidden),
-        nn.ReLU(inplace=True),
-        nn.Linear(hidden, hidden),
-        nn.ReLU(inplace=True),
-        nn.Linear(hidden, out),
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -327,25 +316,6 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
 
 
 # -- numpy snapshots for acting ---------------------------------------------------------------------
-# Collecting steps the actors at tiny batches (B = 1 … E) every slot, where torch's per-call
-# overhead per MLP call dominates; a float32 numpy copy of the weights, taken once per
-# collection (the weights change only in updates), runs the same MLP in a fraction of that.
-class NumpyMLP:
-    """A frozen float32 copy of an `mlp` (Linear/ReLU stack)."""
-
-    def __init__(self, seq: nn.Sequential) -> None:
-        lins = [m for m in seq if isinstance(m, nn.Linear)]
-        self.layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in lins]
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        last = len(self.layers) - 1
-        for i, (w, b) in enumerate(self.layers):
-            x = x @ w + b
-            if i < last:
-                np.maximum(x, 0.0, out=x)
-        return x
-
-
 class NumpyUAVActor:
     def __init__(self, actor: UAVActor) -> None:
         self.net = NumpyMLP(actor.net)
@@ -385,8 +355,6 @@ class NumpyInference:
     (z_ξ, z_ω)."""
 
     def __init__(self, actor: InferenceActor) -> None:
-        from agents.equivariant import EquivariantMoE, NumpyEquivariantMoE  # it imports this module
-
         self.masked = actor.masked
         self.equivariant: NumpyEquivariantMoE | None = None
         self.gating: NumpyMLP | None = None

@@ -128,8 +128,6 @@ def train_section(options: BenchOptions) -> list[Row]:
 
 
 def train_full_section(options: BenchOptions, extra: tuple[str, ...] = ()) -> list[Row]:
-    from marl_uav.training.trainer import train
-
     episodes = 100 if options.quick else 5000
     cfg = _cfg(options, [f"train.episodes={episodes}", "train.checkpoint_every=0", "train.tensorboard=false", *extra])
     with tempfile.TemporaryDirectory() as tmp:

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.networks import mlp
+from agents.mlp import mlp
 from marl_uav.config import ChannelConfig
 from marl_uav.sim.channel import rates
 from marl_uav.sim.world import World
