@@ -50,7 +50,7 @@ from agents.learned import (
     to_action_heading,
 )
 from agents.networks import InferenceActor, MoEInference, MonolithicInference, NumpyInference, NumpyUAVActor, UAVActor
-from agents.team_spec import TeamSpec
+from agents.team_spec import TeamSpec, is_import_path, make_part
 from marl_uav.sim.offload import top_u
 from marl_uav.sim.schedule import ROUTER, UAV, expert_name
 from marl_uav.sim.state import BatchState
@@ -217,7 +217,8 @@ def build_team(
     relaxation: str = "softmax",
 ) -> TeamParts:
     """The parts of `spec`: the given networks for its learned groups (required there, ignored
-    elsewhere), a fresh heuristic part for every other group. `relaxation`: `train.relaxation`."""
+    elsewhere), a fresh heuristic part (or the spec's own import-path part) for every other group.
+    `relaxation`: `train.relaxation`."""
     if spec.learns_heading and uav is None:
         raise ValueError("build_team: train.team.heading=learned needs a UAV actor")
     if spec.learns_inference and inference is None:
@@ -226,11 +227,20 @@ def build_team(
         spec=spec,
         uav=uav if spec.learns_heading else None,
         inference=inference if spec.learns_inference else None,
-        heading_part=None if spec.learns_heading else HEADINGS[spec.heading](),
-        router_part=None if spec.learns_router else ROUTERS[spec.router](),
-        expert_part=None if spec.learns_experts else EXPERTS[spec.experts](),
+        heading_part=None if spec.learns_heading else _part(spec, "heading", HEADINGS),
+        router_part=None if spec.learns_router else _part(spec, "router", ROUTERS),
+        expert_part=None if spec.learns_experts else _part(spec, "experts", EXPERTS),
         relaxation=relaxation,
     )
+
+
+def _part(spec: TeamSpec, group: str, builtin: dict[str, Callable[[], Any]]) -> Any:
+    """A fresh part for a non-learned group: the named heuristic, or the import-path class built
+    with `<group>_kwargs` (`agents.team_spec.make_part`)."""
+    name = getattr(spec, group)
+    if is_import_path(name):
+        return make_part(group, name, getattr(spec, f"{group}_kwargs"))
+    return builtin[name]()
 
 
 # -- the AEC agents --------------------------------------------------------------------------------

@@ -67,6 +67,14 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{where}: expected a mapping for {tp.__name__}, got {value!r}")
         return from_dict(tp, value, where)
+    if origin is dict:
+        key_tp, value_tp = get_args(tp) or (str, Any)
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+        bad = [k for k in value if not isinstance(k, str)]
+        if key_tp is str and bad:
+            raise ConfigError(f"{where}: keys must be strings, got {bad[0]!r}")
+        return {k: _convert(v, value_tp, f"{where}.{k}") for k, v in value.items()}
     if origin in (tuple,):
         args = get_args(tp)
         if not isinstance(value, (list, tuple)):
@@ -376,6 +384,8 @@ def describe_type(tp: Any) -> str:
         return "list [" + ", ".join(describe_type(a) for a in items) + "]"
     if dataclasses.is_dataclass(tp):
         return "section"
+    if origin is dict:
+        return "mapping"
     return _type_name(tp)
 
 

@@ -53,10 +53,11 @@ def _hash(run_dir: Path) -> str:
 
 
 def test_the_teams_cover_every_value_of_every_part() -> None:
-    hints = {f.name: f.type for f in dataclasses.fields(TeamSpec)}
+    hints = {f.name: f.type for f in dataclasses.fields(TeamSpec) if not f.name.endswith("_kwargs")}
     assert set(hints) == {"heading", "router", "experts", "inference_net", "critics"}
     for name in hints:
-        allowed = set(describe_fields(TeamSpec)[list(hints).index(name)].type.removeprefix("one of ").split(" | "))
+        text = describe_fields(TeamSpec)[[f.name for f in dataclasses.fields(TeamSpec)].index(name)].type
+        allowed = set(text.removeprefix("one of ").removesuffix(" or str").split(" | "))
         used = {getattr(TeamSpec(**t), name) for t in TEAMS}
         assert used == allowed, name
 
@@ -190,7 +191,7 @@ def test_config_command_lists_every_key_with_its_docstring(capsys: pytest.Captur
     assert {"train.team.router", "train.episodes", "scenario.offload.ratios", "eval.seed", "run.methods"} <= set(heads)
     assert main(["config", "train.team.router"]) == 0
     one = capsys.readouterr().out
-    assert one.startswith("train.team.router  (one of learned | greedy_entropy | random; default: learned)")
+    assert one.startswith("train.team.router  (one of learned | greedy_entropy | random or str; default: learned)")
     assert "(GI: the U GDs with the highest local entropy)" in one and "train.team.experts" not in one
     assert main(["config", "train.nope"]) == 2
     assert "train.nope" in capsys.readouterr().err

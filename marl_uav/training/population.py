@@ -187,10 +187,12 @@ def collect_population(
 ) -> list[tuple[EpisodeBatch, EpisodeStats]]:
     """Every member's chunk rolled out in one batch of the sim (member s's rows are exactly what
     its own `trainer.collect_chunk` records); the AEC collector, or a part that draws from its own
-    generator (the random parts, reseeded per collection), collects member by member."""
+    generator (the random parts, reseeded per collection) or an import-path part (it may hold state),
+    collects member by member."""
     cfg = runs[0].cfg
     spec = cfg.train.team
-    if len(runs) == 1 or cfg.train.collector == "aec" or "random" in (spec.heading, spec.router, spec.experts):
+    own = "random" in (spec.heading, spec.router, spec.experts) or spec.user_parts  # may hold state / draw
+    if len(runs) == 1 or cfg.train.collector == "aec" or own:
         return [trainer.collect_chunk(r, ch) for r, ch in zip(runs, chunks)]
     team = _StackedTeam(chunks, [r.noise for r in runs])
     seeds = [s for ch in chunks for s in ch.seeds]

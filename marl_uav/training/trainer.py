@@ -1,6 +1,7 @@
 """The training loop (paper Algorithm 1): collect → store → update → soft-update, per episode.
 
-`train(cfg, out_dir, *, resume=False, progress=True) -> Path` writes a run directory:
+`train(cfg, out_dir, *, resume=False, progress=True, parts=None) -> Path` writes a run directory
+(`parts`: your own part classes for some groups, see `train`):
 
     config.yaml        the resolved RunConfig (values only; `load_run_config` reads it back)
     log.csv            one row per episode (reward terms, accuracy, d_dev, λ, τ, σ², losses)
@@ -41,7 +42,7 @@ import dataclasses
 import json
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -53,12 +54,13 @@ from tqdm import tqdm
 from agents.learned import ExplorationNoise
 from agents.networks import ReferenceFrame
 from agents.team import TeamParts, build_team
+from agents.team_spec import PartRef, with_parts
 from marl_uav.evaluation import evaluation_world
 from marl_uav.files import write_text_atomic
 from marl_uav.locks import dir_lock
 from marl_uav.machine import machine
 from marl_uav.outputs import check_creatable
-from marl_uav.schema import ConfigError, dump_yaml, to_dict
+from marl_uav.schema import ConfigError, dump_yaml, from_dict, to_dict
 from marl_uav.sim.observe import ObsLayout, ratio_fractions
 from marl_uav.sim.rng import stream
 from marl_uav.sim.world import World
@@ -246,6 +248,10 @@ class _Run:
 
 def _check_resumable(saved: dict[str, Any], cfg: RunConfig, path: Path) -> None:
     now = to_dict(cfg)
+    try:  # keys added since the checkpoint was written take their defaults (e.g. train.team.router_kwargs)
+        saved = to_dict(from_dict(RunConfig, saved))
+    except ConfigError:
+        pass
     a, b = dict(saved), dict(now)
     a["train"] = {k: v for k, v in a["train"].items() if k != "episodes"}
     b["train"] = {k: v for k, v in b["train"].items() if k != "episodes"}
@@ -275,8 +281,23 @@ def flush_denormals() -> Iterator[None]:
         torch.set_flush_denormal(False)
 
 
-def train(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True) -> Path:
-    """Train the learned parts of `cfg.train.team` on `cfg.scenario`; returns the run directory."""
+def train(
+    cfg: RunConfig,
+    out_dir: str | Path,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    parts: Mapping[str, PartRef] | None = None,
+) -> Path:
+    """Train the learned parts of `cfg.train.team` on `cfg.scenario`; returns the run directory.
+
+    `parts` drives some groups (`heading`, `router`, `experts`) by your own part classes instead
+    of the config's: `train(cfg, out, parts={"router": MyRouter})` or
+    `parts={"router": (MyRouter, {"window": 3})}` — the same as `train.team.router:
+    pkg.mod:MyRouter` with `router_kwargs` (`agents.team_spec.with_parts`; the run's config.yaml
+    records the import path, so `marl-uav evaluate` reloads it)."""
+    if parts:
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, team=with_parts(cfg.train.team, parts)))
     out = Path(out_dir)
     with dir_lock(out):  # one writer per run directory, taken before any work
         if not cfg.train.team.learns_anything:
