@@ -1,8 +1,8 @@
 """Drive the PettingZoo AEC env with `Agent`s, and let batched parts act as `Agent`s.
 
 * `run_aec_episode(env, agents, seed)` — one episode of the AEC env (`marl_uav.env()` or
-  `raw_env`), each agent id acting through its `Agent`; returns per-slot records and the total
-  team reward.
+  `raw_env`), each agent id acting through its `Agent`; returns per-slot records, the total
+  team reward and the episode's metrics (`AECEpisode.metrics`: accuracy, offload share, d_dev, …).
 * `PartAgent` — one batched part (HeadingPart / RouterPart / ExpertPart) as the `Agent` of one
   agent id: it reads the env's `World` and the sim's `BatchState` (B = 1) through
   `env.unwrapped.world` / `.sim_state`, so heuristics that need privileged state (rates,
@@ -175,12 +175,36 @@ def team_agents(env: Any, team: TeamPolicy) -> dict[str, Agent]:
 
 @dataclass(frozen=True, eq=False)
 class AECEpisode:
-    """What one AEC episode did, slot by slot (from the `uav` info after each advance)."""
+    """What one AEC episode did, slot by slot (from the `uav` info after each advance), and its
+    metrics (`metrics`: the evaluation's definitions, docs/evaluation.md, for this one episode)."""
 
     seed: int
     slots: list[dict[str, Any]]
     total_reward: float
     """Σ_n r[n], the team reward summed over the slots."""
+    num_periods: int = 0
+    """P, the mission's sync periods (each gives every GD one task)."""
+
+    @property
+    def metrics(self) -> dict[str, float]:
+        """The episode's metrics: `accuracy` (correct / tasks, P·K tasks), `offload_share`
+        (attempts / tasks), `upload_ok_share` (successful uploads / attempts; NaN without an
+        attempt), `d_dev_m` (sqrt of the mean ‖q[n] − q_ref[n]‖², m), `reward` (Σ r[n]) and its
+        terms `reward_inference`, `reward_deviation`."""
+        correct = np.sum([s["correct"] for s in self.slots], axis=0)
+        offloaded = np.sum([s["offloaded"] for s in self.slots], axis=0)
+        ok = np.sum([s["upload_ok"] for s in self.slots], axis=0)
+        tasks = self.num_periods * len(correct)
+        attempts = float(offloaded.sum())
+        return {
+            "accuracy": float(correct.sum()) / tasks,
+            "offload_share": attempts / tasks,
+            "upload_ok_share": float(ok.sum()) / attempts if attempts else float("nan"),
+            "d_dev_m": float(np.sqrt(np.mean([s["deviation_sq"] for s in self.slots]))),
+            "reward": self.total_reward,
+            "reward_inference": float(sum(s["reward_inference"] for s in self.slots)),
+            "reward_deviation": float(sum(s["reward_deviation"] for s in self.slots)),
+        }
 
     @property
     def trajectory_N2(self) -> np.ndarray:
@@ -222,10 +246,12 @@ def run_aec_episode(env: Any, agents: Mapping[str, Agent], seed: int, *, explore
                     "reward": float(u.rewards[UAV]),
                     "reward_inference": float(info["reward_inference"]),
                     "reward_deviation": float(info["reward_deviation"]),
+                    "deviation_sq": float(info["deviation_sq"]),
                     "rate_bps": np.asarray(info["rate_bps"]).copy(),
                     "offloaded": np.asarray(info["offloaded"]).copy(),
                     "upload_ok": np.asarray(info["upload_ok"]).copy(),
                     "correct": np.asarray(info["correct"]).copy(),
                 }
             )
-    return AECEpisode(seed=int(seed), slots=slots, total_reward=float(sum(s["reward"] for s in slots)))
+    total = float(sum(s["reward"] for s in slots))
+    return AECEpisode(seed=int(seed), slots=slots, total_reward=total, num_periods=u.world.schedule.num_periods)

@@ -5,8 +5,19 @@
 * Batched parts — the fast path used by collectors and evaluation: they see the simulator's
   `World` and `BatchState` for B episodes at once (heuristics and bounds may read privileged
   state such as rates or labels; learned parts read only the observation vectors).
-  A `TeamPolicy` is three parts — heading (uav), router, experts — so ablations swap one part:
-  `ComposedTeam(heading_part=learned, router=GreedyEntropyRouter(), experts=MaxFeasibleRatio())`.
+  A `TeamPolicy` is three parts — heading (uav), router, experts — so ablations swap one part
+  (a doctest, run by tests/test_team.py):
+
+  >>> from agents.aec import run_aec_episode, team_agents
+  >>> from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
+  >>> import marl_uav
+  >>> team = ComposedTeam(heading_part=ReferenceFollower(), router=GreedyEntropyRouter(), experts=MaxFeasibleRatio())
+  >>> env = marl_uav.env(overrides=["data.table=synthetic", "data.synthetic_samples=200"])
+  >>> episode = run_aec_episode(env, team_agents(env, team), seed=0)
+  >>> 0.0 <= episode.metrics["accuracy"] <= 1.0 and episode.metrics["reward"] == episode.total_reward
+  True
+
+  A learned part goes in the same way (e.g. `heading_part=agents.learned.LearnedHeading(actor)`).
 """
 
 from __future__ import annotations

@@ -22,6 +22,7 @@ from marl_uav.cli import main
 from marl_uav.envs.coinference import raw_env
 from marl_uav.evaluation import evaluate_team, evaluation_world, rollout
 from marl_uav.schema import ConfigError, describe_fields, to_dict
+from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.rng import stream
 from marl_uav.training.checkpoint import CHECKPOINT, CONFIG
 from marl_uav.training.collector import Exploration, collect_aec, collect_batched
@@ -99,7 +100,23 @@ def test_every_part_trains_the_same_through_both_collectors(tmp_path: Path, team
     agents, _ = _parts_of(a).agents(env)
     ep = run_aec_episode(env, agents, seed=11)
     policy.reset(11)
-    np.testing.assert_array_equal(ep.trajectory_N2, rollout(world, policy, [11]).traj_BN2[0])
+    ro = rollout(world, policy, [11])
+    np.testing.assert_array_equal(ep.trajectory_N2, ro.traj_BN2[0])
+    # the AEC episode's metrics are the batched rollout's
+    m = ep.metrics
+    assert m["accuracy"] == pytest.approx(float(ro.correct_BPK[0].mean()))
+    assert m["offload_share"] == pytest.approx(float(ro.offloaded_BPK[0].mean()))
+    assert m["d_dev_m"] == pytest.approx(float(path_deviation(ro.traj_BN2, world.ref_xy_N2)[0]))
+    assert m["reward"] == pytest.approx(float(ro.reward_BN[0].sum()))
+
+
+def test_the_base_docstring_example_runs() -> None:
+    import doctest
+
+    import agents.base
+
+    result = doctest.testmod(agents.base, raise_on_error=False, report=True)
+    assert result.attempted >= 7 and result.failed == 0
 
 
 def _parts_of(run_dir: Path) -> Any:
