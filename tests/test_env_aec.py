@@ -86,7 +86,7 @@ def test_turn_order_follows_the_schedule(shape: str) -> None:
 
 
 def test_rewards_reach_everyone_and_sum_to_the_return() -> None:
-    env = marl_uav.env(overrides=overrides("K3_U2"))
+    env = marl_uav.env(overrides=overrides("K3_U2"), reward_at_turn=False)
     env.reset(seed=5)
     team: list[float] = []
     got: dict[str, float] = {a: 0.0 for a in env.possible_agents}
@@ -112,7 +112,7 @@ def test_rewards_reach_everyone_and_sum_to_the_return() -> None:
 
 
 def test_router_reward_is_summed_since_its_last_turn() -> None:
-    raw = marl_uav.raw_env(overrides=overrides("Nsync5_Nlocal2"))
+    raw = marl_uav.raw_env(overrides=overrides("Nsync5_Nlocal2"), reward_at_turn=False)
     raw.reset(seed=1)
     slot_reward: list[float] = []
     router_turns: list[tuple[int, float]] = []
@@ -132,7 +132,7 @@ def test_router_reward_is_summed_since_its_last_turn() -> None:
 
 @pytest.mark.parametrize("shape", ["K5_U1", "Nsync5_Nlocal2"])
 def test_is_due_and_return_since_last_turn_infos(shape: str) -> None:
-    env = marl_uav.env(overrides=overrides(shape))
+    env = marl_uav.env(overrides=overrides(shape), reward_at_turn=False)
     env.reset(seed=6)
     for agent in env.agent_iter():
         _, reward, term, _, info = env.last()
@@ -153,14 +153,14 @@ def test_is_due_and_return_since_last_turn_infos(shape: str) -> None:
 
 @pytest.mark.parametrize("box", [False, True])
 def test_reward_at_turn_delivers_each_agents_return_in_its_own_step(box: bool) -> None:
-    """reward_at_turn=True: the reward an agent gets in the step of its own action is what last()
-    gives it at that turn in the default mode; api_test holds; nothing is lost."""
+    """reward_at_turn=True (the default): the reward an agent gets in the step of its own action is
+    what last() gives it at that turn with reward_at_turn=False; api_test holds; nothing is lost."""
     from pettingzoo.test import api_test
 
     ov = overrides("Nsync5_Nlocal2")
-    api_test(marl_uav.env(overrides=ov, reward_at_turn=True, box_actions=box), num_cycles=300)
-    std = marl_uav.env(overrides=ov, box_actions=box)
-    rat = marl_uav.env(overrides=ov, reward_at_turn=True, box_actions=box)
+    api_test(marl_uav.env(overrides=ov, reward_at_turn=False, box_actions=box), num_cycles=300)
+    std = marl_uav.env(overrides=ov, reward_at_turn=False, box_actions=box)
+    rat = marl_uav.env(overrides=ov, box_actions=box)
     std.reset(seed=3)
     rat.reset(seed=3)
     total = dict.fromkeys(std.possible_agents, 0.0)
@@ -350,11 +350,47 @@ def test_import_marl_uav_registers_the_ids_and_stays_light() -> None:
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_max_cycles_is_refused_with_the_way_to_set_the_length() -> None:
-    import pettingzoo
+def test_max_cycles_truncates_every_view_after_that_many_slots() -> None:
+    """max_cycles = slots (the world's cycle): every agent truncated there, not terminated; PettingZoo's
+    max_cycles_test passes on the parallel view and its AEC conversion (it assumes every agent acts
+    every cycle, which the native AEC turn order does not: there the uav's turns are the cycles)."""
+    import types
 
-    for kind in ("aec", "parallel"):
-        with pytest.raises(ValueError, match=r"max_cycles=30: not supported.*flight.num_slots=N"):
-            pettingzoo.make(kind, "marl_uav/CoInference-v0", max_cycles=30, overrides=overrides("K3_U2"))
-    with pytest.raises(ValueError, match="max_cycles"):
-        marl_uav.joint_env(overrides=overrides("K3_U2"), max_cycles=5)
+    import pettingzoo
+    from pettingzoo.test import max_cycles_test
+    from pettingzoo.utils import parallel_to_aec
+
+    ov = overrides("K3_U2")
+    mod = types.SimpleNamespace(
+        parallel_env=lambda **kw: marl_uav.parallel_env(overrides=ov, **kw),
+        env=lambda **kw: parallel_to_aec(marl_uav.parallel_env(overrides=ov, **kw)),
+    )
+    max_cycles_test(mod)
+    aec = pettingzoo.make("aec", "marl_uav/CoInference-v0", max_cycles=4, overrides=ov)
+    aec.reset(seed=0)
+    uav_turns = 0
+    for agent in aec.agent_iter():
+        _, _, term, trunc, _ = aec.last()
+        if term or trunc:
+            assert trunc and not term, agent
+            aec.step(None)
+            continue
+        uav_turns += agent == "uav"
+        aec.step(aec.action_space(agent).sample())
+    assert uav_turns == 4 and aec.unwrapped.sim_state.slot == 4
+    joint = marl_uav.joint_env(overrides=ov, max_cycles=2)
+    joint.reset(seed=0)
+    assert joint.step(joint.action_space.sample())[2:4] == (False, False)
+    assert joint.step(joint.action_space.sample())[2:4] == (False, True)
+    with pytest.raises(ValueError, match="mission is over"):
+        joint.step(joint.action_space.sample())
+    # longer than the mission: terminated at N as without it
+    n = marl_uav.raw_env(overrides=ov).scenario.flight.num_slots
+    par = marl_uav.parallel_env(overrides=ov, max_cycles=n + 5)
+    par.reset(seed=0)
+    for _ in range(n):
+        _, _, term, trunc, _ = par.step({a: par.action_space(a).sample() for a in par.agents})
+    assert all(term.values()) and not any(trunc.values()) and par.agents == []
+    for bad in (0, -1, 2.5, True, "4"):
+        with pytest.raises(ValueError, match=r"max_cycles: expected a positive integer"):
+            marl_uav.raw_env(overrides=ov, max_cycles=bad)

@@ -81,12 +81,18 @@ def run_parallel(cfg, seed, box=False, due_only=False):
     env = marl_uav.parallel_env(scenario=cfg, box_actions=box, due_only=due_only)
     env.reset(seed=seed)
     out, n = [], 0
-    while env.agents:
-        actions = {"uav": theta[n : n + 1] if box else heading(theta[n : n + 1]), "router": scores[n]}
-        actions.update(
+
+    def actions(n):
+        out = {"uav": theta[n : n + 1] if box else heading(theta[n : n + 1]), "router": scores[n]}
+        out.update(
             {f"expert_{k}": np.array([box_expert(idx[n, k], w)]) if box else int(idx[n, k]) for k in range(cfg.num_gds)}
         )
-        _, rew, _, _, infos = env.step(actions)
+        return out
+
+    while env.agents:
+        _, rew, _, _, infos = env.step(actions(n))
+        if "uav" not in rew:  # due_only entered a decision slot: the router's step returns the uav's r[n]
+            _, rew, _, _, infos = env.step(actions(n + 1))
         out.append(record(infos["uav"], rew["uav"]))
         n += 1
     return out, env.sim_state.traj_BN2[0].copy()

@@ -31,65 +31,113 @@ def test_parallel_harness(ov: list[str], box: bool) -> None:
     parallel_seed_test(lambda: marl_uav.parallel_env(overrides=ov, box_actions=box), num_cycles=200)
 
 
-def test_is_due_flag_and_episode_end() -> None:
-    env = marl_uav.parallel_env(overrides=NS5)
+def _used(env, due_before: list[str]) -> list[str]:
+    """The agents whose action the step just played used: the uav; at a decision slot the router
+    and the experts of the GDs it selected (the period's selection, read from the sim)."""
+    if "router" not in due_before:
+        return ["uav"]
+    sel = env.sim_state.selected_BK[0]
+    return ["uav", "router", *(f"expert_{k}" for k in np.flatnonzero(sel))]
+
+
+@pytest.mark.parametrize("reward_at_turn", [True, False])
+def test_is_due_flag_rewards_and_episode_end(reward_at_turn: bool) -> None:
+    """is_due at observation index 0 and in the infos; reward_at_turn=True (default): a reward only
+    in a step that used the agent's action (the return since its previous used action), 0 for
+    ignored actions, the rest at the end; False: the team reward to everyone every step."""
+    env = marl_uav.parallel_env(overrides=NS5, reward_at_turn=reward_at_turn)
     obs, infos = env.reset(seed=0)
     sch = env.world.schedule
     n = 0
-    acc = dict.fromkeys(env.possible_agents, 0.0)
+    since = dict.fromkeys(env.possible_agents, 0.0)
+    got = dict.fromkeys(env.possible_agents, 0.0)
+    team = 0.0
     while env.agents:
         assert obs["uav"][0] == 1.0 and infos["uav"]["is_due"]
         for a in env.agents[1:]:
             assert obs[a][0] == float(sch.is_decision(n)) == float(infos[a]["is_due"]), (a, n)
         assert set(infos) == set(env.agents)
+        due = [a for a in env.agents if obs[a][0] == 1.0]
         actions = {a: env.action_space(a).sample() for a in env.agents}
         if not sch.is_decision(n):
             actions["router"] = None  # not due: ignored, even if invalid
-        for a in env.agents:
-            if obs[a][0] == 1.0:
-                acc[a] = 0.0
         obs, rew, term, trunc, infos = env.step(actions)
         n += 1
-        assert len(set(rew.values())) == 1 and not any(trunc.values())
-        for a in rew:  # return_since_last_turn: the rewards since the agent was last due
-            acc[a] += rew[a]
-            assert infos[a]["return_since_last_turn"] == pytest.approx(acc[a], rel=1e-12, abs=1e-15), (a, n)
-        assert all(term.values()) == (n == sch.num_slots)
+        r = rew["uav"]  # the uav is used every slot: r[n] in both modes
+        team += r
+        used = _used(env, due)
+        if n == sch.num_slots:  # the sim has cleared the period's selection: who acted in the last slot
+            used = [a for a in infos if infos[a]["slots_since_last_turn"] == 1]
+        for a in used:
+            since[a] = 0.0
+        for a in since:
+            since[a] += r
+            got[a] += rew[a]
+        end = n == sch.num_slots
+        for a in rew:  # return_since_last_turn: the return since the agent's last used action
+            assert infos[a]["return_since_last_turn"] == pytest.approx(since[a], rel=1e-12, abs=1e-15), (a, n)
+            if not reward_at_turn:
+                assert rew[a] == r
+            elif a not in used and not end:
+                assert rew[a] == 0.0, (a, n)  # an ignored action earns nothing
+        assert not any(trunc.values()) and all(term.values()) == end
     assert n == sch.num_slots and env.agents == []
+    for a in got:  # nothing is lost: every agent's rewards add up to the episode return
+        assert got[a] == pytest.approx(team, rel=1e-12, abs=1e-12), a
     with pytest.raises(ValueError, match="episode is over"):
         env.step({})
 
 
 @pytest.mark.parametrize("box", [False, True])
-def test_parallel_due_only_returns_the_due_agents_and_loses_no_reward(box: bool) -> None:
+def test_parallel_due_only_asks_only_the_agents_whose_action_counts(box: bool) -> None:
     # (PettingZoo's parallel_api_test samples an action for every live agent from its observation,
     # so it cannot drive a due_only env; this test checks the same contract by hand)
     env = marl_uav.parallel_env(overrides=NS5, due_only=True, box_actions=box)
     sch = env.world.schedule
+    k = env.world.num_gds
     obs, infos = env.reset(seed=1)
     assert sorted(obs) == sorted(env.possible_agents)  # reset returns every agent (PettingZoo's contract)
     got = dict.fromkeys(env.possible_agents, 0.0)
-    team, asked, n = 0.0, dict.fromkeys(env.possible_agents, 0), 0
+    asked, n, steps = dict.fromkeys(env.possible_agents, 0), 0, 0
+    selected: list[str] = []
+    router_done = False
     while env.agents:
-        due = env.possible_agents if sch.is_decision(n) else ["uav"]
-        if n > 0:
-            assert sorted(obs) == sorted(infos) == sorted(due), n
+        if sch.is_decision(n) and not router_done:
+            due = ["router"]
+        elif sch.is_decision(n):
+            due = [*selected, "uav"]
+            sel = np.array([f"expert_{i}" in selected for i in range(k)], dtype=np.float32)
+            assert np.array_equal(obs["uav"][1:][-2 * k : -k], sel)  # the uav sees this period's ξ
+        else:
+            due = ["uav"]
+        if steps > 0:
+            assert sorted(obs) == sorted(infos) == sorted(due), (n, steps)
         assert all(obs[a][0] == 1.0 and infos[a]["is_due"] for a in due)
         for a in due:
             asked[a] += 1
-        # only the due agents act (the others are not even in the dict)
+        # only the asked agents act (the others are not even in the dict)
         obs, rew, term, trunc, infos = env.step({a: env.action_space(a).sample() for a in due})
-        n += 1
-        team += rew["uav"]
+        steps += 1
+        if due == ["router"]:
+            assert env.sim_state.slot == n  # the router's step: the world waits for the experts
+            selected = sorted(a for a in obs if a.startswith("expert_"))
+            assert len(selected) == env.scenario.offload.max_offload
+            router_done = True
+        else:
+            n += 1
+            router_done = False
         for a, r in rew.items():
             got[a] += r
-            assert r == infos[a]["return_since_last_turn"]
         assert set(term) == set(env.possible_agents)
-    # every agent is returned at the end; each one's rewards add up to the episode return
+    # every agent is returned at the end; each one's rewards add up to the episode return (the
+    # uav's, r[n] of every slot: test_env_parity checks them against the batched sim)
     assert sorted(rew) == sorted(env.possible_agents)
+    team = got["uav"]
     for a in env.possible_agents:
         assert got[a] == pytest.approx(team, rel=1e-12, abs=1e-12), a
-    assert asked["uav"] == sch.num_slots and asked["router"] == int(np.sum(sch.is_decision_N))
+    decisions = int(np.sum(sch.is_decision_N))
+    assert asked["uav"] == sch.num_slots and asked["router"] == decisions
+    assert sum(asked[f"expert_{i}"] for i in range(k)) == decisions * env.scenario.offload.max_offload
 
 
 def test_box_actions_spaces_and_binning() -> None:
@@ -213,3 +261,39 @@ def test_bounded_box_samples_like_gymnasium_box() -> None:
             assert x.dtype == y.dtype == np.float32 and np.array_equal(x, y)
     with pytest.raises(ValueError, match="finite bounds"):
         BoundedBox(np.zeros(1), np.array([np.inf]))
+
+
+def test_action_mask_option_follows_pettingzoos_convention() -> None:
+    """action_mask=True: Dict observations (`observation`, and `action_mask` for the Discrete
+    experts: all ones when the action is used, only index 0 when it is ignored); both APIs pass."""
+    from pettingzoo.test import api_test, parallel_api_test
+
+    api_test(marl_uav.env(overrides=K3, action_mask=True), num_cycles=60)
+    parallel_api_test(marl_uav.parallel_env(overrides=K3, action_mask=True), num_cycles=60)
+    env = marl_uav.parallel_env(overrides=NS5, action_mask=True)
+    w = len(env.scenario.offload.ratios)
+    obs, _ = env.reset(seed=0)
+    sch = env.world.schedule
+    for n in range(2 * sch.n_sync if hasattr(sch, "n_sync") else 10):
+        assert set(obs["uav"]) == {"observation"} and set(obs["expert_0"]) == {"observation", "action_mask"}
+        want = np.ones(w, np.int8) if sch.is_decision(n) else np.eye(1, w, dtype=np.int8)[0]
+        assert np.array_equal(obs["expert_0"]["action_mask"], want), n
+        assert all(env.observation_space(a).contains(obs[a]) for a in obs)
+        obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
+    aec = marl_uav.raw_env(overrides=K3, action_mask=True)
+    aec.reset(seed=0)
+    for agent in aec.agent_iter(40):
+        o, _, term, trunc, _ = aec.last()
+        if agent.startswith("expert_"):
+            assert np.array_equal(o["action_mask"], np.ones(w, np.int8))  # acting: every ratio allowed
+        aec.step(None if term or trunc else aec.action_space(agent).sample())
+    with pytest.raises(ValueError, match="action_mask=True: .*box_actions=True has none"):
+        marl_uav.env(overrides=K3, action_mask=True, box_actions=True)
+    with pytest.raises(ValueError, match="due_only=True: the AEC view has no such switch"):
+        marl_uav.raw_env(overrides=K3, due_only=True)
+
+
+def test_the_joint_env_has_its_registered_spec_when_built_directly() -> None:
+    env = marl_uav.joint_env(overrides=K3)
+    assert env.spec is not None and env.spec.id == "marl_uav/CoInferenceJoint-v0"
+    assert env.spec.kwargs == {"overrides": K3}

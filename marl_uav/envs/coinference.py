@@ -36,33 +36,37 @@ zeroes the entropies. Bounds come from `ObsLayout` (config only). `observe(agent
 every agent at every step, also after the end (then n/N = 1); each call returns a fresh array.
 
 ## Rewards
-The team reward r[n] = −Σ_k CE_k·[n ends a period] − λ‖q[n] − q_ref[n]‖² (km²) goes to every
-agent when the slot advances (i.e. in the `uav`'s step). With PettingZoo's standard
-`_cumulative_rewards` bookkeeping, `last()` gives each agent the reward summed since its own last
-turn: `uav` gets r[n−1]; `router` and the experts get the sum over the slots since they last
-acted (N_sync slots between two decisions). Steps that do not advance the world give 0.
+The team reward r[n] = −Σ_k CE_k·[n ends a period] − λ‖q[n] − q_ref[n]‖² (km²) is earned when
+the slot advances (in the `uav`'s step). Two ways to hand it out (`reward_at_turn`):
 
-Libraries that read the per-step reward of the acting agent's own step (TorchRL's AEC wrapper,
-Tianshou) see 0 for the router and experts in this mode. Two remedies: (1) every agent's info
-carries `return_since_last_turn`, the return it has earned since its own last turn counting the
-step just played (= `_cumulative_rewards`, i.e. what `last()` gives it at its next turn);
-(2) `raw_env(reward_at_turn=True)` delivers rewards in the agent's own step instead: in its own
-step each agent gets the return it earned since its previous own step, this step included (the
-uav, whose step advances the world, gets r[n] at once as before; the router gets the return of
-the N_sync slots since its previous decision, which is what `last()` shows it at that turn in the
-default mode), and at the final slot every agent gets what is left. The standard bookkeeping
-runs on that rewards dict, so `api_test` passes and every agent's rewards still add up to the
-episode return; but `last()` then shows the reward delivered in the agent's previous own step,
-so the router's return for decision k appears at turn k+1 in `last()` (one decision late for
-last()-based libraries such as RLlib) and at turn k+1's step for per-step ones: the default stays
-the standard mode. (Choice, documented: a per-step library cannot see the consequence of a
-decision in the step that makes it; the return is only known N_sync slots later.)
+* `reward_at_turn=True` (the default): each agent gets, in its own step, the return it earned
+  since its previous own step — the uav r[n] at once (its step advances the world), the router
+  and the experts the return of the slots since they last acted — and at the final slot every
+  agent gets what is left. So a library that reads the rewards dict of the acting agent's own
+  step (TorchRL's `PettingZooWrapper`, Tianshou's `PettingZooEnv`, SB3 through the parallel view)
+  sees every agent's return at its own steps, and `last()` (PettingZoo's bookkeeping, RLlib's
+  `PettingZooEnv`) shows it too; every agent's rewards add up to the episode return. The return
+  of a decision is only known N_sync slots later, so it arrives at the agent's next own step:
+  with `last()` that is the turn after next (one decision late for a `last()`-based learner).
+* `reward_at_turn=False`: r[n] goes to every agent in the uav's step, and `last()` gives each
+  agent the sum since its own last turn — on time for `last()` (RLlib), but 0 in the router's
+  and experts' own steps for a library that reads those.
+
+Measured per library (one episode each, `examples/consumer_table.py`; docs/ecosystem.md). Every
+agent's info also carries `return_since_last_turn` (the return earned since its own last turn not
+yet delivered; with `reward_at_turn=False` what `last()` will give it).
 
 ## Termination
-After slot N every agent is terminated (the mission cycle is over; no truncation, no time limit
-wrapper needed); every agent then steps `None` once, in `possible_agents` order, as PettingZoo
-expects. `max_cycles_test` does not apply: the agents act at different rates (the uav every slot,
-the router once per period, an expert only when its GD is selected), so there is no common cycle.
+After slot N every agent is terminated (the mission cycle is over); every agent then steps
+`None` once, in `possible_agents` order, as PettingZoo expects. `max_cycles=M` (M < N) ends the
+episode after M slots with every agent truncated instead (a cycle is one slot, one uav turn; the
+router and experts act at their own rates inside it).
+
+## Action masks
+`action_mask=True` (not with `box_actions`): every observation is a Dict, PettingZoo's convention,
+with the flat `observation` and, for the experts (Discrete ratio index), `action_mask` (int8, |Ω|):
+all ones while the agent's action is used, only index 0 otherwise (a masked categorical policy
+then has one choice and learns nothing from it). The uav's and router's actions are Boxes: no mask.
 
 ## Infos
 Every agent's info has the same keys and shapes at every step (TorchRL needs it). They describe
@@ -80,8 +84,11 @@ The lead trainer's `collect_aec` reads `reward_inference`, `deviation_sq`, `corr
 `offloaded` and `upload_ok` from `infos["uav"]`.
 
 ## Arguments
+One signature for the AEC, parallel and joint views (`marl_uav.envs.episode.EpisodeViews`;
+a view refuses a switch it does not have, e.g. `due_only` outside the parallel view):
 `raw_env(scenario=None, *, config_path=None, overrides=None, split=None, table=None,
-box_actions=False, render_mode=None, observe_entropy=None, reward_at_turn=False, max_cycles=None)`:
+box_actions=False, render_mode=None, observe_entropy=None, reward_at_turn=True,
+action_mask=False, due_only=False, max_cycles=None)`:
 - `scenario`: a resolved `ScenarioConfig`; or `config_path` (YAML, values only) and/or
   `overrides` (`["offload.max_offload=1", ...]`, `--set` syntax); none = the paper's defaults.
   Bad values raise `ConfigError` naming the field.
@@ -94,10 +101,9 @@ box_actions=False, render_mode=None, observe_entropy=None, reward_at_turn=False,
   all highs), `spaces.common_range`; the values are those of the default view). So SuperSuit's
   `pad_observations_v0 → pad_action_space_v0 → agent_indicator_v0 → pettingzoo_env_to_vec_env_v1
   → concat_vec_envs_v1` needs no clip or normalise wrapper, and SB3's checker does not warn.
-- `reward_at_turn`: deliver each agent's return in its own step (see Rewards).
-- `max_cycles`: refused (`ValueError` with the way to change the length): a mission is
-  `flight.num_slots` slots by construction and the agents act at different rates, so there is no
-  common cycle to cap; `pettingzoo.make(..., max_cycles=…)` gets the same error.
+- `reward_at_turn`, `action_mask`: see Rewards, Action masks; `due_only`: parallel view only.
+- `max_cycles`: end (truncate) the episode after that many slots (see Termination); also from
+  `pettingzoo.make(..., max_cycles=…)`.
 - `render_mode`: `"rgb_array"` (an (H, W, 3) uint8 frame) or `"human"` (a pygame window;
   headless, it warns once and draws nothing).
 - `observe_entropy`: if given, replaces `observation.observe_entropy` (False = HDRL-UE: the
@@ -140,8 +146,10 @@ agent's turn.
 ## Version history
 - v0 (marl_uav 0.1.0): first release. Later in 0.1.0 (unreleased): the box view normalised to
   Box(−1, 1) actions and one observation range (was θ in [−π, π], scores and experts in [0, 1]);
-  `is_due` and `return_since_last_turn` infos; `reward_at_turn`; `max_cycles` refused;
-  `render(mode)`; `import marl_uav` registers the ids.
+  `is_due` and `return_since_last_turn` infos; `reward_at_turn` (the default since: rewards at
+  each agent's own step); `action_mask`; `max_cycles` as truncation; the parallel view's
+  rewards only for used actions and `due_only`'s two-step decision slots; `render(mode)`;
+  `import marl_uav` registers the ids.
 """
 
 from __future__ import annotations
@@ -155,23 +163,11 @@ from pettingzoo import AECEnv
 from pettingzoo.utils import BaseWrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import (
-    RENDER_MODES,
-    Episode,
-    EpisodeViews,
-    check_flag,
-    check_options,
-    reject_max_cycles,
-    resolve_scenario,
-)
+from marl_uav.envs.episode import RENDER_MODES, EpisodeViews, check_options
 from marl_uav.envs.joint import CoInferenceJointEnv
 from marl_uav.envs.parallel import CoInferenceParallelEnv
-from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
-from marl_uav.logits.table import LogitTable
+from marl_uav.envs.spaces import check_expert, check_heading, check_scores, with_action_mask
 from marl_uav.sim.schedule import ROUTER, UAV
-
-ENV_ID = "marl_uav/CoInference-v0"
 
 
 class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
@@ -184,38 +180,13 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         "render_fps": 4,
     }
 
-    def __init__(
-        self,
-        scenario: ScenarioConfig | None = None,
-        *,
-        config_path: str | None = None,
-        overrides: list[str] | None = None,
-        split: str | None = None,
-        table: LogitTable | None = None,
-        box_actions: bool = False,
-        render_mode: str | None = None,
-        observe_entropy: bool | None = None,
-        reward_at_turn: bool = False,
-        max_cycles: int | None = None,
-    ) -> None:
-        super().__init__()
-        reject_max_cycles(max_cycles)
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
-        box_actions = check_flag("box_actions", box_actions)
-        self.reward_at_turn = check_flag("reward_at_turn", reward_at_turn)
-        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
-        self._ep = Episode(cfg, table=table, split=split)
-        self._spaces = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=box_actions)
-        self.box_actions = box_actions
-        self.render_mode = render_mode
-        self.possible_agents = list(self._spaces.agents)
+    VIEW = "AEC"
+    OPTIONS = frozenset({"box_actions", "reward_at_turn", "action_mask"})
+
+    def _build(self) -> None:
+        self._spaces = self._agent_spaces(due_flag=False)
         self.agents: list[str] = []
-        self.observation_spaces = self._spaces.observation
-        self.action_spaces = self._spaces.action
-        self.state_space = self._spaces.state
         self._expert_k = {a: k for k, a in enumerate(self.possible_agents[2:])}
-        self._renderer: Any = None
         self._finished = True  # until reset: `step` then says to call reset()
 
     # -- spaces -------------------------------------------------------------------------------
@@ -256,14 +227,18 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         if self._renderer is not None:
             self._renderer.reset()
 
-    def observe(self, agent: str) -> np.ndarray:
+    def observe(self, agent: str) -> Any:
         if self._ep.st is None:
             raise ValueError("observe: call reset() before observe()")
         if agent == UAV:
-            return self._ep.uav_obs().copy()
-        if agent not in self.observation_spaces:
+            obs = self._ep.uav_obs().copy()
+        elif agent not in self.observation_spaces:
             raise ValueError(f"observe: unknown agent {agent!r}; expected one of {self.possible_agents}")
-        return self._ep.obs().copy()
+        else:
+            obs = self._ep.obs().copy()
+        if not self.action_mask:
+            return obs
+        return with_action_mask(self.observation_spaces[agent], obs, not self._finished and agent in self._due_now())
 
     def state(self) -> np.ndarray:
         if self._ep.st is None:
@@ -315,10 +290,13 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
             r = float(res.reward_B[0])
             for a in pending:
                 pending[a] += r
-            if res.done:
+            terminated, truncated = self._ended()
+            end = terminated or truncated
+            if end:
                 self._finished = True
-                for a in self.terminations:
-                    self.terminations[a] = True
+                ends = self.terminations if terminated else self.truncations
+                for a in ends:
+                    ends[a] = True
                 self.agent_selection = self.agents[0]
                 due: set[str] = set()
             else:
@@ -335,7 +313,7 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
                     rewards[a] = r
                     cum[a] += r
             else:  # to the uav now (its own step); to everyone at the end
-                for a in rewards if res.done else (UAV,):
+                for a in rewards if end else (UAV,):
                     rewards[a] = pending[a]
                     cum[a] += pending[a]
                     pending[a] = 0.0
@@ -353,13 +331,10 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
             }
             return
         if self.reward_at_turn:  # this agent's return since its last turn, delivered in its own step
-            r = pending[agent]
-            pending[agent] = 0.0
-            self.rewards[agent] = r
-            self._cumulative_rewards[agent] += r
+            self.rewards[agent] = pending[agent]
+            self._cumulative_rewards[agent] += pending[agent]
             self._rewarded = True
-        else:
-            pending[agent] = 0.0
+        pending[agent] = 0.0
         if agent == ROUTER:
             self._last_turn[ROUTER] = ep.slot
             self._selected = ep.select(scores)

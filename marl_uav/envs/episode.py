@@ -42,15 +42,15 @@ RENDER_MODES = ("human", "rgb_array")
 """The render modes of every view (AEC, parallel, joint)."""
 
 
-def reject_max_cycles(max_cycles: int | None) -> None:
-    """The documented rule for `max_cycles` (which `pettingzoo.make(..., max_cycles=…)` passes):
-    a mission is N slots long by construction, so any value is refused with the way to change N."""
-    if max_cycles is not None:
-        raise ValueError(
-            f"max_cycles={max_cycles!r}: not supported: a mission ends after flight.num_slots slots by construction "
-            "(the agents act at different rates, so there is no common cycle); set the length with "
-            "overrides=['flight.num_slots=N'] instead"
-        )
+def check_max_cycles(max_cycles: Any, num_slots: int) -> int:
+    """The slot a view's episode ends at: `max_cycles` slots (every agent truncated there, the
+    world's cycle being one slot) when it is given and shorter than the mission, else N (every
+    agent terminated)."""
+    if max_cycles is None:
+        return num_slots
+    if isinstance(max_cycles, (bool, np.bool_)) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1:
+        raise ValueError(f"max_cycles: expected a positive integer (slots) or None, got {max_cycles!r}")
+    return min(int(max_cycles), num_slots)
 
 
 def check_flag(name: str, value: Any) -> bool:
@@ -207,13 +207,97 @@ class Episode:
         return global_state(self.world, self.state_)[0]
 
 
-class EpisodeViews:
-    """Introspection and rendering shared by the env classes that drive an `Episode`."""
+OPTION_DEFAULTS: dict[str, bool] = {
+    "box_actions": False,
+    "reward_at_turn": True,
+    "action_mask": False,
+    "due_only": False,
+}
+"""The views' switches and their defaults (the env card, docs/env.md); a view refuses a
+non-default value of a switch it does not have."""
 
-    _ep: Episode
-    _renderer: Any
-    render_mode: str | None
+
+class EpisodeViews:
+    """The one constructor of every view (AEC, parallel, joint) — its arguments are the env
+    card's — plus the introspection and rendering they share. A view names the switches it takes
+    (`OPTIONS`) and builds its spaces in `_build()`."""
+
+    VIEW: str = "env"
+    OPTIONS: frozenset[str] = frozenset()
     metadata: dict[str, Any]
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig | None = None,
+        *,
+        config_path: str | None = None,
+        overrides: list[str] | None = None,
+        split: str | None = None,
+        table: LogitTable | None = None,
+        box_actions: bool = False,
+        render_mode: str | None = None,
+        observe_entropy: bool | None = None,
+        reward_at_turn: bool = True,
+        action_mask: bool = False,
+        due_only: bool = False,
+        max_cycles: int | None = None,
+    ) -> None:
+        given = dict(locals())
+        self._kwargs = {
+            k: v
+            for k, v in given.items()
+            if k not in ("self", "__class__")
+            and v is not None
+            and not (k in OPTION_DEFAULTS and v == OPTION_DEFAULTS[k])
+        }
+        """The constructor's arguments (the joint view's `spec` records them, as `gymnasium.make` does)."""
+        switches = {"box_actions": box_actions, "reward_at_turn": reward_at_turn, "action_mask": action_mask}
+        switches["due_only"] = due_only
+        for name, value in switches.items():
+            check_flag(name, value)
+            if name not in self.OPTIONS and bool(value) != OPTION_DEFAULTS[name]:
+                takes = ", ".join(sorted(self.OPTIONS)) or "none of the switches"
+                raise ValueError(f"{name}={value!r}: the {self.VIEW} view has no such switch (it takes {takes})")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
+        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
+        self._ep = Episode(cfg, table=table, split=split)
+        self.end_slot = check_max_cycles(max_cycles, cfg.flight.num_slots)
+        """The slot the episode ends at (N, or `max_cycles` slots: then truncated)."""
+        self.max_cycles = max_cycles
+        self.box_actions = bool(box_actions)
+        self.reward_at_turn = bool(reward_at_turn)
+        self.action_mask = bool(action_mask)
+        self.due_only = bool(due_only)
+        self.render_mode = render_mode
+        self._renderer: Any = None
+        self._build()
+
+    def _build(self) -> None:
+        """The view's spaces and state (after the episode and the switches are set)."""
+        raise NotImplementedError
+
+    def _agent_spaces(self, *, due_flag: bool) -> Any:
+        """The multi-agent views' spaces (`possible_agents`, `action_spaces`, `observation_spaces`
+        — Dicts with `action_mask=True` —, `state_space`); returns the `EnvSpaces`."""
+        from marl_uav.envs.spaces import EnvSpaces, masked_observation_spaces
+
+        if self.action_mask and self.box_actions:
+            raise ValueError("action_mask=True: masks the experts' Discrete ratio index; box_actions=True has none")
+        sp = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=self.box_actions, due_flag=due_flag)
+        self.possible_agents = list(sp.agents)
+        self.action_spaces = sp.action
+        self.observation_spaces = (
+            masked_observation_spaces(sp.observation, sp.action) if self.action_mask else sp.observation
+        )
+        self.state_space = sp.state
+        return sp
+
+    def _ended(self) -> tuple[bool, bool]:
+        """(terminated, truncated) after the slot just played: terminated at the mission's end,
+        truncated at `max_cycles` slots before it."""
+        n = self._ep.slot
+        return n >= self._ep.num_slots, self.end_slot <= n < self._ep.num_slots
 
     @property
     def scenario(self) -> ScenarioConfig:

@@ -11,33 +11,29 @@ For SB3/CleanRL-style single-agent baselines against HDRL-MoE. One `step` per sl
   of [−1, 1], `expert_bin`), used only at a decision slot (for the selected GDs) and ignored
   otherwise — but always checked against the Box, so a policy's output stays valid. Passes
   Gymnasium's and SB3's env checkers with no warning.
-* Reward: the team reward r[n]; `terminated` after slot N; never truncated.
+* Reward: the team reward r[n]; `terminated` after slot N; `truncated` after `max_cycles` slots
+  when that is shorter.
 * Info: the AEC env's info keys (without `slots_since_last_turn`), plus `is_decision` (bool:
   whether the *next* step's scores and expert values will be used).
 
-Registered as `marl_uav/CoInferenceJoint-v0` (`gymnasium.make` after `import marl_uav`).
-The constructor takes the AEC env's arguments except `box_actions` (the action is a Box anyway).
+Registered as `marl_uav/CoInferenceJoint-v0` (`gymnasium.make` after `import marl_uav`; the
+spec's `max_episode_steps` is None: the env ends its own episodes). The constructor is the AEC
+env's (`EpisodeViews`) without its switches (the action is one Box anyway; the one agent gets the
+team reward every step).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import (
-    RENDER_MODES,
-    Episode,
-    EpisodeViews,
-    check_options,
-    reject_max_cycles,
-    resolve_scenario,
-)
+from marl_uav.envs import JOINT_ID
+from marl_uav.envs.episode import RENDER_MODES, EpisodeViews, check_options
 from marl_uav.envs.spaces import F32, EnvSpaces, expert_bin, heading_of
-from marl_uav.logits.table import LogitTable
 
 
 class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]):  # type: ignore[misc, unused-ignore]  # render(mode)
@@ -45,32 +41,19 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]): 
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
 
-    def __init__(
-        self,
-        scenario: ScenarioConfig | None = None,
-        *,
-        config_path: str | None = None,
-        overrides: list[str] | None = None,
-        split: str | None = None,
-        table: LogitTable | None = None,
-        render_mode: str | None = None,
-        observe_entropy: bool | None = None,
-        max_cycles: int | None = None,
-    ) -> None:
-        reject_max_cycles(max_cycles)
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
-        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
-        self._ep = Episode(cfg, table=table, split=split)
+    VIEW = "joint"
+    OPTIONS: frozenset[str] = frozenset()
+
+    def _build(self) -> None:
         sp = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=True)
-        k = cfg.num_gds
+        k = self._ep.num_gds
         self._k = k
         self._num_ratios = sp.num_ratios
         self.observation_space = sp.state
         self.action_space = spaces.Box(-np.ones(1 + 2 * k, dtype=F32), np.ones(1 + 2 * k, dtype=F32), dtype=F32)
         self._space_text = f"Box(-1, 1, ({1 + 2 * k},), float32)"
-        self.render_mode = render_mode
-        self._renderer: Any = None
+        # the registered spec, as gymnasium.make would set it (so check_env finds one either way)
+        self.spec = dataclasses.replace(gymnasium.spec(JOINT_ID), kwargs=dict(self._kwargs))
 
     def _info(self) -> dict[str, Any]:
         return {**self._ep.info, "is_decision": self._ep.is_decision()}
@@ -91,7 +74,7 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]): 
         ep = self._ep
         if ep.st is None:
             raise ValueError("step: call reset() before step()")
-        if ep.done:
+        if any(self._ended()):
             raise ValueError("step: the mission is over; call reset()")
         a = np.asarray(action) if action is not None else None
         k = self._k
@@ -117,4 +100,5 @@ class CoInferenceJointEnv(EpisodeViews, gymnasium.Env[np.ndarray, np.ndarray]): 
             idx = np.array([expert_bin(float(x), w) for x in a[1 + k :]], dtype=np.int64)
             ep.decide(selected, np.where(selected, idx, 0))
         res = ep.advance(heading_of(float(a[0])))
-        return ep.state(), float(res.reward_B[0]), bool(res.done), False, self._info()
+        terminated, truncated = self._ended()
+        return ep.state(), float(res.reward_B[0]), terminated, truncated, self._info()

@@ -1,6 +1,6 @@
 """The parallel view of CoInference: one `step` per slot, every agent acts every slot.
 
-Same agents, actions, rewards, infos and termination as the AEC env (see its env card in
+Same agents, actions, infos and termination as the AEC env (see its env card in
 `marl_uav.envs.coinference`), with these differences:
 
 * every live agent submits an action every slot; only the actions of agents *due* this slot are
@@ -9,30 +9,39 @@ Same agents, actions, rewards, infos and termination as the AEC env (see its env
   ignored. Actions of agents that are not due are ignored (any value, even None, or absent);
 * each observation carries one more entry, `is_due` ∈ {0, 1}, at index 0 for every agent (so it
   stays at index 0 after SuperSuit's padding): whether that agent's action will be used in the
-  coming slot; every info carries it too (`is_due`);
+  coming slot; every info carries it too (`is_due`); `action_mask=True` says it the standard way
+  (a Dict observation with `observation` and, for the Discrete experts, `action_mask`: every
+  index when due, only index 0 when the action will be ignored);
 * the router, the experts and the uav decide simultaneously, so at a decision slot the uav's
   observation still shows ξ = ω = 0 (the period's decision is not known yet); in the AEC env
   the uav acts after the router and experts and sees it;
-* `step` returns the team reward r[n] to every agent for the slot just played; after the last
-  slot every agent is terminated and `agents` becomes empty. `info["return_since_last_turn"]`
-  is the return earned since the agent was last due (its last turn), this slot included.
+* rewards (`reward_at_turn=True`, the default): an agent gets a reward only in a step that used
+  its action — the return it earned since its previous used action, this slot included (the uav:
+  r[n] every slot; the router at each decision slot; an expert when its GD was selected) — and 0
+  in every other step, so a learner does not credit ignored actions; at the last step every
+  agent gets what it has left, so each agent's rewards add up to the episode return.
+  `reward_at_turn=False`: the team reward r[n] to every agent every step.
+  `info["return_since_last_turn"]` is the return earned since the agent's last used action.
+* after the last slot (or `max_cycles` slots: truncated) every agent is done and `agents`
+  becomes empty.
 
-`due_only=True`: the observation, reward and info dicts of `step` hold only the agents due in
-the coming slot (PettingZoo allows absent agents; `reset` still returns every agent, as
-PettingZoo's parallel API test requires, `terminations`/`truncations` list every live agent, and
-the final step returns every agent). A returned agent's reward is its return
-since its previous turn (`return_since_last_turn`), so nothing is lost: an agent's rewards over
-an episode add up to the episode return, as in the AEC env. Trade-offs: the router and experts
-are asked only when their action counts (RLlib then samples one router step per period, as in
-the AEC env), but vector wrappers that need every agent every step (SuperSuit's
-`pettingzoo_env_to_vec_env_v1`, TorchRL's `PettingZooWrapper`, which takes an absent agent for
-a dead one) need the default `due_only=False`.
+`due_only=True`: only the agents whose action counts are asked. A decision slot takes two steps:
+the first asks the `router` alone (the world does not advance), the second the experts of the
+selected GDs and the `uav` (which then sees ξ, with ω = 0); other slots ask the `uav`. Each step's
+observation, reward and info dicts hold only the agents asked next (`reset` returns every agent,
+as PettingZoo's parallel API test requires; `terminations`/`truncations` list every live agent;
+the final step returns every agent), and a returned agent's reward is what it earned since it
+was last returned, so each agent's rewards add up to the episode return. RLlib then samples one
+router step per period and U expert steps (not K); vector wrappers that need every agent every
+step (SuperSuit's `pettingzoo_env_to_vec_env_v1`, TorchRL's `PettingZooWrapper`, which takes an
+absent agent for a dead one) need the default `due_only=False`.
 
 `box_actions=True` gives every agent a Box(−1, 1) action (heading θ = π·a; router scores; expert
 value → ratio index by |Ω| equal bins) and every observation one common range, so SuperSuit's
 `pad_observations_v0` → `pad_action_space_v0` → `agent_indicator_v0` →
 `pettingzoo_env_to_vec_env_v1` → `concat_vec_envs_v1` chain works with no clip or normalise
-wrapper. The constructor takes the AEC env's arguments (except `reward_at_turn`) and `due_only`.
+wrapper. The constructor is the AEC env's (`EpisodeViews`), switches `box_actions`,
+`reward_at_turn`, `action_mask`, `due_only`.
 """
 
 from __future__ import annotations
@@ -43,22 +52,12 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import (
-    RENDER_MODES,
-    Episode,
-    EpisodeViews,
-    check_flag,
-    check_options,
-    reject_max_cycles,
-    resolve_scenario,
-)
-from marl_uav.envs.spaces import EnvSpaces, check_expert, check_heading, check_scores
-from marl_uav.logits.table import LogitTable
+from marl_uav.envs.episode import RENDER_MODES, EpisodeViews, check_options
+from marl_uav.envs.spaces import check_expert, check_heading, check_scores, with_action_mask
 from marl_uav.sim.schedule import ROUTER, UAV, expert_name
 
 
-class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
+class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, Any, Any]):
     """The parallel env; see the module docstring."""
 
     metadata = {
@@ -67,40 +66,23 @@ class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
         "is_parallelizable": True,
         "render_fps": 4,
     }
+    VIEW = "parallel"
+    OPTIONS = frozenset({"box_actions", "reward_at_turn", "action_mask", "due_only"})
 
-    def __init__(
-        self,
-        scenario: ScenarioConfig | None = None,
-        *,
-        config_path: str | None = None,
-        overrides: list[str] | None = None,
-        split: str | None = None,
-        table: LogitTable | None = None,
-        box_actions: bool = False,
-        render_mode: str | None = None,
-        observe_entropy: bool | None = None,
-        due_only: bool = False,
-        max_cycles: int | None = None,
-    ) -> None:
-        reject_max_cycles(max_cycles)
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
-        box_actions = check_flag("box_actions", box_actions)
-        self.due_only = check_flag("due_only", due_only)
-        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
-        self._ep = Episode(cfg, table=table, split=split)
-        self._spaces = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=box_actions, due_flag=True)
-        self.box_actions = box_actions
-        self.render_mode = render_mode
-        self.possible_agents = list(self._spaces.agents)
+    def _build(self) -> None:
+        if self.due_only and not self.reward_at_turn:
+            raise ValueError(
+                "due_only=True: returns each agent's reward when it is next asked (reward_at_turn=True); "
+                "reward_at_turn=False needs every agent every step"
+            )
+        ep = self._ep
+        self._spaces = self._agent_spaces(due_flag=True)
         self.agents: list[str] = []
-        self.observation_spaces = self._spaces.observation
-        self.action_spaces = self._spaces.action
-        self.state_space = self._spaces.state
-        self._experts = [expert_name(k) for k in range(cfg.num_gds)]
-        self._renderer: Any = None
+        self._experts = [expert_name(k) for k in range(ep.num_gds)]
         self._last_turn: dict[str, int] = {}
-        self._pending: dict[str, float] = {}
+        self._since: dict[str, float] = {}  # return since the agent's last used action
+        self._pending: dict[str, float] = {}  # return earned and not yet delivered
+        self._selected: np.ndarray | None = None  # due_only: the router's choice, experts not yet asked
 
     def observation_space(self, agent: str) -> spaces.Space[Any]:
         return self.observation_spaces[agent]
@@ -109,35 +91,41 @@ class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
         return self.action_spaces[agent]
 
     def _due(self) -> list[str]:
-        """The live agents whose action the coming slot uses (all of them at a decision slot)."""
+        """The live agents asked for the coming step (whose action it may use)."""
         if not self.agents:
             return []
-        return list(self.agents) if self._ep.is_decision() else [UAV]
+        if not self._ep.is_decision():
+            return [UAV]
+        if not self.due_only:
+            return list(self.agents)
+        if self._selected is None:
+            return [ROUTER]
+        return [*(self._experts[k] for k in np.flatnonzero(self._selected)), UAV]
 
-    def _observations(self, who: list[str]) -> dict[str, np.ndarray]:
+    def _observations(self, who: list[str], due: list[str]) -> dict[str, Any]:
         ep = self._ep
-        due = 1.0 if ep.is_decision() else 0.0
+        d = set(due)
         o, u = ep.obs(), ep.uav_obs()
-        out = {}
+        out: dict[str, Any] = {}
         for a in who:
             src = u if a == UAV else o
             v = np.empty(len(src) + 1, dtype=np.float32)
-            v[0] = 1.0 if a == UAV else due
+            v[0] = 1.0 if a in d else 0.0
             v[1:] = src
-            out[a] = v
+            out[a] = with_action_mask(self.observation_spaces[a], v, a in d) if self.action_mask else v
         return out
 
     def _infos(self, who: list[str], due: list[str]) -> dict[str, dict[str, Any]]:
-        base, n, last, pend = self._ep.info, self._ep.slot, self._last_turn, self._pending
+        base, n, last, since = self._ep.info, self._ep.slot, self._last_turn, self._since
         d = set(due)
         return {
-            a: {**base, "slots_since_last_turn": n - last[a], "is_due": a in d, "return_since_last_turn": pend[a]}
+            a: {**base, "slots_since_last_turn": n - last[a], "is_due": a in d, "return_since_last_turn": since[a]}
             for a in who
         }
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
         check_options(options)
         self._ep.reset(seed)
         if seed is not None:
@@ -145,18 +133,20 @@ class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
                 self.action_spaces[a].seed(int(seed) + i)
         self.agents = list(self.possible_agents)
         self._last_turn = dict.fromkeys(self.agents, 0)
+        self._since = dict.fromkeys(self.agents, 0.0)
         self._pending = dict.fromkeys(self.agents, 0.0)
+        self._selected = None
         if self._renderer is not None:
             self._renderer.reset()
         due = self._due()  # reset returns every agent (PettingZoo's contract), due_only or not
-        return self._observations(self.agents), self._infos(self.agents, due)
+        return self._observations(self.agents, due), self._infos(self.agents, due)
 
     def step(
         self, actions: dict[str, Any]
-    ) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
+    ) -> tuple[dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
         ep = self._ep
         if not self.agents:
-            what = "reset() was not called yet" if ep.st is None else "the episode is over (all agents terminated)"
+            what = "reset() was not called yet" if ep.st is None else "the episode is over (all agents are done)"
             raise ValueError(f"step: {what}; call reset()")
         if not isinstance(actions, dict):
             raise ValueError(
@@ -168,10 +158,15 @@ class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
             raise ValueError(f"step: actions for unknown agents {extra}; expected agents {self.agents}")
         n = ep.slot
         decision = ep.is_decision()
-        # Check every due action before anything changes: a rejected step leaves the env as it was.
+        if self.due_only and decision and self._selected is None:
+            return self._router_step(actions, n)
+        # Check every used action before anything changes: a rejected step leaves the env as it was.
         if decision:
-            scores = check_scores(ROUTER, self._action(actions, ROUTER, n), self.action_spaces[ROUTER], ep.num_gds)
-            selected = ep.select(scores)
+            if self._selected is not None:  # due_only: the router chose in the step before
+                selected = self._selected
+            else:
+                sc = check_scores(ROUTER, self._action(actions, ROUTER, n), self.action_spaces[ROUTER], ep.num_gds)
+                selected = ep.select(sc)
             idx = np.zeros(ep.num_gds, dtype=np.int64)
             for k in np.flatnonzero(selected):
                 a = self._experts[k]
@@ -179,30 +174,63 @@ class CoInferenceParallelEnv(EpisodeViews, ParallelEnv[str, np.ndarray, Any]):
                     a, self._action(actions, a, n), self.action_spaces[a], self._spaces.num_ratios, self.box_actions
                 )
         theta = check_heading(UAV, self._action(actions, UAV, n), self.action_spaces[UAV], self.box_actions)
-        pending = self._pending
-        for a in self._due():  # their turn: what they earn from now on follows from this action
-            pending[a] = 0.0
+        used = [UAV]
         if decision:
-            self._last_turn[ROUTER] = n
-            for k in np.flatnonzero(selected):
-                self._last_turn[self._experts[k]] = n
+            used += [ROUTER] if self._selected is None else []
+            used += [self._experts[k] for k in np.flatnonzero(selected)]
+            for a in used:
+                self._last_turn[a] = n
             ep.decide(selected, idx)
+            self._selected = None
         self._last_turn[UAV] = n
+        since, pending = self._since, self._pending
+        for a in used:  # their turn: what they earn from now on follows from this action
+            since[a] = 0.0
         res = ep.advance(theta)
         r = float(res.reward_B[0])
         agents = self.agents
         for a in agents:
+            since[a] += r
             pending[a] += r
-        due = [] if res.done else self._due()
-        who = agents if (res.done or not self.due_only) else due
-        obs = self._observations(who)
+        terminated, truncated = self._ended()
+        end = terminated or truncated
+        due = [] if end else self._due()
+        who = agents if (end or not self.due_only) else due
+        obs = self._observations(who, due)
         infos = self._infos(who, due)
-        rewards = {a: pending[a] for a in who} if self.due_only else dict.fromkeys(agents, r)
-        terminations = dict.fromkeys(agents, bool(res.done))
-        truncations = dict.fromkeys(agents, False)
-        if res.done:
+        if not self.reward_at_turn:
+            rewards = dict.fromkeys(agents, r)
+        else:
+            paid = agents if end else (due if self.due_only else used)
+            rewards = {a: 0.0 for a in who}
+            for a in paid:
+                rewards[a], pending[a] = pending[a], 0.0
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, truncated)
+        if end:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
+
+    def _router_step(
+        self, actions: dict[str, Any], n: int
+    ) -> tuple[dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
+        """due_only, the first step of a decision slot: the router's; the world does not advance."""
+        ep = self._ep
+        scores = check_scores(ROUTER, self._action(actions, ROUTER, n), self.action_spaces[ROUTER], ep.num_gds)
+        self._selected = ep.select(scores)
+        self._last_turn[ROUTER] = n
+        self._since[ROUTER] = 0.0
+        due = self._due()
+        rewards = {a: self._pending[a] for a in due}
+        for a in due:
+            self._pending[a] = 0.0
+        obs = self._observations(due, due)
+        uav_obs = obs[UAV][1:] if not self.action_mask else obs[UAV]["observation"][1:]
+        k = ep.num_gds
+        uav_obs[-2 * k : -k] = self._selected  # the uav sees ξ of this period (ω is decided with it)
+        infos = self._infos(due, due)
+        agents = self.agents
+        return obs, rewards, dict.fromkeys(agents, False), dict.fromkeys(agents, False), infos
 
     @staticmethod
     def _action(actions: dict[str, Any], agent: str, slot: int) -> Any:

@@ -12,6 +12,7 @@ ratio index) and nothing else.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -212,3 +213,31 @@ def check_expert(agent: str, action: Any, space: spaces.Space[Any], num_ratios: 
     if not 0 <= idx < num_ratios:
         raise _bad(agent, space, f"a ratio index in [0, {num_ratios}); this one is out of range", action)
     return idx
+
+
+def masked_observation_spaces(
+    observation: Mapping[str, spaces.Space[Any]], action: Mapping[str, spaces.Space[Any]]
+) -> dict[str, spaces.Space[Any]]:
+    """The `action_mask=True` observation spaces (PettingZoo's convention): a Dict with the flat
+    `observation` and, for an agent with a Discrete action (the experts' ratio index), an
+    `action_mask` int8 (n,) vector — 1 for every index when the agent's action is used, only
+    index 0 when it is ignored (so a masked categorical policy has one choice there and learns
+    nothing from it)."""
+    out: dict[str, spaces.Space[Any]] = {}
+    for a, box in observation.items():
+        entries: dict[str, spaces.Space[Any]] = {"observation": box}
+        act = action[a]
+        if isinstance(act, spaces.Discrete):
+            entries["action_mask"] = spaces.Box(0, 1, (int(act.n),), dtype=np.int8)
+        out[a] = spaces.Dict(entries)
+    return out
+
+
+def with_action_mask(space: spaces.Space[Any], obs: np.ndarray, used: bool) -> dict[str, np.ndarray]:
+    """One agent's `action_mask=True` observation (see `masked_observation_spaces`)."""
+    out = {"observation": obs}
+    if isinstance(space, spaces.Dict) and "action_mask" in space.spaces:
+        n = int(space["action_mask"].shape[0])  # type: ignore[index]
+        mask = np.ones(n, dtype=np.int8) if used else np.eye(1, n, dtype=np.int8)[0]
+        out["action_mask"] = mask
+    return out
