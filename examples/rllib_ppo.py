@@ -1,13 +1,14 @@
 """RLlib PPO on the AEC env: three policies (uav, router, one expert policy shared by the experts).
 
 RLlib's `PettingZooEnv` wrapper reads `last()`, so the router and the experts get the return
-summed since their own last turn (the env's default reward mode) and RLlib samples one router
-step per period. Mixed spaces (Box headings and scores, Discrete expert ratios) are fine for
+delivered in their previous own step (the env's default `reward_at_turn=True`; `reward_at_turn=False`
+gives `last()` the return since their own last turn, one decision earlier) and RLlib samples one
+router step per period. Mixed spaces (Box headings and scores, Discrete expert ratios) are fine for
 RLlib; no box view needed. `view="parallel"` uses RLlib's `ParallelPettingZooEnv` on the
 parallel env with `due_only=True`: only the agents whose action counts are asked, so RLlib
-samples the router once per period there too (not every slot).
+samples the router once per period and U experts per decision there (not every slot, not K).
 
-    python -m examples.rllib_ppo --steps 20   (training iterations)
+    python -m examples.rllib_ppo --steps 40000   (agent-steps: ceil(steps / 2000) iterations)
 """
 
 from __future__ import annotations
@@ -55,10 +56,15 @@ def main(
 
 
 if __name__ == "__main__":
-    from examples._cli import cli
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a file from any directory
+    from examples._cli import cli, frames_for
 
     def run(a, ov):
-        out = main(a.steps, a.seed, ov, view=a.view)  # --steps = training iterations here
+        # RLlib trains in iterations of a 2000-step batch (AEC: one step is one agent's turn)
+        out = main(frames_for(a.steps, 2000), a.seed, ov, view=a.view)
         return "\n".join(f"{i} {r['env_runners'].get('episode_return_mean')}" for i, r in enumerate(out["results"]))
 
-    cli(__doc__, 20, run, lambda p: p.add_argument("--view", choices=["aec", "parallel"], default="aec"))
+    cli(__doc__, 40_000, run, lambda p: p.add_argument("--view", choices=["aec", "parallel"], default="aec"))

@@ -28,6 +28,10 @@ def main(steps: int = 20_000, seed: int = 0, algo: str = "sac", overrides: list[
 
 
 if __name__ == "__main__":
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a file from any directory
     from examples._cli import cli
 
     def run(a, ov):

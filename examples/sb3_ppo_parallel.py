@@ -40,6 +40,10 @@ def main(steps: int = 50_000, seed: int = 0, overrides: list[str] | None = None)
 
 
 if __name__ == "__main__":
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a file from any directory
     from examples._cli import cli
 
     cli(__doc__, 50_000, lambda a, ov: f"trained {main(a.steps, a.seed, ov)['timesteps']} agent-steps")

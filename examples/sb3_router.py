@@ -65,6 +65,10 @@ def main(
 
 
 if __name__ == "__main__":
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a file from any directory
     from examples._cli import cli
 
     def run(a: Any, ov: list[str] | None) -> str:

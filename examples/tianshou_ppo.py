@@ -3,8 +3,8 @@
 Tianshou's `PettingZooEnv` wants one observation and one action space for all agents: the box
 view (`box_actions=True`: every action Box(-1, 1), observations on one range) plus SuperSuit's
 `pad_observations_v0` and `pad_action_space_v0` give exactly that, with no clip wrapper.
-Tianshou reads the rewards dict after each step, so `reward_at_turn=True` gives the router and
-the experts their return in their own step (the env card's Rewards section). Library quirks:
+Tianshou reads the rewards dict after each step: the env's default `reward_at_turn=True` gives the
+router and the experts their return in their own step (the env card's Rewards section). Library quirks:
 Tianshou's `MultiAgentPolicy` is built with `action_scaling=False, action_bound_method=None`, so
 it does not apply its sub-policies' bounds and Gaussian samples leave [-1, 1]: clip them with
 `supersuit.clip_actions_v0` (the env never clips silently); Tianshou's `PettingZooEnv` is an
@@ -24,7 +24,7 @@ def make_env(overrides: list[str] | None = None) -> Any:
 
     import marl_uav
 
-    aec = marl_uav.env(overrides=overrides, box_actions=True, reward_at_turn=True)
+    aec = marl_uav.env(overrides=overrides, box_actions=True)
     # quirk: Tianshou's MultiAgentPolicy applies no action bounds, hence clip_actions_v0
     return PettingZooEnv(ss.clip_actions_v0(ss.pad_action_space_v0(ss.pad_observations_v0(aec))))
 
@@ -81,6 +81,10 @@ def main(
 
 
 if __name__ == "__main__":
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a file from any directory
     from examples._cli import cli
 
     def run(a, ov):

@@ -126,10 +126,16 @@ def main(
 
 
 if __name__ == "__main__":
-    from examples._cli import cli
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a file from any directory
+    import marl_uav
+    from examples._cli import cli, frames_for
 
     def run(a: Any, ov: list[str] | None) -> str:
-        out = main(a.steps, a.seed, ov)
+        # a TorchRL frame is one slot of one of the B episodes: every agent's action
+        out = main(frames_for(a.steps, len(marl_uav.raw_env(overrides=ov).possible_agents)), a.seed, ov)
         returns = ", ".join(f"{r:.2f}" for r in out["episode_returns"])
         return f"samples trained per group {out['trained_samples']}; mean episode return per batch: {returns}"
 

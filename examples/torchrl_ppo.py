@@ -4,13 +4,13 @@
 `use_mask=True` (required for AEC envs) each group's `mask` says which agent acts at a step. The
 box view gives every group a Box(-1, 1) action (a TanhNormal policy fits as it is).
 
-Rewards: TorchRL records, at each step, the rewards dict after the acting agent's step. In the
-default reward mode the team reward lands on the uav's steps, so the router's and experts' own
-steps carry 0; `reward_at_turn=True` delivers each agent's return in its own step instead (the
-env card's Rewards section says what that changes). This recipe computes the advantage over the
-whole time series from every step's reward (so either mode works) and trains each group on the
-steps where it acted: the AEC env's `mask`, or, on the parallel env, `is_due` at observation
-index 0.
+Rewards: TorchRL records, at each step, the rewards dict after the acting agent's step. The
+env's default `reward_at_turn=True` delivers each agent's return in its own step, so the router's
+and experts' own steps carry it; with `reward_at_turn=False` the team reward lands on the uav's
+steps and their own steps carry 0 (the env card's Rewards section). This recipe computes the
+advantage over the whole time series from every step's reward (so either mode works) and trains
+each group on the steps where it acted: the AEC env's `mask`, or, on the parallel env, `is_due`
+at observation index 0 (the parallel view rewards only used actions).
 
     python -m examples.torchrl_ppo --view aec --steps 20000
 """
@@ -124,9 +124,17 @@ def main(
 
 
 if __name__ == "__main__":
-    from examples._cli import cli
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a file from any directory
+    import marl_uav
+    from examples._cli import cli, frames_for
 
     def run(a, ov):
-        return f"{a.view}: samples trained per group {main(a.steps, a.seed, a.view, ov)['trained_samples']}"
+        # a TorchRL frame is one env step: one agent's turn (AEC), every agent's action (parallel)
+        per_frame = 1 if a.view == "aec" else len(marl_uav.raw_env(overrides=ov).possible_agents)
+        out = main(frames_for(a.steps, per_frame), a.seed, a.view, ov)
+        return f"{a.view}: samples trained per group {out['trained_samples']}"
 
     cli(__doc__, 20_000, run, lambda p: p.add_argument("--view", choices=["aec", "parallel"], default="aec"))

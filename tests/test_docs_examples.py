@@ -11,7 +11,7 @@ from marl_uav.sim import World, advance, reset
 
 
 def test_agents_base_composed_team_example_builds_and_acts() -> None:
-    # agents/base.py: `ComposedTeam(heading_part=learned, router=GreedyEntropyRouter(), experts=MaxFeasibleRatio())`
+    # the team of agents/base.py's example (its doctest runs in tests/test_team.py), driven through the sim
     team = ComposedTeam(heading_part=ReferenceFollower(), router=GreedyEntropyRouter(), experts=MaxFeasibleRatio())
     world = World.build(load_scenario(None, ["data.table=synthetic", "gds.count=3", "offload.max_offload=2"]))
     st = reset(world, [0, 1])

@@ -62,10 +62,10 @@ def _torchrl_episode(reward_at_turn: bool):
 
 
 def _replay_last(env, td) -> tuple[list[float], list[float]]:
-    """Replay TorchRL's actions on a default-mode env; last()'s reward at each router turn and
-    the episode's team rewards."""
+    """Replay TorchRL's actions on a reward_at_turn=False env; last()'s reward at each router turn
+    (the return since its own last turn) and the episode's team rewards."""
     groups = env.group_map
-    aec = marl_uav.env(overrides=S, box_actions=True)
+    aec = marl_uav.env(overrides=S, box_actions=True, reward_at_turn=False)
     aec.reset(seed=env._env.unwrapped.episode_seed)
     router_last, team, t = [], [], 0
     for agent in aec.agent_iter():
@@ -87,6 +87,8 @@ def _replay_last(env, td) -> tuple[list[float], list[float]]:
 
 
 def test_torchrl_router_reward_at_its_own_turns_equals_last() -> None:
+    """The default: TorchRL's router reward at each of its turns is the return since its previous
+    turn (what last() shows there with reward_at_turn=False)."""
     env, td = _torchrl_episode(reward_at_turn=True)
     router_last, team = _replay_last(env, td)
     acted = td["router", "mask"][:, 0]
@@ -100,9 +102,9 @@ def test_torchrl_router_reward_at_its_own_turns_equals_last() -> None:
         assert np.allclose(sums, sum(team), rtol=1e-5), g
 
 
-def test_torchrl_default_mode_router_gets_zero_at_its_own_turns_but_the_info_carries_it() -> None:
-    """Why reward_at_turn exists: in the default mode the router's own steps carry 0; the info
-    return_since_last_turn recorded at the step before each router turn is last()'s value."""
+def test_torchrl_slot_mode_router_gets_zero_at_its_own_turns_but_the_info_carries_it() -> None:
+    """Why reward_at_turn=True is the default: with reward_at_turn=False the router's own steps carry
+    0; the info return_since_last_turn recorded at the step before each router turn is last()'s value."""
     env, td = _torchrl_episode(reward_at_turn=False)
     router_last, _ = _replay_last(env, td)
     acted = td["router", "mask"][:, 0]
@@ -150,3 +152,38 @@ def test_rllib_ppo_recipe(view: str) -> None:
     # turn, on the parallel env because due_only asks only the due agents
     assert 0 < sampled["router"] < sampled["uav"] / 2, sampled
     assert np.isfinite(out["results"][0]["env_runners"]["episode_return_mean"])
+
+
+def test_the_consumer_table_is_what_each_installed_library_reads() -> None:
+    """docs/ecosystem.md's consumer table, regenerated: for every installed library the router's
+    and the experts' own steps carry non-zero rewards in the default configuration, with the
+    counts the committed table shows (`python -m examples.consumer_table --write` rewrites it).
+    A library that is not installed is skipped: its committed row stays as measured elsewhere."""
+    from examples import consumer_table as ct
+
+    results = ct.measure()
+    rows = ct.committed_rows()
+    assert set(rows) == {name for name, *_ in ct.LIBRARIES}
+    assert results["PettingZoo `last()`"] is not None  # a dependency of the env: always measured
+    for name, got in results.items():
+        if got is None:
+            continue
+        _, counts = got
+        for group in ("router", "experts"):
+            assert 0 < counts[group][0] <= counts[group][1], (name, group, counts)
+        assert f"| {ct._cell(counts['router'])} | {ct._cell(counts['experts'])} |" in rows[name], (name, counts)
+
+
+def test_a_recipe_runs_from_any_working_directory(tmp_path) -> None:
+    pytest.importorskip("stable_baselines3")
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    recipe = Path(__file__).resolve().parents[1] / "examples" / "sb3_joint.py"
+    cmd = [sys.executable, str(recipe), "--algo", "td3", "--steps", "8", "--synthetic"]
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.startswith("td3: 8 steps")
+    help_text = subprocess.run([*cmd[:2], "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=300).stdout
+    assert "agent-steps" in " ".join(help_text.split())

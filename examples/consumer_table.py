@@ -1,0 +1,215 @@
+"""What each library's router and experts read at their own steps, in the default configuration.
+
+For every library that is installed, one seeded episode with random actions goes through the
+library's own wrapper — the same glue as its recipe — and counts the steps where the router (and
+an expert) acted and the reward the library hands it for that step is non-zero:
+
+* PettingZoo AEC: `last()` at the agent's turn (what RLlib's `PettingZooEnv` returns too);
+* TorchRL `PettingZooWrapper` (AEC box view): the group's reward at the steps its `mask` marks;
+* Tianshou `PettingZooEnv` (AEC box view, padded): the acting agent's entry of the step's rewards;
+* SB3 via SuperSuit (parallel box view): the agent's vec-env reward at the steps it was due;
+* RLlib `PettingZooEnv`: the reward dict of the step that returns the agent's next observation.
+
+`python -m examples.consumer_table [--write]` prints the table (`--write` puts it into
+docs/ecosystem.md between its markers); `tests/test_ecosystem.py` checks that every installed
+library's counts are > 0 and equal the committed table.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import importlib.util
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200", "flight.num_slots=16", "flight.mission_s=20.0"]
+"""The synthetic logit table and a 16-slot mission (4 decisions): short enough for CI."""
+SEED = 4
+DOC = Path(__file__).resolve().parents[1] / "docs" / "ecosystem.md"
+BEGIN, END = "<!-- consumer-rewards:begin -->", "<!-- consumer-rewards:end -->"
+
+Counts = dict[str, tuple[int, int]]
+"""group ("router", "experts") → (own steps with a non-zero reward, own steps)."""
+
+
+def _add(counts: dict[str, list[int]], agent: str, reward: float) -> None:
+    group = "router" if agent == "router" else ("experts" if agent.startswith("expert_") else None)
+    if group is not None:
+        c = counts.setdefault(group, [0, 0])
+        c[0] += int(reward != 0.0)
+        c[1] += 1
+
+
+def _done(counts: dict[str, list[int]]) -> Counts:
+    return {g: (c[0], c[1]) for g, c in sorted(counts.items(), reverse=True)}
+
+
+def pettingzoo_last() -> Counts:
+    import marl_uav
+
+    env = marl_uav.env(overrides=SYNTHETIC)
+    env.reset(seed=SEED)
+    counts: dict[str, list[int]] = {}
+    for agent in env.agent_iter():
+        _, reward, term, trunc, _ = env.last()
+        if term or trunc:
+            env.step(None)
+            continue
+        _add(counts, agent, float(reward))
+        env.step(env.action_space(agent).sample())
+    return _done(counts)
+
+
+def torchrl_wrapper() -> Counts:
+    import torch
+
+    from examples.torchrl_ppo import make_env
+
+    torch.manual_seed(SEED)
+    env = make_env("aec", SYNTHETIC, seed=SEED)
+    td = env.rollout(max_steps=10_000)
+    counts: dict[str, list[int]] = {}
+    for group, members in env.group_map.items():
+        mask = td[group, "mask"].numpy()
+        reward = td["next", group, "reward"][..., 0].numpy()
+        for i, agent in enumerate(members):
+            for r in reward[mask[:, i], i]:
+                _add(counts, agent, float(r))
+    return _done(counts)
+
+
+def tianshou_env() -> Counts:
+    from examples.tianshou_ppo import make_env
+
+    env = make_env(SYNTHETIC)
+    obs, _ = env.reset(seed=SEED)
+    space = env.action_space
+    space.seed(SEED)
+    counts: dict[str, list[int]] = {}
+    done = False
+    while not done:
+        agent = obs["agent_id"]
+        obs, rewards, term, trunc, _ = env.step(space.sample())
+        _add(counts, agent, float(rewards[env.agent_idx[agent]]))
+        done = bool(term or trunc)
+    return _done(counts)
+
+
+def sb3_supersuit() -> Counts:
+    from examples.sb3_ppo_parallel import make_vec_env
+
+    venv = make_vec_env(n_envs=1, overrides=SYNTHETIC)
+    agents = list(venv.venv.vec_envs[0].par_env.possible_agents)
+    obs, _ = venv.venv.reset(seed=SEED)
+    venv.action_space.seed(SEED)
+    counts: dict[str, list[int]] = {}
+    for _ in range(venv.venv.vec_envs[0].par_env.unwrapped.scenario.flight.num_slots):
+        due = obs[:, 0] == 1.0  # is_due at observation index 0
+        obs, rewards, dones, _ = venv.step(np.stack([venv.action_space.sample() for _ in agents]))
+        for i, agent in enumerate(agents):
+            if due[i]:
+                _add(counts, agent, float(rewards[i]))
+    return _done(counts)
+
+
+def rllib_env() -> Counts:
+    from ray.rllib.env.wrappers.pettingzoo_env import PettingZooEnv
+
+    import marl_uav
+
+    env = PettingZooEnv(marl_uav.env(overrides=SYNTHETIC))
+    obs, _ = env.reset(seed=SEED)
+    env.action_space.seed(SEED)
+    counts: dict[str, list[int]] = {}
+    rew: dict[str, float] = {}
+    while obs:
+        agent = next(iter(obs))  # RLlib credits rew[agent] to the agent's previous action
+        if agent in rew:
+            _add(counts, agent, float(rew[agent]))
+        obs, rew, term, trunc, _ = env.step({agent: env.action_space[agent].sample()})
+        if term.get("__all__") or trunc.get("__all__"):
+            break
+    return _done(counts)
+
+
+LIBRARIES: list[tuple[str, str, str, str, Callable[[], Counts]]] = [
+    ("PettingZoo `last()`", "pettingzoo", "AEC", "0", pettingzoo_last),
+    ("TorchRL `PettingZooWrapper`", "torchrl", "AEC `box_actions=True`", "1", torchrl_wrapper),
+    ("Tianshou `PettingZooEnv`", "tianshou", "AEC `box_actions=True`, padded", "1 (pad, pad, clip)", tianshou_env),
+    ("SB3 via SuperSuit", "stable_baselines3", "parallel `box_actions=True`", "3 (the chain)", sb3_supersuit),
+    ("RLlib `PettingZooEnv`", "ray", "AEC", "1", rllib_env),
+]
+"""(library, module it needs, view, glue lines, measurement)."""
+
+
+def _version(module: str) -> str | None:
+    if importlib.util.find_spec(module) is None:
+        return None
+    dist = {"stable_baselines3": "stable-baselines3"}.get(module, module)
+    return importlib.metadata.version(dist)
+
+
+def measure() -> dict[str, tuple[str, Counts] | None]:
+    """library → (version, counts), or None where it is not installed."""
+    out: dict[str, tuple[str, Counts] | None] = {}
+    for name, module, _, _, fn in LIBRARIES:
+        version = _version(module)
+        out[name] = None if version is None else (version, fn())
+    return out
+
+
+def _cell(c: tuple[int, int] | None) -> str:
+    return "—" if c is None else f"{c[0]} of {c[1]}"
+
+
+def table(results: dict[str, tuple[str, Counts] | None], previous: dict[str, str] | None = None) -> str:
+    """The markdown table; a library not installed keeps its `previous` row (or says not run)."""
+    lines = [
+        "| library | version | view (default switches) | glue lines | router: own steps with reward ≠ 0 | "
+        "experts: own steps with reward ≠ 0 |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, _, view, glue, _ in LIBRARIES:
+        got = results.get(name)
+        if got is None:
+            lines.append(
+                (previous or {}).get(name) or f"| {name} | not installed | {view} | {glue} | not run | not run |"
+            )
+            continue
+        version, counts = got
+        router, experts = counts.get("router"), counts.get("experts")
+        lines.append(f"| {name} | {version} | {view} | {glue} | {_cell(router)} | {_cell(experts)} |")
+    return "\n".join(lines)
+
+
+def committed_rows(text: str | None = None) -> dict[str, str]:
+    """The committed table's rows by library name."""
+    text = DOC.read_text() if text is None else text
+    block = text.split(BEGIN, 1)[1].split(END, 1)[0]
+    return {row.split("|")[1].strip(): row for row in block.strip().splitlines()[2:]}
+
+
+def write(results: dict[str, tuple[str, Counts] | None]) -> None:
+    text = DOC.read_text()
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    DOC.write_text(f"{head}{BEGIN}\n{table(results, committed_rows(text))}\n{END}{tail}")
+
+
+def main(write_doc: bool = False) -> dict[str, tuple[str, Counts] | None]:
+    results = measure()
+    if write_doc:
+        write(results)
+    return results
+
+
+if __name__ == "__main__":
+    import argparse
+
+    p = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    p.add_argument("--write", action="store_true", help="write the table into docs/ecosystem.md")
+    a = p.parse_args()
+    res = main(a.write)
+    print(table(res, committed_rows()))
