@@ -139,15 +139,20 @@ LIBRARIES: list[tuple[str, str, str, str, Callable[[], Counts]]] = [
     ("TorchRL `PettingZooWrapper`", "torchrl", "AEC `box_actions=True`", "1", torchrl_wrapper),
     ("Tianshou `PettingZooEnv`", "tianshou", "AEC `box_actions=True`, padded", "1 (pad, pad, clip)", tianshou_env),
     ("SB3 via SuperSuit", "stable_baselines3", "parallel `box_actions=True`", "3 (the chain)", sb3_supersuit),
-    ("RLlib `PettingZooEnv`", "ray", "AEC", "1", rllib_env),
+    ("RLlib `PettingZooEnv`", "ray.rllib", "AEC", "1", rllib_env),
 ]
 """(library, module it needs, view, glue lines, measurement)."""
 
 
 def _version(module: str) -> str | None:
-    if importlib.util.find_spec(module) is None:
+    """The installed version of the library behind `module`, or None where it cannot be imported
+    (not installed, or installed without what it needs: `ray` without RLlib's `dm-tree`)."""
+    try:
+        importlib.import_module(module)
+    except ImportError:
         return None
-    dist = {"stable_baselines3": "stable-baselines3"}.get(module, module)
+    top = module.split(".")[0]
+    dist = {"stable_baselines3": "stable-baselines3"}.get(top, top)
     return importlib.metadata.version(dist)
 
 

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from marl_uav.config import ScenarioConfig, load_scenario
+from marl_uav.envs.spaces import EnvSpaces, masked_observation_spaces
 from marl_uav.logits.table import LogitTable
 from marl_uav.sim import core
 from marl_uav.sim.observe import ObsLayout, global_state, observation, uav_observation
@@ -280,8 +281,6 @@ class EpisodeViews:
     def _agent_spaces(self, *, due_flag: bool) -> Any:
         """The multi-agent views' spaces (`possible_agents`, `action_spaces`, `observation_spaces`
         — Dicts with `action_mask=True` —, `state_space`); returns the `EnvSpaces`."""
-        from marl_uav.envs.spaces import EnvSpaces, masked_observation_spaces
-
         if self.action_mask and self.box_actions:
             raise ValueError("action_mask=True: masks the experts' Discrete ratio index; box_actions=True has none")
         sp = EnvSpaces.build(self._ep.world, self._ep.layout, box_actions=self.box_actions, due_flag=due_flag)
