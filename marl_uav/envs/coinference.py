@@ -31,7 +31,8 @@ period's ξ and ω; `advance` runs when `uav` acts.
 o[n] = (n/N, q[n] normalised by the area, t_1..t_K / log C) — the paper's o[n]
 (`observation.extra_features` appends per-GD rates / r_max and GD positions relative to the
 UAV; `observation.outlook` then each GD's channel outlook for the period on the duty path:
-capacity share and fitting ratio, `marl_uav.sim.observe.duty_outlook`). `uav` sees o[n] ⊕ ξ (K) ⊕ ω (K) of the current period (zeros before its decision).
+capacity share and fitting ratio, `marl_uav.sim.observe.duty_outlook`). `uav` sees
+o[n] ⊕ ξ (K) ⊕ ω (K) of the current period (zeros before its decision).
 HDRL-UE: `raw_env(observe_entropy=False)` (or the config's `observation.observe_entropy=false`)
 zeroes the entropies. Bounds come from `ObsLayout` (config only). `observe(agent)` is valid for
 every agent at every step, also after the end (then n/N = 1); each call returns a fresh array.
