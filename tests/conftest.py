@@ -34,6 +34,19 @@ TINY_TRAIN = [
 """A tiny training budget (6 episodes, updates from the third) on the tiny scenario."""
 
 
+TINY_SHORT = [
+    "train.episodes=4",
+    "train.warmup_episodes=2",
+    "train.batch_episodes=2",
+    "train.replay_episodes=4",
+    "train.checkpoint_every=0",
+    "train.tensorboard=false",
+    "eval.episodes=2",
+]
+"""An even shorter training budget (4 episodes, no checkpoints) for tests that only need a
+trained policy to exist."""
+
+
 PAPER_UPDATE = Path(__file__).resolve().parents[1] / "configs" / "train" / "paper_update.yaml"
 """The paper-exact update path (every learning switch at the paper's value)."""
 

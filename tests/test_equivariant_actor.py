@@ -17,7 +17,7 @@ from marl_uav.schema import ConfigError
 from marl_uav.training.config import load_run_config
 from marl_uav.training.trainer import build_learner, train
 
-from .conftest import TINY_RUN_SCENARIO
+from .conftest import TINY_RUN_SCENARIO, TINY_SHORT
 
 EQ = ["train.actor_arch=equivariant", "scenario.observation.extra_features=true"]
 
@@ -187,13 +187,7 @@ def test_a_trained_equivariant_policy_is_evaluated_at_another_k(tmp_path: Path) 
         *EQ,
         "train.critic_arch=factorised",
         "train.team.heading=reference_follower",
-        "train.episodes=4",
-        "train.warmup_episodes=2",
-        "train.batch_episodes=2",
-        "train.replay_episodes=4",
-        "train.checkpoint_every=0",
-        "train.tensorboard=false",
-        "eval.episodes=2",
+        *TINY_SHORT,
     ]
     run = train(load_run_config(None, tiny), tmp_path / "k3", progress=False)
     ev = evaluate_run(run, load=at_gds(5, 3))

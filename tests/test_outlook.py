@@ -25,6 +25,14 @@ from marl_uav.training.trainer import train
 
 from .conftest import TINY_TRAIN, small_scenario
 
+STRUCTURED_CHANNEL = [
+    "scenario.observation.outlook=true",
+    "scenario.observation.extra_features=true",
+    "train.actor_arch=equivariant",
+    "train.critic_arch=factorised",
+]
+"""configs/train/structured_channel.yaml without the mask, as --set overrides."""
+
 LOG_DISTANCE = ChannelConfig(model="log_distance", path_loss_exponent=5.0, ref_distance_m=100.0)
 
 
@@ -121,13 +129,7 @@ def test_factorised_critic_features_append_the_outlook() -> None:
 
 
 def test_training_with_the_outlook_is_deterministic(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    over = [
-        *TINY_TRAIN,
-        "scenario.observation.outlook=true",
-        "scenario.observation.extra_features=true",
-        "train.actor_arch=equivariant",
-        "train.critic_arch=factorised",
-    ]
+    over = [*TINY_TRAIN, *STRUCTURED_CHANNEL]
     hashes = []
     for i in range(2):
         cfg = load_run_config(None, over)
@@ -178,15 +180,7 @@ def test_masked_experts_attempt_only_ratios_the_outlook_allows(tmp_path) -> None
     from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
     from marl_uav.training.evaluate import load_policy
 
-    over = [
-        *TINY_TRAIN,
-        "scenario.observation.outlook=true",
-        "scenario.observation.extra_features=true",
-        "train.actor_arch=equivariant",
-        "train.critic_arch=factorised",
-        "train.expert_mask=outlook",
-        "train.team.heading=reference_follower",
-    ]
+    over = [*TINY_TRAIN, *STRUCTURED_CHANNEL, "train.expert_mask=outlook", "train.team.heading=reference_follower"]
     run = train(load_run_config(None, over), tmp_path / "ft", progress=False)
     cfg, team = load_policy(run)
     world = evaluation_world(cfg.scenario, cfg.eval)

@@ -10,10 +10,10 @@ import pytest
 
 from agents.base import ComposedTeam
 from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
-from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
+from marl_uav.evaluation.metrics import agreement, evaluate_team, evaluation_world
 from marl_uav.training.config import load_run_config
 from marl_uav.training.evaluate import load_policy
-from marl_uav.training.part_swap import agreement, learned_groups, part_report, swapped
+from marl_uav.training.part_swap import learned_groups, part_report, swapped
 from marl_uav.training.trainer import train
 
 from .conftest import TINY_TRAIN

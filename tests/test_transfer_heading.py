@@ -15,7 +15,7 @@ from marl_uav.training.evaluate import evaluate_run
 from marl_uav.training.trainer import train
 from marl_uav.training.transfer import at_gds, transferred_config, transferred_learner
 
-from .conftest import TINY_RUN_SCENARIO
+from .conftest import TINY_RUN_SCENARIO, TINY_SHORT
 
 EQ = ["train.actor_arch=equivariant", "scenario.observation.extra_features=true"]
 
@@ -25,13 +25,7 @@ def test_hdrl_moe_inference_actor_transfers_onto_the_reference_path(tmp_path: Pa
         *TINY_RUN_SCENARIO,
         *EQ,
         "train.critic_arch=factorised",
-        "train.episodes=4",
-        "train.warmup_episodes=2",
-        "train.batch_episodes=2",
-        "train.replay_episodes=4",
-        "train.checkpoint_every=0",
-        "train.tensorboard=false",
-        "eval.episodes=2",
+        *TINY_SHORT,
     ]
     cfg = load_run_config(None, tiny)
     assert cfg.train.team.learns_heading

@@ -96,6 +96,13 @@ def served_distances(world: World, traj_BN2: np.ndarray, attempt_BPK: np.ndarray
         return tot / cnt, tot_ref / cnt
 
 
+def agreement(attempts_BPK: np.ndarray, other_BPK: np.ndarray) -> float | None:
+    """Share of the attempts (True entries of `attempts_BPK`) that `other_BPK` makes too; None
+    without attempts."""
+    att = int(attempts_BPK.sum())
+    return float((attempts_BPK & other_BPK).sum()) / att if att else None
+
+
 def greedy_agreement(world: World, ro: Rollout) -> float | None:
     """Share of upload attempts whose GD is among its period's top-U local entropies (what the
     greedy-entropy router would pick); None without attempts. Label-free."""
@@ -104,8 +111,7 @@ def greedy_agreement(world: World, ro: Rollout) -> float | None:
     top = np.argsort(-ent, axis=2, kind="stable")[:, :, :u]
     greedy = np.zeros(ent.shape, dtype=bool)
     np.put_along_axis(greedy, top, True, axis=2)
-    att = int(ro.offloaded_BPK.sum())
-    return float((ro.offloaded_BPK & greedy).sum()) / att if att else None
+    return agreement(ro.offloaded_BPK, greedy)
 
 
 def compute_metrics(world: World, ro: Rollout) -> dict[str, Any]:

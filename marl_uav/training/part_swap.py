@@ -25,12 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agents.base import ComposedTeam, TeamPolicy
 from agents.heuristics import GreedyEntropyRouter, LocalOnly, MaxFeasibleRatio, ReferenceFollower
 from marl_uav.evaluation.bounds import bayes_on_paths, fitted_gain
-from marl_uav.evaluation.metrics import EvalResult, evaluate_team, evaluation_world
+from marl_uav.evaluation.metrics import EvalResult, agreement, evaluate_team, evaluation_world
 from marl_uav.sim.world import World
 from marl_uav.training.config import RunConfig
 from marl_uav.training.evaluate import load_policy
@@ -77,12 +75,6 @@ class PartReport:
             "worth_points": self.worth,
             "flight_value_points": self.flight_value,
         }
-
-
-def agreement(team_BPK: np.ndarray, other_BPK: np.ndarray) -> float | None:
-    """Share of the True entries of `team_BPK` (attempts) that are True in `other_BPK` too."""
-    att = int(team_BPK.sum())
-    return float((team_BPK & other_BPK).sum()) / att if att else None
 
 
 def learned_groups(cfg: RunConfig) -> list[str]:
