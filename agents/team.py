@@ -1,7 +1,7 @@
 """The one builder from a `TeamSpec` to the parts that act, and how each agent id is driven.
 
-`build_team(spec, uav, inference) -> TeamParts`: for each agent group either a learned network
-(the trainer's `uav` / `inference` actor) or the heuristic part the spec names. Every path that
+`build_team(spec, policy) -> TeamParts`: for each agent group either a learned network of the
+run's `agents.policy.Policy` (its `uav` / `inference` actor) or the heuristic part the spec names. Every path that
 acts goes through it:
 
 * the trainer's batched collector — `explore_selection`, `explore_ratios`, `explore_heading`
@@ -27,7 +27,6 @@ import numpy as np
 
 from agents.aec import part_agents, rank_scores, sim_of
 from agents.base import Agent, ComposedTeam, ExpertPart, HeadingPart, RouterPart
-from agents.equivariant import EquivariantMoE
 from agents.heuristics import (
     FixedRatio,
     GreedyEntropyRouter,
@@ -49,7 +48,8 @@ from agents.learned import (
     inference_logits,
     to_action_heading,
 )
-from agents.networks import InferenceActor, MoEInference, MonolithicInference, NumpyInference, NumpyUAVActor, UAVActor
+from agents.networks import InferenceActor, NumpyInference, NumpyUAVActor, UAVActor
+from agents.policy import Policy, frozen_inference, frozen_uav
 from agents.team_spec import TeamSpec, is_import_path, make_part
 from marl_uav.sim.offload import top_u
 from marl_uav.sim.schedule import ROUTER, UAV, expert_name
@@ -90,19 +90,15 @@ class TeamParts:
     router_part: RouterPart | None = None
     expert_part: ExpertPart | None = None
     relaxation: str = "softmax"
-    """How a learned router's ẑ_ξ is relaxed for the critic (`train.relaxation`)."""
+    """How a learned router's ẑ_ξ is relaxed for the critic (`Policy.relaxation`)."""
 
     def frozen(self) -> TeamParts:
         """The same parts with the networks replaced by numpy snapshots (fast small-batch acting;
         take one per collection, after the last update)."""
         return TeamParts(
             spec=self.spec,
-            uav=NumpyUAVActor(self.uav) if isinstance(self.uav, UAVActor) else self.uav,
-            inference=(
-                NumpyInference(self.inference)
-                if isinstance(self.inference, (MoEInference, MonolithicInference, EquivariantMoE))
-                else self.inference
-            ),
+            uav=frozen_uav(self.uav),
+            inference=frozen_inference(self.inference),
             heading_part=self.heading_part,
             router_part=self.router_part,
             expert_part=self.expert_part,
@@ -209,16 +205,11 @@ def _need(x: Any, what: str) -> Any:
     return x
 
 
-def build_team(
-    spec: TeamSpec,
-    uav: UAVActor | NumpyUAVActor | None,
-    inference: InferenceActor | NumpyInference | None,
-    *,
-    relaxation: str = "softmax",
-) -> TeamParts:
-    """The parts of `spec`: the given networks for its learned groups (required there, ignored
-    elsewhere), a fresh heuristic part (or the spec's own import-path part) for every other group.
-    `relaxation`: `train.relaxation`."""
+def build_team(spec: TeamSpec, policy: Policy | None = None) -> TeamParts:
+    """The parts of `spec`: the policy's networks for its learned groups (required there, ignored
+    elsewhere), a fresh heuristic part (or the spec's own import-path part) for every other group."""
+    policy = policy or Policy()
+    uav, inference = policy.uav, policy.inference
     if spec.learns_heading and uav is None:
         raise ValueError("build_team: train.team.heading=learned needs a UAV actor")
     if spec.learns_inference and inference is None:
@@ -230,7 +221,7 @@ def build_team(
         heading_part=None if spec.learns_heading else _part(spec, "heading", HEADINGS),
         router_part=None if spec.learns_router else _part(spec, "router", ROUTERS),
         expert_part=None if spec.learns_experts else _part(spec, "experts", EXPERTS),
-        relaxation=relaxation,
+        relaxation=policy.relaxation,
     )
 
 

@@ -11,19 +11,18 @@ from hypothesis import strategies as st
 
 from agents.learned import PI32, explore_decision, greedy_decision, to_action_heading
 from agents.networks import (
-    Critics,
     GroupedExperts,
     MoEInference,
     MonolithicInference,
     NumpyInference,
     NumpyUAVActor,
     UAVActor,
-    action_dim,
-    assemble_action,
 )
 from marl_uav.sim.observe import ObsLayout
+from marl_uav.training.build import build_learner
 from marl_uav.training.config import load_run_config
-from marl_uav.training.trainer import build_learner
+from marl_uav.training.critics import Critics, action_dim, assemble_action
+from marl_uav.training.replay import ReplayBatch
 
 from .conftest import PAPER_UPDATE, TINY_RUN_SCENARIO
 
@@ -115,7 +114,7 @@ def test_numpy_snapshot_matches_torch(cls: type) -> None:
     np.testing.assert_allclose(NumpyUAVActor(uav)(y), uav(torch.from_numpy(y)).detach().numpy(), atol=1e-5)
 
 
-def _batch(learner, world, rng: np.random.Generator, b: int = 6) -> dict[str, torch.Tensor]:  # type: ignore[no-untyped-def]
+def _batch(learner, world, rng: np.random.Generator, b: int = 6) -> ReplayBatch:  # type: ignore[no-untyped-def]
     layout = ObsLayout.of(world)
     n, p, k, w = world.num_slots, world.schedule.num_periods, world.num_gds, len(world.ratios_W)
     f = np.float32
@@ -126,31 +125,31 @@ def _batch(learner, world, rng: np.random.Generator, b: int = 6) -> dict[str, to
     zom = rng.dirichlet(np.ones(w), size=(b, p, k)).astype(f)
     zxi = rng.dirichlet(np.ones(k), size=(b, p)).astype(f)
     data = {
-        "obs": rng.uniform(size=(b, n, layout.obs_dim)).astype(f),
-        "uav_obs": rng.uniform(size=(b, n, layout.uav_dim)).astype(f),
-        "theta": rng.uniform(-3, 3, size=(b, n)).astype(f),
-        "r_inf": -rng.uniform(size=(b, n)).astype(f),
-        "r_local": -rng.uniform(size=(b, n)).astype(f),
-        "dev_km2": rng.uniform(size=(b, n)).astype(f),
-        "zxi": zxi,
-        "zom": zom,
-        "xi": xi,
-        "fingerprint": rng.uniform(size=(b, 1)).astype(f),
+        "obs_BND": rng.uniform(size=(b, n, layout.obs_dim)).astype(f),
+        "uav_obs_BNU": rng.uniform(size=(b, n, layout.uav_dim)).astype(f),
+        "theta_BN": rng.uniform(-3, 3, size=(b, n)).astype(f),
+        "r_inf_BN": -rng.uniform(size=(b, n)).astype(f),
+        "r_local_BN": -rng.uniform(size=(b, n)).astype(f),
+        "dev_km2_BN": rng.uniform(size=(b, n)).astype(f),
+        "zxi_BPK": zxi,
+        "zom_BPKW": zom,
+        "xi_BPK": xi,
+        "fingerprint_B1": rng.uniform(size=(b, 1)).astype(f),
     }
-    return {key: torch.from_numpy(v) for key, v in data.items()}
+    return ReplayBatch(**{key: torch.from_numpy(v) for key, v in data.items()})
 
 
 def test_masked_gradients_reach_only_selected_experts() -> None:
     """With the paper's mask (the stored ξ) an expert never selected in the batch gets exactly
-    zero gradient. (With `consistent_decisions` the mask is each fresh sample's own top-U, so
-    the property holds per sample: tests/test_train_update.py pins that mask.)"""
+    zero gradient. (On our path the mask is each fresh sample's own top-U, so the property
+    holds per sample: tests/test_train_update.py pins that mask.)"""
     from marl_uav.training.collector import Exploration
 
     cfg = load_run_config(PAPER_UPDATE, TINY)
     learner, world = build_learner(cfg)
     batch = _batch(learner, world, np.random.default_rng(0))
     learner.update(batch, 0.05, Exploration(0.5, 0.5, 0.1))
-    experts = learner.inference.experts  # type: ignore[union-attr]
+    experts = learner.policy.inference.experts  # type: ignore[union-attr]
     for layer in (experts.l1, experts.l2, experts.l3):
         g_w, g_b = layer.weight.grad, layer.bias.grad
         assert g_w is not None and g_b is not None
@@ -158,7 +157,7 @@ def test_masked_gradients_reach_only_selected_experts() -> None:
             assert torch.count_nonzero(g_w[k]) == 0 and torch.count_nonzero(g_b[k]) == 0
         for k in (0, 1, 3):
             assert torch.count_nonzero(g_w[k]) > 0
-    gating = learner.inference.gating[0].weight.grad  # type: ignore[union-attr,index]
+    gating = learner.policy.inference.gating[0].weight.grad  # type: ignore[union-attr,index]
     assert gating is not None and torch.count_nonzero(gating) > 0
 
 
@@ -175,10 +174,10 @@ def test_a_heuristic_half_of_the_moe_gets_no_gradient(team: str, frozen: str, le
     from marl_uav.training.collector import Exploration
 
     learner, world = build_learner(load_run_config(None, [*TINY, team]))
-    assert isinstance(learner.inference, MoEInference)
+    assert isinstance(learner.policy.inference, MoEInference)
     learner.update(_batch(learner, world, np.random.default_rng(0)), 0.05, Exploration(0.5, 0.5, 0.1))
-    assert all(p.grad is None for p in getattr(learner.inference, frozen).parameters())
-    grads = [p.grad for p in getattr(learner.inference, learning).parameters()]
+    assert all(p.grad is None for p in getattr(learner.policy.inference, frozen).parameters())
+    grads = [p.grad for p in getattr(learner.policy.inference, learning).parameters()]
     assert all(g is not None for g in grads) and any(torch.count_nonzero(g) > 0 for g in grads if g is not None)
 
 
@@ -187,11 +186,11 @@ def test_monolithic_network_is_not_masked() -> None:
 
     cfg = load_run_config(None, [*TINY, "train.team.inference_net=monolithic"])
     learner, world = build_learner(cfg)
-    assert isinstance(learner.inference, MonolithicInference) and not learner.masked
+    assert isinstance(learner.policy.inference, MonolithicInference) and not learner.masked
     batch = _batch(learner, world, np.random.default_rng(0))
     learner.update(batch, 0.05, Exploration(0.5, 0.5, 0.1))
     k, w = world.num_gds, len(world.ratios_W)
-    out_w = learner.inference.net[-1].weight.grad  # (K + K·W, hidden)
+    out_w = learner.policy.inference.net[-1].weight.grad  # (K + K·W, hidden)
     assert out_w is not None
     ratio_rows = out_w[k:].reshape(k, w, -1)
     assert all(torch.count_nonzero(ratio_rows[j]) > 0 for j in range(k))  # every GD's ratio logits learn

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from marl_uav.training.build import build_learner
 from marl_uav.training.config import load_run_config
 from marl_uav.training.diagnostics import DiagnosticStates, _row_corr, rank_corr_ceiling
-from marl_uav.training.trainer import build_learner
 
 TRADEOFF = Path(__file__).resolve().parents[1] / "configs" / "tradeoff.yaml"
 

@@ -14,8 +14,9 @@ import torch
 from agents.equivariant import CONTEXT_COLS, MASKED_LOGIT, EquivariantMoE, gd_feature_width, per_gd_observation
 from agents.networks import NumpyInference
 from marl_uav.schema import ConfigError
+from marl_uav.training.build import build_learner
 from marl_uav.training.config import load_run_config
-from marl_uav.training.trainer import build_learner, train
+from marl_uav.training.trainer import train
 
 from .conftest import TINY_RUN_SCENARIO, TINY_SHORT
 
@@ -122,10 +123,10 @@ def test_numpy_snapshot_applies_the_expert_mask() -> None:
 
 def test_the_team_acts_through_the_numpy_snapshot() -> None:
     cfg = load_run_config(None, [*TINY_RUN_SCENARIO, *EQ])
-    from marl_uav.training.trainer import build_actors
+    from agents.team import build_team
 
     learner, _ = build_learner(cfg)
-    team = build_actors(cfg, learner)
+    team = build_team(cfg.train.team, learner.policy)
     assert isinstance(team.inference, EquivariantMoE)
     assert isinstance(team.frozen().inference, NumpyInference)
 
@@ -149,9 +150,9 @@ def test_one_set_of_weights_runs_at_any_k_and_a_gd_sees_only_its_own_columns() -
 def test_learner_builds_it_and_bad_settings_are_config_errors() -> None:
     cfg = load_run_config(None, [*TINY_RUN_SCENARIO, *EQ])
     learner, _ = build_learner(cfg)
-    assert isinstance(learner.inference, EquivariantMoE) and learner.masked
+    assert isinstance(learner.policy.inference, EquivariantMoE) and learner.masked
     default, _ = build_learner(load_run_config(None, TINY_RUN_SCENARIO))
-    assert not isinstance(default.inference, EquivariantMoE)
+    assert not isinstance(default.policy.inference, EquivariantMoE)
     with pytest.raises(ConfigError, match="train.actor_arch"):
         load_run_config(None, [*TINY_RUN_SCENARIO, *EQ, "train.team.inference_net=monolithic"])
 
@@ -180,7 +181,7 @@ def test_equivariant_training_is_deterministic(tmp_path: Path) -> None:
 
 def test_a_trained_equivariant_policy_is_evaluated_at_another_k(tmp_path: Path) -> None:
     from marl_uav.training.evaluate import evaluate_run
-    from marl_uav.training.transfer import at_gds, transferred_config, transferred_learner
+    from marl_uav.training.transfer import at_gds, transferred_config, transferred_policy
 
     tiny = [
         *TINY_RUN_SCENARIO,
@@ -195,9 +196,9 @@ def test_a_trained_equivariant_policy_is_evaluated_at_another_k(tmp_path: Path) 
     assert 0.0 <= ev.metrics["accuracy"] <= 1.0 and len(ev.metrics["accuracy_per_gd"]) == 5
     # the K = 5 actor holds exactly the K = 3 run's trained weights
     trained = torch.load(run / "policy.pt", weights_only=True)["inference"]
-    _, learner = transferred_learner(run, 5, 3)
-    assert learner.inference is not None and learner.k == 5
-    moved = learner.inference.state_dict()
+    cfg5, policy = transferred_policy(run, 5, 3)
+    assert policy.inference is not None and cfg5.scenario.num_gds == 5
+    moved = policy.inference.state_dict()
     assert set(moved) == set(trained) and all(torch.equal(moved[n], trained[n]) for n in trained)
     # what cannot transfer is refused with the field that says why
     with pytest.raises(ConfigError, match="train.team.heading"):

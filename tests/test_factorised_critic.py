@@ -14,13 +14,15 @@ import numpy as np
 import pytest
 import torch
 
-from agents.networks import Critics, hard_top_k
 from marl_uav.schema import ConfigError
+from marl_uav.training.build import build_learner, build_world
 from marl_uav.training.collector import Exploration
 from marl_uav.training.config import RunConfig, load_run_config
+from marl_uav.training.critics import Critics
 from marl_uav.training.diagnostics import DiagnosticStates, _row_corr, diagnose, rank_corr_ceiling
 from marl_uav.training.factorised_critic import GD_FEATURES, FactorisedCritic, GDGeometry
-from marl_uav.training.trainer import build_learner, build_world, train
+from marl_uav.training.relax import hard_top_k
+from marl_uav.training.trainer import train
 
 from .conftest import TINY_RUN_SCENARIO
 
@@ -156,24 +158,25 @@ def test_per_period_q_equals_the_per_slot_spelling() -> None:
     batch = _batch(cfg)
     critic = learner.critics
     assert isinstance(critic, FactorisedCritic)
-    cobs = learner.critic_inputs(batch)
+    s_ = learner.inputs(batch, 0.05, 0.25)
+    cobs = s_.cobs_BNC
     ix = learner.index
-    b, n = batch["theta"].shape
-    gd = learner.decision_gd_features(batch["obs"])
-    q = learner._factorised_q(cobs, batch["theta"], batch["zxi"], batch["zom"], batch["xi"], gd).view(b, n)
+    b, n = batch.theta_BN.shape
+    q = learner.qv.q(critic, cobs, batch.theta_BN, batch.zxi_BPK, batch.zom_BPKW, batch.xi_BPK, s_).view(b, n)
+    head_RH = learner.qv._head_RH  # type: ignore[union-attr]
     with torch.no_grad():
         for i in range(b):
             for s in range(n):
-                head = learner._head_RH(batch["theta"][i, s : s + 1])
+                head = head_RH(batch.theta_BN[i, s : s + 1])
                 want = critic.state_value(cobs[i, s : s + 1], head)
                 if ix.active_N[s] > 0:
                     j = int(ix.period_N[s])
                     d = int(ix.decision_P[j])
-                    hd = learner._head_RH(batch["theta"][i, d : d + 1])
+                    hd = head_RH(batch.theta_BN[i, d : d + 1])
                     ctx = learner.split.context(cobs[i, d : d + 1])
-                    om = (batch["zom"][i, j] * batch["xi"][i, j].unsqueeze(-1)).unsqueeze(0)
-                    gd_s = learner.gd_geometry.features(batch["obs"][i, d : d + 1])  # type: ignore[union-attr]
-                    want = want + critic.gd_terms(ctx, hd, gd_s, batch["zxi"][i, j : j + 1], om).sum(-1)
+                    om = (batch.zom_BPKW[i, j] * batch.xi_BPK[i, j].unsqueeze(-1)).unsqueeze(0)
+                    gd_s = learner.gd_geometry.features(batch.obs_BND[i, d : d + 1])  # type: ignore[union-attr]
+                    want = want + critic.gd_terms(ctx, hd, gd_s, batch.zxi_BPK[i, j : j + 1], om).sum(-1)
                 torch.testing.assert_close(q[i, s : s + 1].detach(), want, rtol=1e-5, atol=1e-5)
 
 
@@ -188,8 +191,7 @@ def test_factorised_gating_step_pulls_toward_the_top_u_of_the_marginal_values(mo
     monkeypatch.setattr(learner.critics, "marginal_values", lambda ctx, head, gd, om, masked: value.expand(len(ctx), k))
     zx = torch.zeros(3, p, k, requires_grad=True)
     zo = torch.zeros(3 * p, k, learner.w)
-    gd = learner.decision_gd_features(batch["obs"])
-    loss = learner._gating_step_factorised(learner.critic_inputs(batch), batch["theta"], zx, zo, gd, EXPL)
+    loss = learner.gating_step(learner.inputs(batch, 0.05, 0.25), zx, zo, EXPL)
     loss.backward()
     g = zx.grad.reshape(-1, k)[learner.index.has_decision_P.repeat(3)].mean(dim=0)  # type: ignore[union-attr]
     assert g[1] < 0 and g[2] < 0 and g[0] > 0
@@ -266,46 +268,44 @@ def test_factorised_training_is_deterministic_finite_and_differs_from_flat(tmp_p
     assert np.isfinite(float(last["critic_loss"])) and np.isfinite(float(last["actor_loss"]))
 
 
-@pytest.mark.parametrize("target", ["one_step", "period"])
-def test_target_q_equals_the_per_slot_spelling(target: str) -> None:
+@pytest.mark.parametrize("path", ["paper", "ours"])
+def test_target_q_equals_the_per_slot_spelling(path: str) -> None:
     """At a bootstrap slot j the target Q' is V'(c[j], θ'[j]) plus, once j's period has decided,
     the per-GD terms at the period's decision slot with the heading there: the target UAV
-    actor's where j is that decision slot, the stored one after it (one_step exercises both;
-    period bootstraps at period starts, before their decisions: V' only)."""
+    actor's where j is that decision slot, the stored one after it (the paper's one-step
+    targets exercise both; ours bootstrap at period starts, before their decisions: V' only)."""
     from .test_train_update import _batch
 
-    cfg = _cfg(f"train.critic_target={target}")
+    cfg = _cfg(f"train.update_path={path}")
     learner, _ = build_learner(cfg)
     batch = _batch(cfg)
     ix = learner.index
-    cobs = learner.critic_inputs(batch)
+    s_ = learner.inputs(batch, 0.05, 0.25)
+    cobs = s_.cobs_BNC
     js = torch.from_numpy(ix.boot_slots).long()
-    b, nj = batch["theta"].shape[0], len(js)
+    b, nj = batch.theta_BN.shape[0], len(js)
+    head_RH = learner.qv._head_RH  # type: ignore[union-attr]
     with torch.no_grad():
         assert learner.target_uav is not None
-        th1 = learner.target_uav(batch["uav_obs"][:, js].reshape(b * nj, -1))
-        zx, zo, xi = learner.target_decision(batch, js, EXPL)
-        got = learner._factorised_target(batch, cobs, js, th1, zx, zo, xi).view(b, nj)
+        th1 = learner.target_uav(batch.uav_obs_BNU[:, js].reshape(b * nj, -1))
+        zx, zo, xi = learner.path.target_decision(learner, batch, js, EXPL)
+        got = learner.qv.target_q(s_, js, th1, zx, zo, xi).view(b, nj)
         critic = learner.target_critics
         assert isinstance(critic, FactorisedCritic) and learner.gd_geometry is not None
         th1_BJ = th1.view(b, nj)
         for i in range(b):
             for c, j in enumerate(js.tolist()):
-                want = critic.state_value(cobs[i, j : j + 1], learner._head_RH(th1_BJ[i, c : c + 1]))
+                want = critic.state_value(cobs[i, j : j + 1], head_RH(th1_BJ[i, c : c + 1]))
                 if ix.active_N[j] > 0:
                     d = int(ix.decision_P[ix.period_N[j]])
-                    th_d = th1_BJ[i, c : c + 1] if d == j else batch["theta"][i, d : d + 1]
+                    th_d = th1_BJ[i, c : c + 1] if d == j else batch.theta_BN[i, d : d + 1]
                     om = (zo[i, c] * xi[i, c].unsqueeze(-1)).unsqueeze(0)
-                    gd = learner.gd_geometry.features(batch["obs"][i, d : d + 1])
+                    gd = learner.gd_geometry.features(batch.obs_BND[i, d : d + 1])
                     ctx = learner.split.context(cobs[i, d : d + 1])
-                    terms = critic.gd_terms(ctx, learner._head_RH(th_d), gd, zx[i, c : c + 1], om)
+                    terms = critic.gd_terms(ctx, head_RH(th_d), gd, zx[i, c : c + 1], om)
                     want = want + terms.sum(-1)
                 torch.testing.assert_close(got[i, c : c + 1], want, rtol=1e-5, atol=1e-5)
-        # the update passes its own decision-slot features: the same values as recomputing them
-        gd_dec = learner.decision_gd_features(batch["obs"])
-        again = learner._factorised_target(batch, cobs, js, th1, zx, zo, xi, gd_dec).view(b, nj)
-        assert torch.equal(again, got)
-    if target == "one_step":  # both branches were taken
+    if path == "paper":  # both branches were taken
         assert bool(ix.is_decision_N[js].any()) and bool((ix.active_N[js] * (~ix.is_decision_N[js]).float()).any())
     else:
         assert not bool(ix.active_N[js].any())

@@ -252,3 +252,35 @@ def test_the_sim_stands_on_numpy_alone() -> None:
         if t == "torch" or t == "marl_uav.inference" or t.startswith("marl_uav.inference.")
     )
     assert not bad, "the sim (or a module it stands on) reaches torch or the CNN pipeline: " + "; ".join(bad)
+
+
+LEARNER_ONLY = (
+    "marl_uav.training.critics",
+    "marl_uav.training.factorised_critic",
+    "marl_uav.training.qvalues",
+    "marl_uav.training.relax",
+    "marl_uav.training.slots",
+    "marl_uav.training.learner",
+)
+"""What only the learner's floor (`marl_uav.training`) may import: critics, targets, relaxations."""
+
+
+def test_nothing_outside_training_imports_critics_or_optimisers() -> None:
+    """The acting package (`agents`) and everything else take a `Policy`: no module outside
+    `marl_uav.training` imports a critic module or builds an optimiser (the CNN pipeline,
+    `marl_uav.inference`, trains its classifiers and is the one other trainer)."""
+    files, edges = graph()
+    wrong = [
+        f"{e.importer} -> {e.imported}"
+        for e in edges
+        if e.imported in LEARNER_ONLY and not e.importer.startswith("marl_uav.training.")
+    ]
+    assert not wrong, wrong
+    optimisers = sorted(
+        m
+        for m, path in files.items()
+        if not m.startswith(("marl_uav.training.", "marl_uav.inference."))
+        and ("torch.optim" in path.read_text() or "optim.Adam" in path.read_text())
+    )
+    assert not optimisers, optimisers
+    assert set(LEARNER_ONLY) <= set(files)  # the names are live (a rename would empty the check)

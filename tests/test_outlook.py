@@ -141,7 +141,7 @@ def test_training_with_the_outlook_is_deterministic(tmp_path) -> None:  # type: 
 def test_expert_mask_needs_its_inputs_and_masks_what_does_not_fit() -> None:
     from agents.equivariant import MASKED_LOGIT
     from marl_uav.schema import ConfigError
-    from marl_uav.training.trainer import build_learner
+    from marl_uav.training.build import build_learner
 
     with pytest.raises(ConfigError, match="train.expert_mask: outlook masks the equivariant experts"):
         load_run_config(None, ["train.expert_mask=outlook", "scenario.observation.outlook=true"])
@@ -158,14 +158,14 @@ def test_expert_mask_needs_its_inputs_and_masks_what_does_not_fit() -> None:
         ],
     )
     learner, world = build_learner(cfg)
-    assert learner.inference is not None
+    assert learner.policy.inference is not None
     k = world.num_gds
     st = reset(world, list(range(4)))
     table = duty_outlook(world)
     ratios = world.ratios_W / world.ratios_W[-1]
     for _ in range(world.num_slots):
         o = observation(world, st)
-        _, zo = learner.inference(torch.from_numpy(o))
+        _, zo = learner.policy.inference(torch.from_numpy(o))
         period = world.schedule.period_of(st.slot)
         fits = ratios[None, :] <= table[period, k:][:, None] + 1e-7  # (K, W)
         assert fits[:, 0].all()

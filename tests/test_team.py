@@ -73,14 +73,15 @@ def test_every_part_trains_the_same_through_both_collectors(tmp_path: Path, team
     expl = Exploration(0.3, 0.4, 0.1)
     b1, s1 = collect_batched(run.world, parts, [123], expl, ExplorationNoise(stream(5, "x")), critic_state=True)
     b2, s2 = collect_aec(run.world, parts, 123, expl, ExplorationNoise(stream(5, "x")), critic_state=True)
-    for name in ("obs", "uav_obs", "critic_obs", "theta", "r_inf", "dev_km2", "zxi", "zom", "xi"):
-        np.testing.assert_array_equal(getattr(b1, name), getattr(b2, name), err_msg=name)
+    assert set(b1.arrays()) == set(b2.arrays()) and "critic_obs_BNC" in b1.arrays()
+    for name, a1 in b1.arrays().items():
+        np.testing.assert_array_equal(a1, getattr(b2, name), err_msg=name)
     np.testing.assert_array_equal(s1.accuracy_B, s2.accuracy_B)
     # A heuristic part's choices are stored as one-hots (what the critic sees for it).
     if not spec.learns_router:
-        np.testing.assert_array_equal(b1.zxi, b1.xi)
+        np.testing.assert_array_equal(b1.zxi_BPK, b1.xi_BPK)
     if not spec.learns_experts:
-        assert set(np.unique(b1.zom)) <= {0.0, 1.0} and set(np.unique(b1.zom.sum(-1))) <= {0.0, 1.0}
+        assert set(np.unique(b1.zom_BPKW)) <= {0.0, 1.0} and set(np.unique(b1.zom_BPKW.sum(-1))) <= {0.0, 1.0}
     # Training: the same parameters through either collector; an all-heuristic team is not trained.
     a = train(cfg, tmp_path / "batched", progress=False)
     b = train(_cfg(team, "train.collector=aec"), tmp_path / "aec", progress=False)
@@ -121,15 +122,12 @@ def test_the_base_docstring_example_runs() -> None:
 
 def _parts_of(run_dir: Path) -> Any:
     """The TeamParts of a trained run (the networks of its policy.pt)."""
-    from marl_uav.training.trainer import build_learner
+    from marl_uav.training.build import build_policy_for
 
     cfg = load_run_dir_config(run_dir)
-    learner, _ = build_learner(cfg)
-    state = torch.load(run_dir / "policy.pt", weights_only=True)
-    for name in ("uav", "inference"):
-        if getattr(learner, name) is not None:
-            getattr(learner, name).load_state_dict(state[name])
-    return build_team(cfg.train.team, learner.uav, learner.inference)
+    policy, _ = build_policy_for(cfg)
+    policy.load_state_dict(torch.load(run_dir / "policy.pt", weights_only=True))
+    return build_team(cfg.train.team, policy)
 
 
 def test_mixed_team_commands(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

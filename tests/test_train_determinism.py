@@ -106,10 +106,10 @@ def test_replay_reward_terms_rebuild_the_sim_reward() -> None:
     for n in range(run.world.num_slots):
         if sch.is_decision_N[n]:
             p = sch.period_of(n)
-            sel = batch.xi[:, p] > 0
-            decide(run.world, st, sel, np.where(sel, batch.zom[:, p].argmax(-1), 0))
-        res = advance(run.world, st, batch.theta[:, n].astype(np.float64))
-        rebuilt = batch.r_inf[:, n].astype(np.float64) - lam * batch.dev_km2[:, n].astype(np.float64)
+            sel = batch.xi_BPK[:, p] > 0
+            decide(run.world, st, sel, np.where(sel, batch.zom_BPKW[:, p].argmax(-1), 0))
+        res = advance(run.world, st, batch.theta_BN[:, n].astype(np.float64))
+        rebuilt = batch.r_inf_BN[:, n].astype(np.float64) - lam * batch.dev_km2_BN[:, n].astype(np.float64)
         np.testing.assert_allclose(rebuilt, res.reward_B, rtol=1e-5, atol=1e-6)
 
 

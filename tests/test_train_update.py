@@ -1,9 +1,8 @@
-"""The update path's switches, one test each: the paper-exact path (`configs/train/paper_update.yaml`)
-stays what it was, and every fix / addition does what its field's docstring says."""
+"""The update paths' steps, one test each: the paper-exact path (`configs/train/paper_update.yaml`)
+is the paper's composition, and every step of ours does what its docstring says."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -13,15 +12,27 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.learned import LearnedHeading, relaxed_top_k_np
-from agents.networks import NumpyUAVActor, hard_top_k, relaxed_top_k
+from agents.networks import NumpyUAVActor
+from agents.team import build_team
 from marl_uav.evaluation.metrics import served_distances
+from marl_uav.schema import ConfigError
 from marl_uav.sim import advance, reset
 from marl_uav.sim.core import local_inference_reward
 from marl_uav.sim.offload import top_u
+from marl_uav.training.build import build_learner
 from marl_uav.training.collector import Exploration
 from marl_uav.training.config import RunConfig, load_run_config
 from marl_uav.training.diagnostics import DiagnosticStates, _row_corr, diagnose
-from marl_uav.training.trainer import build_learner
+from marl_uav.training.learner import (
+    PATHS,
+    consistent_target_decision,
+    extended_critic_input,
+    own_top_u_mask,
+    paper_target_decision,
+    stored_mask,
+)
+from marl_uav.training.relax import hard_top_k, relaxed_top_k
+from marl_uav.training.replay import ReplayBatch
 
 from .conftest import PAPER_UPDATE, TINY_RUN_SCENARIO
 
@@ -32,48 +43,67 @@ def _cfg(*extra: str, paper: bool = False) -> RunConfig:
     return load_run_config(PAPER_UPDATE if paper else None, [*TINY_RUN_SCENARIO, *extra])
 
 
-def _batch(cfg: RunConfig, b: int = 3, seed: int = 0) -> dict[str, torch.Tensor]:
+def _batch(cfg: RunConfig, b: int = 3, seed: int = 0) -> ReplayBatch:
     """A replay-shaped mini-batch of real episodes collected by the learner's own actors."""
     from agents.learned import ExplorationNoise
     from marl_uav.sim.rng import stream
     from marl_uav.training.collector import collect_batched
-    from marl_uav.training.trainer import build_actors
 
     learner, world = build_learner(cfg)
     batch, _ = collect_batched(
         world,
-        build_actors(cfg, learner).frozen(),
+        build_team(cfg.train.team, learner.policy).frozen(),
         list(range(b)),
         EXPL,
         ExplorationNoise(stream(seed, "t")),
         critic_state=False,
     )
-    out = {
-        f.name: torch.from_numpy(getattr(batch, f.name))
-        for f in dataclasses.fields(batch)
-        if getattr(batch, f.name) is not None
-    }
-    out["fingerprint"] = torch.full((b, 1), 0.25)
-    return out
+    arrays = {name: torch.from_numpy(a) for name, a in batch.arrays().items()}
+    return ReplayBatch(**arrays, fingerprint_B1=torch.full((b, 1), 0.25))
 
 
-def test_paper_update_preset_sets_every_switch_to_the_paper() -> None:
+def test_paper_update_preset_is_the_paper_path_and_every_step_is_the_papers() -> None:
     t = _cfg(paper=True).train
-    assert (t.relaxation, t.consistent_decisions, t.critic_phase, t.critic_reference, t.critic_fingerprint) == (
+    assert t.update_path == "paper" and t.gating_step is None and t.heading_residual_penalty is None
+    learner, _ = build_learner(_cfg(paper=True))
+    path = learner.path
+    assert (path.relaxation, path.heading_encoding, path.residual_heading, path.bootstrap) == (
         "softmax",
-        False,
-        False,
-        False,
-        False,
-    )
-    assert (t.critic_target, t.reward_baseline, t.gating_step, t.heading_encoding, t.heading_head) == (
-        "one_step",
-        "none",
-        0.0,
         "angle",
-        "absolute",
+        False,
+        "one_step",
     )
-    assert t.deviation_timing == "slot"
+    assert (path.target_decision, path.actor_mask, path.fingerprint) == (paper_target_decision, stored_mask, False)
+    assert learner.gating_weight == 0.0 and learner.residual_penalty == 0.0
+    assert learner.policy.uav is not None and not learner.policy.uav.residual
+    ours, _ = build_learner(_cfg())
+    assert (ours.gating_weight, ours.residual_penalty, ours.policy.relaxation) == (1.0, 0.05, "relaxed_topk")
+
+
+@pytest.mark.parametrize(
+    ("switches", "path"),
+    [
+        ({"critic_target": "one_step", "consistent_decisions": False, "relaxation": "softmax", "critic_phase": False,
+          "critic_reference": False, "critic_fingerprint": False, "deviation_timing": "slot", "reward_baseline": "none",
+          "heading_encoding": "angle", "heading_head": "absolute", "heading_residual_penalty": 0.05}, "paper"),
+        ({"critic_target": "period", "relaxation": "relaxed_topk"}, "ours"),
+    ],
+)  # fmt: skip
+def test_a_saved_config_with_the_retired_switches_loads_as_its_path(switches: dict, path: str, tmp_path) -> None:
+    import yaml
+
+    f = tmp_path / "run.yaml"
+    f.write_text(yaml.safe_dump({"train": switches}))
+    t = load_run_config(f).train
+    assert t.update_path == path and t.heading_residual_penalty is None
+
+
+def test_a_mixture_of_the_retired_switches_is_a_one_line_error_naming_them() -> None:
+    with pytest.raises(ConfigError, match=r"train\.critic_target=one_step mixes the paper's update with ours") as e:
+        load_run_config(None, ["train.critic_target=one_step"])
+    assert "\n" not in str(e.value) and "update_path=paper" in str(e.value)
+    with pytest.raises(ConfigError, match="heading_residual_penalty"):
+        load_run_config(None, ["train.update_path=paper", "train.heading_residual_penalty=0.1"])
 
 
 # -- relaxed top-k ------------------------------------------------------------------------------
@@ -97,28 +127,30 @@ def test_relaxed_top_k_tends_to_the_hard_top_u_and_hard_top_k_ties_like_the_sim(
     np.testing.assert_array_equal(hard_top_k(torch.from_numpy(s), 2).numpy(), hard)  # ties: lower index
 
 
-# -- the fixes ------------------------------------------------------------------------------------
-def test_actor_loss_masks_by_its_own_sample_when_consistent_and_by_the_stored_xi_in_the_paper() -> None:
+# -- the steps of our path ---------------------------------------------------------------------------
+def test_actor_loss_masks_by_its_own_sample_on_our_path_and_by_the_stored_xi_on_the_papers() -> None:
     torch.manual_seed(0)
-    zx, zo = torch.randn(6, 3), torch.randn(6, 3, 4)
-    gx, go = torch.randn(6, 3), torch.randn(6, 3, 4)
+    zx, gx = torch.randn(6, 3), torch.randn(6, 3)
     stored = torch.tensor([[1.0, 1.0, 0.0]]).repeat(6, 1)
-    batch = {"xi": stored.view(2, 3, 3), "zxi": torch.zeros(2, 3, 3), "zom": torch.zeros(2, 3, 3, 4)}
-    for paper in (False, True):
-        learner, _ = build_learner(_cfg(paper=paper))
-        _, _, mask = learner.live_decision(zx, zo, gx, go, batch, EXPL)
-        expected = stored if paper else torch.from_numpy(top_u((zx + gx).numpy(), 2).astype(np.float32))
-        torch.testing.assert_close(mask, expected)
+    cfg = _cfg()
+    batch = _batch(cfg, b=2)
+    batch = ReplayBatch(**{**batch.arrays(), "xi_BPK": stored.view(2, 3, 3)})
+    learner, _ = build_learner(cfg)
+    torch.testing.assert_close(stored_mask(learner, batch, zx, gx), stored)
+    own = torch.from_numpy(top_u((zx + gx).numpy(), 2).astype(np.float32))
+    torch.testing.assert_close(own_top_u_mask(learner, batch, zx, gx), own)
+    assert PATHS["ours"].actor_mask is own_top_u_mask and PATHS["paper"].actor_mask is stored_mask
 
 
 def test_target_decides_at_decision_slots_and_holds_the_executed_decision_after() -> None:
-    cfg = _cfg("train.critic_target=one_step")
+    cfg = _cfg()
     learner, world = build_learner(cfg)
     batch = _batch(cfg)
     sch = world.schedule
     js = torch.arange(1, sch.num_slots)
-    zx, zo, xi = learner.target_decision(batch, js, EXPL)
-    tzx, _ = learner.target_inference(batch["obs"][:, learner.index.decision_P].reshape(-1, batch["obs"].shape[-1]))
+    zx, zo, xi = consistent_target_decision(learner, batch, js, EXPL)
+    obs = batch.obs_BND
+    tzx, _ = learner.target_inference(obs[:, learner.index.decision_P].reshape(-1, obs.shape[-1]))
     own = hard_top_k(tzx, 2).view(3, sch.num_periods, -1)
     for col, j in enumerate(js.tolist()):
         p = sch.period_of(j)
@@ -128,23 +160,24 @@ def test_target_decides_at_decision_slots_and_holds_the_executed_decision_after(
         elif j == dec:
             torch.testing.assert_close(xi[:, col], own[:, p])
         else:  # held: the stored decision, relaxed vectors included
-            torch.testing.assert_close(xi[:, col], batch["xi"][:, p])
-            torch.testing.assert_close(zx[:, col], batch["zxi"][:, p])
-    paper, _ = build_learner(_cfg("train.critic_target=one_step", "train.consistent_decisions=false"))
-    paper.target_inference.load_state_dict(learner.target_inference.state_dict())
-    _, _, xi_p = paper.target_decision(batch, js, EXPL)
-    torch.testing.assert_close(xi_p, learner.index.spread(batch["xi"])[:, js])
+            torch.testing.assert_close(xi[:, col], batch.xi_BPK[:, p])
+            torch.testing.assert_close(zx[:, col], batch.zxi_BPK[:, p])
+    _, _, xi_p = paper_target_decision(learner, batch, js, EXPL)
+    torch.testing.assert_close(xi_p, learner.index.spread(batch.xi_BPK)[:, js])
 
 
-def test_critic_sees_the_phase_of_the_slot_within_its_period() -> None:
-    cfg = _cfg("train.critic_reference=false", "train.critic_fingerprint=false")
+def test_our_critic_sees_the_phase_of_the_slot_within_its_period_and_the_papers_only_o() -> None:
+    cfg = _cfg()
     learner, world = build_learner(cfg)
     batch = _batch(cfg)
-    phase = learner.critic_inputs(batch)[..., batch["obs"].shape[-1] :]
+    d = batch.obs_BND.shape[-1]
     n_sync = world.cfg.timing.n_sync
+    phase = extended_critic_input(learner, batch, None)[..., d : d + n_sync]
     expected = torch.zeros(world.num_slots, n_sync)
     expected[torch.arange(world.num_slots), torch.arange(world.num_slots) % n_sync] = 1
     torch.testing.assert_close(phase[0], expected)
+    paper, _ = build_learner(_cfg(paper=True))
+    assert paper.critic_inputs(batch) is batch.obs_BND
 
 
 def test_period_target_sums_the_periods_rewards_and_bootstraps_at_the_next_period() -> None:
@@ -153,9 +186,9 @@ def test_period_target_sums_the_periods_rewards_and_bootstraps_at_the_next_perio
     for p_ in learner.target_critics.parameters():  # Q' ≡ 1: y = rewards to the period end + 1
         torch.nn.init.zeros_(p_)
     learner.target_critics.nets[0][-1].bias.data.fill_(1.0)
-    batch = _batch(cfg)
-    r = learner.rewards(batch, 0.05)
-    y = learner._targets(batch, r, learner.critic_inputs(batch), EXPL).view(3, -1)
+    s = learner.inputs(_batch(cfg), 0.05, 0.25)
+    y = learner.targets(s, EXPL).view(3, -1)
+    r = s.r_BN
     sch = world.schedule
     for n in range(world.num_slots):
         end = sch.period_end(sch.period_of(n))
@@ -164,12 +197,9 @@ def test_period_target_sums_the_periods_rewards_and_bootstraps_at_the_next_perio
 
 
 def test_baseline_and_retimed_deviation_keep_every_episodes_return_up_to_the_local_reward() -> None:
-    cfg = _cfg()
-    learner, _ = build_learner(cfg)
-    paper, _ = build_learner(_cfg(paper=True))
-    batch = _batch(cfg)
-    ours, theirs = learner.rewards(batch, 0.05), paper.rewards(batch, 0.05)
-    torch.testing.assert_close(ours.sum(dim=1), theirs.sum(dim=1) - batch["r_local"].sum(dim=1))
+    batch = _batch(_cfg())
+    ours, theirs = PATHS["ours"].rewards(batch, 0.05), PATHS["paper"].rewards(batch, 0.05)
+    torch.testing.assert_close(ours.sum(dim=1), theirs.sum(dim=1) - batch.r_local_BN.sum(dim=1))
 
 
 def test_local_inference_reward_is_the_reward_of_a_period_without_offloading(scenario: object) -> None:
@@ -195,7 +225,7 @@ def test_gating_step_pulls_toward_the_subset_the_critic_rates_best(monkeypatch: 
     monkeypatch.setattr(learner.critics, "score_subsets", lambda obs, head, om, cand, masked: (cand * value).sum(-1))
     zx = torch.zeros(3, learner.index.num_periods, k, requires_grad=True)
     zo = torch.zeros(3 * learner.index.num_periods, k, learner.w)
-    loss = learner._gating_step(learner.critic_inputs(batch), batch["theta"], zx, zo, EXPL)
+    loss = learner.gating_step(learner.inputs(batch, 0.05, 0.25), zx, zo, EXPL)
     loss.backward()
     g = zx.grad.reshape(-1, k).mean(dim=0)
     assert g[1] < 0 and g[2] < 0 and g[0] > 0  # descent raises z_1, z_2 and lowers z_0
@@ -205,17 +235,18 @@ def test_gating_step_pulls_toward_the_subset_the_critic_rates_best(monkeypatch: 
 def test_untrained_residual_actor_flies_the_duty_and_its_numpy_copy_agrees() -> None:
     cfg = _cfg()
     learner, world = build_learner(cfg)
-    assert learner.uav is not None and learner.uav.residual
+    uav = learner.policy.uav
+    assert uav is not None and uav.residual
     st_ = reset(world, [0, 1])
-    heading = LearnedHeading(learner.uav)
+    heading = LearnedHeading(uav)
     from marl_uav.sim import uav_observation
 
     while st_.slot < world.num_slots - 1:
         o = uav_observation(world, st_)
         th = heading.heading(world, st_, explore=False)
-        base = learner.uav.frame.heading_inputs_np(o)[0]
+        base = uav.frame.heading_inputs_np(o)[0]
         assert np.all(np.abs(np.angle(np.exp(1j * (th - base)))) < 0.2)  # within ~11° of the checkpoint
-        np.testing.assert_allclose(NumpyUAVActor(learner.uav)(o), th, atol=1e-5)
+        np.testing.assert_allclose(NumpyUAVActor(uav)(o), th, atol=1e-5)
         advance(world, st_, th)
 
 
@@ -234,7 +265,7 @@ def test_diagnostics_agreement_is_one_for_a_gating_that_ranks_by_entropy(monkeyp
     d = diagnose(learner, states, EXPL, 0.5)
     assert -1.0 <= d["critic_rank_corr"] <= 1.0 and 0.0 <= d["gating_greedy_agreement"] <= 1.0
     k = world.num_gds
-    monkeypatch.setattr(learner, "inference", lambda obs: (obs[:, 3 : 3 + k] * 10, torch.zeros(len(obs), k, 4)))
+    monkeypatch.setattr(learner.policy, "inference", lambda obs: (obs[:, 3 : 3 + k] * 10, torch.zeros(len(obs), k, 4)))
     assert diagnose(learner, states, EXPL, 0.5)["gating_greedy_agreement"] == 1.0
 
 

@@ -13,7 +13,7 @@ from marl_uav.schema import ConfigError
 from marl_uav.training.config import load_run_config
 from marl_uav.training.evaluate import evaluate_run
 from marl_uav.training.trainer import train
-from marl_uav.training.transfer import at_gds, transferred_config, transferred_learner
+from marl_uav.training.transfer import at_gds, transferred_config, transferred_policy
 
 from .conftest import TINY_RUN_SCENARIO, TINY_SHORT
 
@@ -43,7 +43,7 @@ def test_hdrl_moe_inference_actor_transfers_onto_the_reference_path(tmp_path: Pa
     ref = ev.bounds["greedy_reference_path"]
     assert ev.metrics["d_dev_mean"] == pytest.approx(ref.metrics["d_dev_mean"])
     trained = torch.load(run / "policy.pt", weights_only=True)["inference"]
-    _, learner = transferred_learner(run, 5, 3, heading="reference_follower")
-    assert learner.inference is not None and learner.uav is None
-    state = learner.inference.state_dict()
+    _, policy = transferred_policy(run, 5, 3, heading="reference_follower")
+    assert policy.inference is not None and policy.uav is None
+    state = policy.inference.state_dict()
     assert all(torch.equal(state[n], trained[n]) for n in trained)

@@ -24,7 +24,7 @@ def heuristic_teams() -> dict[str, TeamPolicy]:
         "serve_greedy": TeamSpec(heading="serve_selected", router="greedy_entropy", experts="max_feasible"),
         "random": TeamSpec(heading="random", router="random", experts="random"),
     }
-    return {name: build_team(spec, None, None).policy() for name, spec in specs.items()}
+    return {name: build_team(spec).policy() for name, spec in specs.items()}
 
 
 @dataclass(frozen=True, eq=False)

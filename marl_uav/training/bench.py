@@ -80,12 +80,7 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
         t1 = time.perf_counter()
         collect_ms.append(1e3 * (t1 - t0) / e_per)
         for _ in range(e_per * t.updates_per_episode):
-            run.learner.update(
-                run.replay.get(run.replay.sample_indices(t.batch_episodes, run.replay_rng)),
-                run.lam,
-                expl,
-                fingerprint_of(e),
-            )
+            run.learner.update(run.replay.sample(t.batch_episodes, run.replay_rng), run.lam, expl, fingerprint_of(e))
             t2 = time.perf_counter()
             update_ms.append(1e3 * (t2 - t1))
             t1 = t2

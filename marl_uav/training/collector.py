@@ -101,16 +101,16 @@ class _Recorder:
 
     def batch(self) -> EpisodeBatch:
         return EpisodeBatch(
-            obs=self.obs,
-            uav_obs=self.uav_obs,
-            critic_obs=self.critic_obs,
-            theta=self.theta,
-            r_inf=self.r_inf,
-            r_local=self.r_local,
-            dev_km2=self.dev_km2,
-            zxi=self.zxi,
-            zom=self.zom,
-            xi=self.xi,
+            obs_BND=self.obs,
+            uav_obs_BNU=self.uav_obs,
+            critic_obs_BNC=self.critic_obs,
+            theta_BN=self.theta,
+            r_inf_BN=self.r_inf,
+            r_local_BN=self.r_local,
+            dev_km2_BN=self.dev_km2,
+            zxi_BPK=self.zxi,
+            zom_BPKW=self.zom,
+            xi_BPK=self.xi,
         )
 
     def stats(self, world: World, traj_BN2: np.ndarray) -> EpisodeStats:

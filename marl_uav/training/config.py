@@ -118,84 +118,44 @@ class TrainConfig:
     about activating each GD's expert block (measured: docs/results/trainer_settings.md). Needs
     a learned router (train.team.router=learned)."""
 
-    # -- the update path: the paper's, with its defects fixed, and what goes beyond it -----------
-    # `configs/train/paper_update.yaml` sets every field of this block to the paper's value
-    # (the update as Algorithm 1 states it, bit-identical to the code before these switches);
-    # docs/training.md measures each against it.
-    relaxation: Literal["softmax", "relaxed_topk"] = "relaxed_topk"
-    """How ẑ_ξ relaxes the U-subset ξ. `softmax` (paper): one K-way Gumbel-softmax, near one-hot
-    on the first pick at the annealed τ_ξ, so the critic hardly sees the other selected GDs.
-    `relaxed_topk` **(ours)**: successive softmax (Xie & Ermon 2019), the relaxation of a U-subset
-    whose hard sample is the Gumbel-top-U the collector already takes; it sums to U."""
-    consistent_decisions: bool = True
-    """**(fix)** Every joint action the critic is asked about is one that can occur. `False`
-    (paper code): the actor loss pairs a fresh Gumbel sample's ẑ_ξ with the *stored* ξ as the
-    expert mask, and the target pairs the target actor's ẑ with the stored ξ — 10–49 % of those
-    combinations never occur in the replay. `True`: the actor loss masks by its own sample's
-    hard top-U; the target takes the target actor's own decision at a decision slot and the
-    executed (held) decision at the period's later slots, where the decision is no longer a
-    choice."""
-    critic_phase: bool = True
-    """**(fix)** The critic also sees the slot's phase within its sync period (one-hot over
-    N_sync): o[n] carries it only through n/N, and the value of a held decision depends on how
-    much of its window is left."""
-    critic_reference: bool = True
-    """**(ours)** The critic also sees the offsets from q[n] to the reference checkpoints
-    q_ref[n] and q_ref[n+1] (read off o[n] with the scenario's reference path): the deviation
-    cost, and what a heading does to it, become a simple function of its input instead of one
-    it must memorise from (n/N, q)."""
-    critic_fingerprint: bool = True
-    """**(ours)** The critic also sees the training progress e / 5000 at which each replayed
-    episode was collected (a "fingerprint", Foerster et al. 2017, *Stabilising experience replay
-    for deep multi-agent RL*), and the actors are scored at the current progress. Without it the
-    critic can explain the rise of the return as the inference actors learn by whatever else
-    distinguishes old data from new — the flight — and the UAV actor chases that
-    (docs/training.md, the update path)."""
-    deviation_timing: Literal["slot", "next"] = "next"
-    """When the critic is charged the deviation term. `slot` (paper): r[n] holds −λ‖q[n] −
-    q_ref[n]‖², which no action of slot n affects. `next` **(ours)**: r[n] holds slot n+1's term
-    (slot 0 keeps its own too), the consequence of θ[n]; with γ = 1 every episode's return is
-    unchanged, so is the optimal policy, but the heading's cost arrives one bootstrap earlier."""
-    critic_target: Literal["one_step", "period"] = "period"
-    """`one_step` (paper): y[n] = r[n] + γ·Q'(o[n+1], â[n+1]). `period` **(ours)**: y[n] = the
-    rewards to the end of n's period + γ^h·Q'(first slot of the next period): an n-step target
-    aligned with the periods, so the decision slot's target holds its own period's inference
-    reward directly instead of after two slow bootstraps (τ_c = 1e-3)."""
-    reward_baseline: Literal["none", "local"] = "local"
-    """`none` (paper): the critic learns r = −Σ_k CE_k − λ‖q − q_ref‖². `local` **(ours)**: it
-    learns r − b with b = −Σ_k CE_k of the local answers (`sim.core.local_inference_reward`),
-    i.e. the period's CE *reduction* by offloading. b depends on no decision (the samples are
-    exogenous), so the optimal policy is unchanged; it removes most of the reward's variance,
-    which no decision can reach."""
-    gating_step: float = 1.0
-    """**(ours)** Weight of the critic-guided gating step (0 = off, paper): at each decision
-    state of the mini-batch, score the candidate U-subsets with the current critic (all C(K, U)
-    when ≤ `gating_candidates`, else the current top-U and random one-swap neighbours of it) and
-    pull the gating toward the best by cross-entropy, −Σ_{k∈S*} log softmax(z_ξ)_k."""
+    # -- the update path -----------------------------------------------------------------------------
+    update_path: Literal["ours", "paper"] = "ours"
+    """Which composition of the update's steps trains the networks (`marl_uav.training.learner`,
+    `PATHS`; docs/training.md, "The update path"). `paper`: Algorithm 1 as stated — one K-way
+    Gumbel-softmax for ẑ_ξ, the stored ξ as the actor loss's and the target's expert mask, the
+    critic on o[n] and θ as an angle, one-step targets y = r + γ·Q', the reward as it is, the
+    deviation charged at its own slot, θ = π·tanh f(o) (`configs/train/paper_update.yaml`; bit
+    for bit the paper-path runs in docs/results). `ours` (default): the same networks and
+    losses with the paper's defects fixed and what the measurements added — the relaxed top-U,
+    masks of joint actions that can occur, the period phase, reference offsets and a replay
+    fingerprint in the critic input, period-aligned targets, the local-answer baseline, the
+    deviation charged to the heading that causes it, (cos θ, sin θ), the residual UAV actor
+    (starting on its duty path) and the critic-guided gating step. The switches that once chose
+    each of these alone were retired (docs/choices.md); `retire_switches` reads a config that
+    still holds them."""
+    gating_step: float | None = None
+    """**(ours)** Weight of the critic-guided gating step; None: the path's own (ours 1.0, paper
+    0 = no step). At each decision state of the mini-batch the current critic names its best
+    U-subset — the flat critic by scoring all C(K, U) candidates when ≤ `gating_candidates`, else
+    the current top-U and random one-swap neighbours of it; the factorised critic exactly, as
+    the top-U of its per-GD marginal values — and the gating is pulled toward it by
+    cross-entropy, −Σ_{k∈S*} log softmax(z_ξ)_k. 0 turns it off (an ablation in
+    docs/results/trainer_settings.md)."""
     gating_candidates: int = 64
-    """Largest candidate set the gating step scores per decision state **(ours)**."""
+    """Largest candidate set the flat critic's gating step scores per decision state **(ours)**."""
     gating_rows: int = 2048
-    """Most critic evaluations (decision states × candidates) one gating step makes **(ours,
-    speed knob)**: it scores a random subset of the mini-batch's decision states (from the
+    """Most critic evaluations (decision states × candidates) one flat-critic gating step makes
+    **(ours, speed knob)**: it scores a random subset of the mini-batch's decision states (from the
     actor-noise stream) of at most gating_rows / candidates states, so its cost stays bounded
     (K = 4: 6 candidates × 341 of the 768 states; K = 64: 64 candidates × 32 states). The step
     is a cross-entropy pull toward the critic's best subset, so a few hundred states per update
-    carry its signal; scoring the whole batch costs more than the rest of an update
-    (docs/training.md, performance)."""
-    heading_encoding: Literal["angle", "unit"] = "unit"
-    """How the critic sees the heading: `angle` (paper) θ ∈ [−π, π], which jumps by 2π where the
-    flight does not; `unit` **(ours)** (cos θ, sin θ)."""
-    heading_head: Literal["absolute", "residual"] = "residual"
-    """UAV actor output: `absolute` (paper) θ = π·tanh(f(o)); `residual` **(ours)** θ = wrap(β +
-    π·tanh(f(o))) with β the heading toward the next reference checkpoint (read off o[n]) and f
-    starting near zero, so an untrained UAV flies its duty and learns to leave it only where the
-    critic says that pays (`agents.networks.UAVActor`)."""
-
-    heading_residual_penalty: float = 0.05
-    """**(ours)** With `heading_head = residual`: the actor loss adds this weight times the mean
-    squared turn δ (rad²) away from the duty path's direction, so the UAV leaves its duty only
-    where the critic's gradient says that pays more than the penalty. 0 = off. Why 0.05, with
-    the measurements that chose it on the validation split: docs/training.md (the update path)."""
+    carry its signal (docs/choices.md)."""
+    heading_residual_penalty: float | None = None
+    """**(ours)** The residual UAV actor's (`update_path: ours`) actor-loss penalty: this weight
+    times the mean squared turn δ (rad²) away from the duty path's direction, so the UAV leaves
+    its duty only where the critic's gradient says that pays more. None: 0.05 (chosen on the
+    validation split, docs/training.md); 0 = off. The paper's absolute head has no residual to
+    penalise: setting it with `update_path: paper` is an error."""
 
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
@@ -336,10 +296,15 @@ class TrainConfig:
         ):
             if getattr(self, name) > most:
                 raise ConfigError(f"train.{name}: {getattr(self, name)} exceeds the documented maximum {most}")
-        if self.gating_step < 0:
+        if self.gating_step is not None and self.gating_step < 0:
             raise ConfigError(f"train.gating_step: must be >= 0, got {self.gating_step}")
-        if self.heading_residual_penalty < 0:
+        if self.heading_residual_penalty is not None and self.heading_residual_penalty < 0:
             raise ConfigError(f"train.heading_residual_penalty: must be >= 0, got {self.heading_residual_penalty}")
+        if self.heading_residual_penalty is not None and self.update_path == "paper":
+            raise ConfigError(
+                "train.heading_residual_penalty: the paper's update path has an absolute heading head, no "
+                "residual to penalise; unset it (null) or use train.update_path=ours"
+            )
         if self.gating_candidates < 2:
             raise ConfigError(f"train.gating_candidates: must be >= 2, got {self.gating_candidates}")
         if self.gating_rows < self.gating_candidates:
@@ -474,6 +439,48 @@ LEGACY_HINT = (
 )
 
 
+RETIRED_SWITCHES: dict[str, tuple[Any, Any]] = {
+    "relaxation": ("softmax", "relaxed_topk"),
+    "consistent_decisions": (False, True),
+    "critic_phase": (False, True),
+    "critic_reference": (False, True),
+    "critic_fingerprint": (False, True),
+    "deviation_timing": ("slot", "next"),
+    "critic_target": ("one_step", "period"),
+    "reward_baseline": ("none", "local"),
+    "heading_encoding": ("angle", "unit"),
+    "heading_head": ("absolute", "residual"),
+}
+"""The retired update-path switches: name → (the paper's value, ours). Each run was one of the
+two compositions (`train.update_path`); the mixtures were never reported (docs/choices.md)."""
+
+
+def retire_switches(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """`data` (a run config's dict) with the retired update-path switches read as the
+    `train.update_path` they spell: all at the paper's values (a switch not given takes its old
+    default, ours) → `paper`, all at ours → `ours`; any mixture is a `ConfigError` naming the
+    switches. A saved paper-path config's `heading_residual_penalty` is dropped: the paper's
+    absolute head never read it."""
+    train = data.get("train")
+    if not isinstance(train, dict) or not set(train) & set(RETIRED_SWITCHES):
+        return data
+    given = {k: train.get(k, ours) for k, (_, ours) in RETIRED_SWITCHES.items()}
+    rest = {k: v for k, v in train.items() if k not in RETIRED_SWITCHES}
+    for path, col in (("paper", 0), ("ours", 1)):
+        if all(given[k] == v[col] for k, v in RETIRED_SWITCHES.items()):
+            if rest.get("update_path", path) != path:
+                raise ConfigError(f"{where}: train.update_path={rest['update_path']} contradicts its retired switches")
+            rest["update_path"] = path
+            if path == "paper":
+                rest.pop("heading_residual_penalty", None)
+            return {**data, "train": rest}
+    odd = [f"{k}={train[k]}" for k, (paper, _) in RETIRED_SWITCHES.items() if k in train and train[k] == paper]
+    raise ConfigError(
+        f"{where}: train.{', train.'.join(odd)} mixes the paper's update with ours; those switches were retired "
+        "(docs/choices.md): set train.update_path=paper (all of the paper's) or leave it at ours"
+    )
+
+
 def load_run_config(path: str | Path | None = None, overrides: list[str] | None = None) -> RunConfig:
     """Load a run YAML (values only; sections `scenario`, `train`, `eval`, `run`) with
     `--set section.key=value` overrides. path=None: the paper's defaults."""
@@ -489,12 +496,14 @@ def load_run_config(path: str | Path | None = None, overrides: list[str] | None 
     data = apply_overrides(raw, overrides or [])
     if isinstance(data.get("train"), dict) and "method" in data["train"]:
         raise ConfigError(f"{path or '--set'}: {LEGACY_HINT}")
-    return from_dict(RunConfig, data)
+    return from_dict(RunConfig, retire_switches(data, str(path or "--set")))
 
 
 def upgrade_saved_config(data: dict[str, Any], where: str) -> dict[str, Any]:
-    """A run directory's saved config as today's schema: one written before the team spec holds
+    """A run directory's saved config as today's schema: the retired update-path switches become
+    `train.update_path` (`retire_switches`); one written before the team spec holds
     `train.method`, which becomes that preset's team (and, for hdrl_ue, its observation)."""
+    data = retire_switches(data, where)
     train = data.get("train")
     if not isinstance(train, dict) or "method" not in train:
         return data

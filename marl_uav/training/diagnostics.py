@@ -33,7 +33,6 @@ import torch
 
 from agents.heuristics import ReferenceFollower, trajectory_capacity
 from agents.learned import ExplorationNoise
-from agents.networks import assemble_action
 from agents.team import build_team
 from agents.team_spec import TeamSpec
 from marl_uav.sim.core import advance, reset
@@ -41,7 +40,9 @@ from marl_uav.sim.feasibility import episode_shadowing
 from marl_uav.sim.rng import child_seeds, stream
 from marl_uav.sim.world import World
 from marl_uav.training.collector import Exploration, collect_batched
-from marl_uav.training.learner import Learner, candidate_sets
+from marl_uav.training.critics import candidate_sets
+from marl_uav.training.learner import Learner
+from marl_uav.training.replay import ReplayBatch
 
 DIAGNOSTIC_KEYS = ("critic_rank_corr", "gating_greedy_agreement", "gating_logit_spread")
 
@@ -51,8 +52,8 @@ class DiagnosticStates:
     """D decision states: what the critic and the inference actor see there, and the realised
     gain of each candidate subset."""
 
-    episodes: dict[str, torch.Tensor]
-    """The rolled-out episodes' obs / theta (/ critic_obs) the critic's inputs are built from."""
+    episodes: ReplayBatch
+    """The rolled-out episodes the critic's inputs are built from."""
     decision_slots: torch.Tensor
     obs_DO: torch.Tensor
     theta_D: torch.Tensor
@@ -67,9 +68,7 @@ class DiagnosticStates:
         cls, world: World, learner: Learner, *, seed: int, episodes: int = 32, critic_state: bool
     ) -> DiagnosticStates:
         seeds = child_seeds(seed, "diagnostics", episodes)
-        behaviour = build_team(
-            TeamSpec(heading="reference_follower", router="greedy_entropy", experts="max_feasible"), None, None
-        )
+        behaviour = build_team(TeamSpec(heading="reference_follower", router="greedy_entropy", experts="max_feasible"))
         batch, _ = collect_batched(
             world,
             behaviour,
@@ -79,9 +78,7 @@ class DiagnosticStates:
             critic_state=critic_state,
         )
         ix = learner.index
-        t = {name: torch.from_numpy(getattr(batch, name)) for name in ("obs", "theta")}
-        if batch.critic_obs is not None:
-            t["critic_obs"] = torch.from_numpy(batch.critic_obs)
+        t = ReplayBatch(**{name: torch.from_numpy(a) for name, a in batch.arrays().items()})
         valid = ix.has_decision_P.numpy()
         dec = ix.decision_P.numpy()[valid]
         b = len(seeds)
@@ -106,8 +103,8 @@ class DiagnosticStates:
         return cls(
             episodes=t,
             decision_slots=torch.from_numpy(dec).long(),
-            obs_DO=t["obs"][:, dec].reshape(b * len(dec), -1),
-            theta_D=t["theta"][:, dec].reshape(-1),
+            obs_DO=t.obs_BND[:, dec].reshape(b * len(dec), -1),
+            theta_D=t.theta_BN[:, dec].reshape(-1),
             entropy_DK=out.entropy_S[samples].reshape(-1, k),
             candidates_CK=cand,
             gain_DC=gain,
@@ -136,19 +133,9 @@ def diagnose(learner: Learner, states: DiagnosticStates, expl: Exploration, prog
         om = torch.zeros((d, k, w))
         om[:, :, 1 if w > 1 else 0] = 1.0
         zx = None
-        if learner.inference is not None:
-            zx, _ = learner.inference(states.obs_DO)
-        if learner.factorised:
-            q = learner.score_subsets(cobs, states.obs_DO, states.theta_D, om, cand).T.numpy().astype(np.float64)
-        else:
-            a = assemble_action(
-                learner.head_features(states.theta_D.repeat(c)),
-                cand.repeat_interleave(d, dim=0),
-                om.repeat(c, 1, 1),
-                cand.repeat_interleave(d, dim=0),
-                masked=learner.masked,
-            )
-            q = learner.critics(cobs.repeat(c, 1), a).sum(dim=0).view(c, d).T.numpy().astype(np.float64)
+        if learner.policy.inference is not None:
+            zx, _ = learner.policy.inference(states.obs_DO)
+        q = learner.qv.score_subsets(cobs, states.obs_DO, states.theta_D, om, cand).T.numpy().astype(np.float64)
     corr = _row_corr(q, states.gain_DC)
     out = {"critic_rank_corr": corr, "gating_greedy_agreement": math.nan, "gating_logit_spread": math.nan}
     if zx is not None:

@@ -27,6 +27,7 @@ from marl_uav.evaluation.bounds import BOUNDS, genie_on_paths, reference_points,
 from marl_uav.evaluation.metrics import EvalResult, eval_episode_seeds, evaluate_team, evaluation_world
 from marl_uav.schema import ConfigError, from_dict, read_yaml
 from marl_uav.sim.world import World
+from marl_uav.training.build import build_policy_for
 from marl_uav.training.checkpoint import (
     CHECKPOINT,
     CONFIG,
@@ -38,7 +39,7 @@ from marl_uav.training.checkpoint import (
     read_torch_file,
 )
 from marl_uav.training.config import RunConfig, upgrade_saved_config
-from marl_uav.training.trainer import METRICS, build_learner
+from marl_uav.training.trainer import METRICS
 
 LoadFn = Callable[[Path], tuple[Any, Any]]
 """`load_policy(run_dir) -> (RunConfig, TeamPolicy)`."""
@@ -74,15 +75,14 @@ def load_policy(run_dir: str | Path) -> tuple[RunConfig, TeamPolicy]:
             f"{run_dir} holds no trained policy ({POLICY} or {CHECKPOINT}); for a `marl-uav run` directory "
             "evaluate one of its method subdirectories"
         )
-    learner, _ = build_learner(cfg)
+    policy, _ = build_policy_for(cfg)
     if policy_path.exists():
         state = read_torch_file(policy_path, "policy")
         source = policy_path
-        parts = {name: m for name in ("uav", "inference") if (m := getattr(learner, name)) is not None}
-    else:
+    else:  # a run killed before its end: the latest checkpoint's learner state holds the actors
         ckpt, source = load_latest_checkpoint(run_dir)
-        state, parts = ckpt["learner"], learner.modules()
-    for name, m in parts.items():
+        state = ckpt["learner"]
+    for name, m in policy.modules().items():
         if name not in state:
             raise CheckpointError(f"{source}: holds no {name!r} network; it does not match {run_dir / CONFIG}")
         try:
@@ -94,10 +94,7 @@ def load_policy(run_dir: str | Path) -> tuple[RunConfig, TeamPolicy]:
         bad = next((p for p, t in m.state_dict().items() if t.is_floating_point() and not t.isfinite().all()), None)
         if bad is not None:  # a NaN policy would only fail deep in the sim ("headings must be finite")
             raise CheckpointError(f"{source}: the {name!r} network's {bad} holds NaN or infinite values")
-    for m in (learner.uav, learner.inference):
-        if m is not None:
-            m.eval()
-    return cfg, build_team(cfg.train.team, learner.uav, learner.inference, relaxation=cfg.train.relaxation).policy()
+    return cfg, build_team(cfg.train.team, policy.eval()).policy()
 
 
 @dataclass(frozen=True, eq=False)

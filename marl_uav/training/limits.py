@@ -2,7 +2,7 @@
 before anything is built, against the machine's physical memory.
 
 The replay buffer (float32, `train.replay_episodes` × the per-episode arrays of
-`trainer.replay_shapes`), the episode-seed array (int64, `train.episodes`) and the networks
+`replay.Episodes`), the episode-seed array (int64, `train.episodes`) and the networks
 with their Adam moments and target copies are the allocations that grow with a config value;
 `check_fits(cfg)` raises one `ConfigError` naming the estimate, the limit and the fields that
 drive it. (Per-field maxima that do not depend on the machine are documented on the fields:

@@ -52,7 +52,6 @@ import torch
 from tqdm import tqdm
 
 from agents.learned import ExplorationNoise
-from agents.networks import ReferenceFrame
 from agents.team import TeamParts, build_team
 from agents.team_spec import PartRef, with_parts
 from marl_uav.evaluation import evaluation_world
@@ -61,11 +60,10 @@ from marl_uav.locks import dir_lock
 from marl_uav.machine import machine
 from marl_uav.outputs import check_creatable
 from marl_uav.schema import ConfigError, dump_yaml, from_dict, to_dict
-from marl_uav.sim.observe import ObsLayout, ratio_fractions
 from marl_uav.sim.rng import stream
-from marl_uav.sim.world import World
 from marl_uav.torchio import torch_save_atomic
 from marl_uav.training import rundir
+from marl_uav.training.build import build_learner
 from marl_uav.training.checkpoint import (
     CONFIG,
     FORMAT_VERSION,
@@ -76,97 +74,66 @@ from marl_uav.training.checkpoint import (
 from marl_uav.training.collector import EpisodeStats, Exploration, collect_aec, collect_batched
 from marl_uav.training.config import RunConfig, upgrade_saved_config
 from marl_uav.training.diagnostics import DIAGNOSTIC_KEYS, DiagnosticStates, diagnose
-from marl_uav.training.factorised_critic import GDGeometry
-from marl_uav.training.learner import Learner
+from marl_uav.training.learner import PATHS, UpdateStats
 from marl_uav.training.limits import check_fits
 from marl_uav.training.replay import EpisodeBatch, EpisodeReplay
 
-UPDATE_KEYS = ("critic_loss", "actor_loss", "q_mean", "td_error", "gating_loss", "q0_mean", "return0_mean")
-"""The `Learner.update` statistics each log row carries (NaN before the first update)."""
 LOG = "log.csv"
 METRICS = "metrics.json"
-LOG_FIELDS = (
-    "episode",
-    "reward",
-    "reward_inference",
-    "reward_deviation",
-    "accuracy",
-    "d_dev_m",
-    "offload_share",
-    "upload_ok_share",
-    "lambda",
-    "tau_xi",
-    "tau_omega",
-    "noise_var",
-    *UPDATE_KEYS,
-    *DIAGNOSTIC_KEYS,
-    "offload_share_min",
-    "offload_share_max",
-    "served_dist_m",
-    "served_dist_ref_m",
-    "updates",
-    "wall_s",
-)
 
 
-def build_world(cfg: RunConfig, split: str | None = None) -> World:
-    """The world a run trains in (its scenario on the training split)."""
-    return World.build(cfg.scenario, split=split or cfg.scenario.data.split)
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class LogRow:
+    """One row of `log.csv` (one training episode). The update columns repeat the last update's
+    statistics (`UpdateStats`, NaN before the first), the diagnostic columns the last
+    diagnostics (`marl_uav.training.diagnostics`, NaN when off)."""
+
+    episode: int
+    reward: float
+    """r_inf − λ·dev summed over the episode."""
+    reward_inference: float
+    reward_deviation: float
+    accuracy: float
+    d_dev_m: float
+    offload_share: float
+    upload_ok_share: float
+    lambda_: float
+    """λ when the episode was collected (column `lambda`)."""
+    tau_xi: float
+    tau_omega: float
+    noise_var: float
+    critic_loss: float
+    actor_loss: float
+    q_mean: float
+    td_error: float
+    gating_loss: float
+    q0_mean: float
+    return0_mean: float
+    critic_rank_corr: float
+    gating_greedy_agreement: float
+    gating_logit_spread: float
+    offload_share_min: float
+    offload_share_max: float
+    served_dist_m: float
+    served_dist_ref_m: float
+    updates: int
+    wall_s: float
+
+    @staticmethod
+    def columns() -> tuple[str, ...]:
+        """The CSV header (the fields, `lambda_` as `lambda`)."""
+        return tuple(f.name.rstrip("_") for f in dataclasses.fields(LogRow))
+
+    def as_csv(self) -> dict[str, Any]:
+        return {f.name.rstrip("_"): getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
-def build_learner(cfg: RunConfig, world: World | None = None) -> tuple[Learner, World]:
-    world = world or build_world(cfg)
-    layout = ObsLayout.of(world)
-    critic_dim = layout.state_dim if cfg.train.critic_input == "state" else layout.obs_dim
-    learner = Learner(
-        cfg.train,
-        schedule=world.schedule,
-        obs_dim=layout.obs_dim,
-        critic_obs_dim=critic_dim,
-        num_gds=world.num_gds,
-        num_ratios=len(world.ratios_W),
-        max_offload=world.cfg.offload.max_offload,
-        frame=reference_frame(world),
-        gd_geometry=GDGeometry.of(world) if cfg.train.critic_arch == "factorised" else None,
-        ratio_fractions=ratio_fractions(world),
-    )
-    return learner, world
-
-
-def reference_frame(world: World) -> ReferenceFrame:
-    """What a residual UAV actor knows of its duty: the reference checkpoints and o[n]'s scaling."""
-    cfg = world.cfg
-    return ReferenceFrame(
-        reference_N2=np.asarray(world.ref_xy_N2, dtype=np.float64),
-        center_2=np.asarray(cfg.area.center, dtype=np.float64),
-        half_2=np.asarray(cfg.area.half_extent, dtype=np.float64),
-    )
-
-
-def build_actors(cfg: RunConfig, learner: Learner) -> TeamParts:
-    """The team that acts: the learner's networks for the learned parts, heuristics elsewhere."""
-    return build_team(cfg.train.team, learner.uav, learner.inference, relaxation=cfg.train.relaxation)
-
-
-def replay_shapes(cfg: RunConfig, world: World) -> dict[str, tuple[int, ...]]:
-    layout = ObsLayout.of(world)
-    n, p, k, w = world.num_slots, world.schedule.num_periods, world.num_gds, len(world.ratios_W)
-    shapes: dict[str, tuple[int, ...]] = {
-        "obs": (n, layout.obs_dim),
-        "uav_obs": (n, layout.uav_dim),
-        "theta": (n,),
-        "r_inf": (n,),
-        "r_local": (n,),
-        "dev_km2": (n,),
-        "zxi": (p, k),
-        "zom": (p, k, w),
-        "xi": (p, k),
-    }
-    if cfg.train.critic_input == "state":
-        shapes["critic_obs"] = (n, layout.state_dim)
-    if cfg.train.critic_fingerprint:
-        shapes["fingerprint"] = (1,)
-    return shapes
+LOG_FIELDS = LogRow.columns()
+"""`log.csv`'s columns, in order."""
+UPDATE_COLUMNS = tuple(f.name for f in dataclasses.fields(UpdateStats) if f.name in LOG_FIELDS)
+"""The `UpdateStats` a log row carries (all but `target_mean`)."""
+CARRIED_COLUMNS = (*UPDATE_COLUMNS, *DIAGNOSTIC_KEYS)
+"""The columns a row repeats from the last update and diagnostics (saved in the checkpoint)."""
 
 
 def episode_seeds(cfg: RunConfig) -> np.ndarray:
@@ -186,12 +153,12 @@ def fingerprint_of(episode: float) -> float:
 
 
 def with_fingerprint(batch: EpisodeBatch, first_episode: int, cfg: RunConfig) -> EpisodeBatch:
-    """The batch stamped with its episodes' fingerprints (`fingerprint_of`) when the critic takes one
-    (`train.critic_fingerprint`), else unchanged."""
-    if not cfg.train.critic_fingerprint:
+    """The batch stamped with its episodes' fingerprints (`fingerprint_of`) when the critic reads
+    them (`UpdatePath.fingerprint`: ours), else unchanged."""
+    if not PATHS[cfg.train.update_path].fingerprint:
         return batch
     fp = (first_episode + np.arange(batch.size, dtype=np.float32)[:, None]) / FINGERPRINT_EPISODES
-    return dataclasses.replace(batch, fingerprint=fp)
+    return dataclasses.replace(batch, fingerprint_B1=fp)
 
 
 def _after_chunk(done: int) -> None:
@@ -205,8 +172,8 @@ class _Run:
         t = cfg.train
         self.cfg = cfg
         self.learner, self.world = build_learner(cfg)
-        self.actors = build_actors(cfg, self.learner)
-        self.replay = EpisodeReplay(t.replay_episodes, replay_shapes(cfg, self.world))
+        self.actors = build_team(t.team, self.learner.policy)
+        self.replay = EpisodeReplay(t.replay_episodes)
         self.explore_rng = stream(t.seed, "explore")
         self.replay_rng = stream(t.seed, "replay")
         self.noise = ExplorationNoise(self.explore_rng)
@@ -239,11 +206,7 @@ class _Run:
         self.log_values = {str(k): float(v) for k, v in dict(state.get("log_values", {})).items()}
 
     def policy_state(self) -> dict[str, Any]:
-        return {
-            name: m.state_dict()
-            for name, m in (("uav", self.learner.uav), ("inference", self.learner.inference))
-            if m is not None
-        }
+        return self.learner.policy.state_dict()
 
 
 def _check_resumable(saved: dict[str, Any], cfg: RunConfig, path: Path) -> None:
@@ -404,7 +367,7 @@ class RunLoop:
         self.t0 = time.perf_counter()
         self.start_done = run.done
         saved = run.log_values  # what the uninterrupted run's rows would repeat (empty: a new run)
-        self.stats_u: dict[str, float] = {key: saved.get(key, float("nan")) for key in UPDATE_KEYS}
+        self.stats_u: dict[str, float] = {key: saved.get(key, float("nan")) for key in UPDATE_COLUMNS}
         self.diag: dict[str, float] = {key: saved.get(key, float("nan")) for key in DIAGNOSTIC_KEYS}
         self.diag_states = (
             DiagnosticStates.build(run.world, run.learner, seed=t.seed, critic_state=t.critic_input == "state")
@@ -426,56 +389,120 @@ class RunLoop:
         return Chunk(e0, count, seeds, Exploration(tau_xi, tau_om, var), run.lam, run.actors.frozen())
 
     def absorb(self, chunk: Chunk, batch: EpisodeBatch, st: EpisodeStats) -> None:
-        cfg, t, run, stage = self.cfg, self.cfg.train, self.run, self.stage
-        e0, count, expl, lam = chunk.e0, chunk.count, chunk.expl, chunk.lam
-        run.replay.add(with_fingerprint(batch, e0, cfg))
-        last_good = _last_good(stage, e0)
+        """Everything a collected chunk leads to, in order."""
+        run = self.run
+        run.replay.add(with_fingerprint(batch, chunk.e0, self.cfg))
         scale = float(np.max(np.abs(st.r_inf_B)) + run.lam * np.max(st.dev_km2_B))  # names the guard's cause
+        guard = _Guard(_last_good(self.stage, chunk.e0), scale)
+        updated = self.update_steps(chunk, guard)
+        self.dual_step(st)
+        self.check_actors(updated, chunk, guard)
+        self.diagnose(chunk)
+        self.log(chunk, st)
+        run.done = chunk.e0 + chunk.count
+        self.show_progress(chunk, st)
+        self.checkpoint(chunk, guard)
+        _after_chunk(run.done)
+
+    def update_steps(self, chunk: Chunk, guard: _Guard) -> bool:
+        """The chunk's E·updates_per_episode learner updates (none before the warm-up); each
+        update's statistics must be finite. Whether any update ran."""
+        t, run = self.cfg.train, self.run
         updated = False
-        for _ in range(count * t.updates_per_episode):
+        for _ in range(chunk.count * t.updates_per_episode):
             if len(run.replay) >= t.warmup_episodes:
-                idx = run.replay.sample_indices(t.batch_episodes, run.replay_rng)
-                now = fingerprint_of(e0 + count - 1)
-                self.stats_u = run.learner.update(run.replay.get(idx), run.lam, expl, now).as_dict()
-                rundir.check_finite_update(self.stats_u, run.lam, e0, last_good, scale)
+                batch = run.replay.sample(t.batch_episodes, run.replay_rng)
+                stats = run.learner.update(batch, run.lam, chunk.expl, fingerprint_of(chunk.e0 + chunk.count - 1))
+                rundir.check_finite_update(stats.as_dict(), run.lam, chunk.e0, guard.last_good, guard.scale)
+                self.stats_u = {key: getattr(stats, key) for key in UPDATE_COLUMNS}
                 updated = True
+        return updated
+
+    def dual_step(self, st: EpisodeStats) -> None:
+        """The Lagrangian mode's λ ← clip(λ + lr·(d_dev − d_max)/d_max, 0, λ_max) (mean d_dev of the chunk)."""
+        t, run = self.cfg.train, self.run
         if t.constraint == "lagrangian":
-            d_max = cfg.scenario.reward.d_max_m
+            d_max = self.cfg.scenario.reward.d_max_m
             viol = (float(np.mean(st.d_dev_m_B)) - d_max) / d_max
             run.lam = float(np.clip(run.lam + t.lagrange_lr * viol, 0.0, t.lagrange_max))
-        if updated or t.constraint == "lagrangian":  # the actors collect next: they must be finite
-            rundir.check_finite_update({}, run.lam, e0, last_good, scale)
-            actors = {"uav": run.learner.uav, "inference": run.learner.inference}
-            rundir.check_finite_parameters(actors, e0, last_good, scale)
-        if self.diag_states is not None and (e0 % t.diagnostics_every < count or run.done == 0):
-            self.diag = diagnose(run.learner, self.diag_states, expl, fingerprint_of(e0))
+
+    def check_actors(self, updated: bool, chunk: Chunk, guard: _Guard) -> None:
+        """The actors collect next: after a change, λ and every actor parameter must be finite."""
+        run = self.run
+        if updated or self.cfg.train.constraint == "lagrangian":
+            rundir.check_finite_update({}, run.lam, chunk.e0, guard.last_good, guard.scale)
+            actors = {"uav": run.learner.policy.uav, "inference": run.learner.policy.inference}
+            rundir.check_finite_parameters(actors, chunk.e0, guard.last_good, guard.scale)
+
+    def diagnose(self, chunk: Chunk) -> None:
+        """The learning diagnostics every `diagnostics_every` episodes (and before any training)."""
+        t, run = self.cfg.train, self.run
+        if self.diag_states is not None and (chunk.e0 % t.diagnostics_every < chunk.count or run.done == 0):
+            self.diag = diagnose(run.learner, self.diag_states, chunk.expl, fingerprint_of(chunk.e0))
+
+    def log(self, chunk: Chunk, st: EpisodeStats) -> None:
+        """The chunk's `log.csv` rows (every `log_every` episodes and the last) and TensorBoard."""
+        t = self.cfg.train
         wall = time.perf_counter() - self.t0
-        for i in range(count):
-            e = e0 + i
+        for i in range(chunk.count):
+            e = chunk.e0 + i
             if e % t.log_every == 0 or e == t.episodes - 1:
-                u = {**self.stats_u, **self.diag}
-                row = _row(e, st, i, lam, expl, u, run.learner.updates, wall, run.world.schedule.num_periods)
+                row = self.row(chunk, st, i, wall).as_csv()
                 self.writer.writerow(row)
                 if self.tb is not None:
                     for key, v in row.items():
                         if key != "episode":
                             self.tb.add_scalar(key, v, e)
             self.recent_acc.append(float(st.accuracy_B[i]))
-        run.done = e0 + count
-        self.bar.update(count)
-        if run.done % 50 < count:
+
+    def row(self, chunk: Chunk, st: EpisodeStats, i: int, wall: float) -> LogRow:
+        """Episode e0 + i's log row."""
+        lam, expl, periods = chunk.lam, chunk.expl, self.run.world.schedule.num_periods
+        r_dev = -lam * float(st.dev_km2_B[i])
+        return LogRow(
+            episode=chunk.e0 + i,
+            reward=float(st.r_inf_B[i]) + r_dev,
+            reward_inference=float(st.r_inf_B[i]),
+            reward_deviation=r_dev,
+            accuracy=float(st.accuracy_B[i]),
+            d_dev_m=float(st.d_dev_m_B[i]),
+            offload_share=float(st.offload_share_B[i]),
+            upload_ok_share=float(st.upload_ok_share_B[i]),
+            lambda_=lam,
+            tau_xi=expl.tau_xi,
+            tau_omega=expl.tau_omega,
+            noise_var=expl.noise_var,
+            **self.stats_u,
+            **self.diag,
+            offload_share_min=float(st.attempts_BK[i].min()) / periods,
+            offload_share_max=float(st.attempts_BK[i].max()) / periods,
+            served_dist_m=float(st.served_dist_m_B[i]),
+            served_dist_ref_m=float(st.served_dist_ref_m_B[i]),
+            updates=self.run.learner.updates,
+            wall_s=round(wall, 3),
+        )
+
+    def show_progress(self, chunk: Chunk, st: EpisodeStats) -> None:
+        """The progress bar (its postfix every 50 episodes)."""
+        run = self.run
+        self.bar.update(chunk.count)
+        if run.done % 50 < chunk.count:
             self.bar.set_postfix(
                 acc=f"{np.mean(self.recent_acc[-100:]):.3f}",
                 d_dev=f"{float(np.mean(st.d_dev_m_B)):.0f}",
                 lam=f"{run.lam:.3g}",
                 refresh=False,
             )
-        if (t.checkpoint_every and run.done % t.checkpoint_every < count) or run.done == t.episodes:
+
+    def checkpoint(self, chunk: Chunk, guard: _Guard) -> None:
+        """Every `checkpoint_every` episodes and at the end: the log flushed, every parameter
+        checked finite (never checkpoint a NaN), the checkpoint written."""
+        t, run = self.cfg.train, self.run
+        if (t.checkpoint_every and run.done % t.checkpoint_every < chunk.count) or run.done == t.episodes:
             self.log_fh.flush()
-            rundir.check_finite_parameters(run.learner.modules(), e0, last_good, scale)  # never checkpoint a NaN
+            rundir.check_finite_parameters(run.learner.modules(), chunk.e0, guard.last_good, guard.scale)
             run.log_values = {**self.stats_u, **self.diag}
-            stage.save_checkpoint(run.state_dict())
-        _after_chunk(run.done)
+            self.stage.save_checkpoint(run.state_dict())
 
     def close(self) -> None:
         self.bar.close()
@@ -531,45 +558,18 @@ def _untrained(cfg: RunConfig, out: Path, *, resume: bool) -> Path:
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class _Guard:
+    """What a non-finite check's error names: the last good checkpoint and the reward scale."""
+
+    last_good: str
+    scale: float
+
+
 def _last_good(stage: rundir.RunStaging, episode: int) -> str:
     if stage.committed:
         return f"the last good checkpoint is {stage.out / rundir.CHECKPOINT}; --resume continues from it"
     return f"no checkpoint was written before episode {episode}, so nothing was kept"
-
-
-def _row(
-    e: int,
-    st: EpisodeStats,
-    i: int,
-    lam: float,
-    expl: Exploration,
-    u: dict[str, float],
-    updates: int,
-    wall: float,
-    periods: int,
-) -> dict[str, Any]:
-    r_dev = -lam * float(st.dev_km2_B[i])
-    return {
-        "episode": e,
-        "reward": float(st.r_inf_B[i]) + r_dev,
-        "reward_inference": float(st.r_inf_B[i]),
-        "reward_deviation": r_dev,
-        "accuracy": float(st.accuracy_B[i]),
-        "d_dev_m": float(st.d_dev_m_B[i]),
-        "offload_share": float(st.offload_share_B[i]),
-        "upload_ok_share": float(st.upload_ok_share_B[i]),
-        "lambda": lam,
-        "tau_xi": expl.tau_xi,
-        "tau_omega": expl.tau_omega,
-        "noise_var": expl.noise_var,
-        **{key: u[key] for key in (*UPDATE_KEYS, *DIAGNOSTIC_KEYS)},
-        "offload_share_min": float(st.attempts_BK[i].min()) / periods,
-        "offload_share_max": float(st.attempts_BK[i].max()) / periods,
-        "served_dist_m": float(st.served_dist_m_B[i]),
-        "served_dist_ref_m": float(st.served_dist_ref_m_B[i]),
-        "updates": updates,
-        "wall_s": round(wall, 3),
-    }
 
 
 def _last_means(log_path: Path, last: int = 100) -> dict[str, float]:

@@ -16,13 +16,13 @@ from pathlib import Path
 from typing import Any
 
 from agents.base import TeamPolicy
+from agents.policy import Policy
 from agents.team import build_team
 from marl_uav.schema import ConfigError, apply_overrides, from_dict, to_dict
+from marl_uav.training.build import build_policy_for
 from marl_uav.training.checkpoint import POLICY, read_torch_file
 from marl_uav.training.config import RunConfig
 from marl_uav.training.evaluate import LoadFn, load_run_dir_config
-from marl_uav.training.learner import Learner
-from marl_uav.training.trainer import build_learner
 
 
 def transferred_config(cfg: RunConfig, num_gds: int, max_offload: int, heading: str | None = None) -> RunConfig:
@@ -55,23 +55,21 @@ def at_gds(num_gds: int, max_offload: int, heading: str | None = None) -> LoadFn
     return load
 
 
-def transferred_learner(
+def transferred_policy(
     run_dir: str | Path, num_gds: int, max_offload: int, heading: str | None = None
-) -> tuple[RunConfig, Learner]:
-    """(config at K', a learner at K' holding the run's final inference weights)."""
+) -> tuple[RunConfig, Policy]:
+    """(config at K', the policy at K' holding the run's final inference weights)."""
     run_dir = Path(run_dir)
     cfg = transferred_config(load_run_dir_config(run_dir), num_gds, max_offload, heading)
-    learner, _ = build_learner(cfg)
-    assert learner.inference is not None  # an equivariant actor is a learned inference actor
-    learner.inference.load_state_dict(read_torch_file(run_dir / POLICY, "policy")["inference"])
-    learner.inference.eval()
-    return cfg, learner
+    policy, _ = build_policy_for(cfg)
+    assert policy.inference is not None  # an equivariant actor is a learned inference actor
+    policy.inference.load_state_dict(read_torch_file(run_dir / POLICY, "policy")["inference"])
+    return cfg, policy.eval()
 
 
 def load_transferred(
     run_dir: str | Path, num_gds: int, max_offload: int, heading: str | None = None
 ) -> tuple[RunConfig, TeamPolicy]:
     """(config at K', the team at K' with the run's final inference weights) for deterministic use."""
-    cfg, learner = transferred_learner(run_dir, num_gds, max_offload, heading)
-    team = build_team(cfg.train.team, learner.uav, learner.inference, relaxation=cfg.train.relaxation)
-    return cfg, team.policy()
+    cfg, policy = transferred_policy(run_dir, num_gds, max_offload, heading)
+    return cfg, build_team(cfg.train.team, policy).policy()
