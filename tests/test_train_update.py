@@ -4,6 +4,7 @@ is the paper's composition, and every step of ours does what its docstring says.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from agents.learned import LearnedHeading, relaxed_top_k_np
 from agents.networks import NumpyUAVActor
 from agents.team import build_team
 from marl_uav.evaluation.metrics import served_distances
-from marl_uav.schema import ConfigError
+from marl_uav.schema import ConfigError, from_dict
 from marl_uav.sim import advance, reset
 from marl_uav.sim.core import local_inference_reward
 from marl_uav.sim.offload import top_u
@@ -80,22 +81,69 @@ def test_paper_update_preset_is_the_paper_path_and_every_step_is_the_papers() ->
     assert (ours.gating_weight, ours.residual_penalty, ours.policy.relaxation) == (1.0, 0.05, "relaxed_topk")
 
 
-@pytest.mark.parametrize(
-    ("switches", "path"),
-    [
-        ({"critic_target": "one_step", "consistent_decisions": False, "relaxation": "softmax", "critic_phase": False,
-          "critic_reference": False, "critic_fingerprint": False, "deviation_timing": "slot", "reward_baseline": "none",
-          "heading_encoding": "angle", "heading_head": "absolute", "heading_residual_penalty": 0.05}, "paper"),
-        ({"critic_target": "period", "relaxation": "relaxed_topk"}, "ours"),
-    ],
-)  # fmt: skip
-def test_a_saved_config_with_the_retired_switches_loads_as_its_path(switches: dict, path: str, tmp_path) -> None:
+OLD_PAPER = {
+    "relaxation": "softmax",
+    "consistent_decisions": False,
+    "critic_phase": False,
+    "critic_reference": False,
+    "critic_fingerprint": False,
+    "deviation_timing": "slot",
+    "critic_target": "one_step",
+    "reward_baseline": "none",
+    "gating_step": 0.0,
+    "heading_encoding": "angle",
+    "heading_head": "absolute",
+    "heading_residual_penalty": 0.05,
+}
+"""A paper-path run's saved `train` section before the switches were retired."""
+OLD_OURS = {
+    "relaxation": "relaxed_topk",
+    "consistent_decisions": True,
+    "critic_phase": True,
+    "critic_reference": True,
+    "critic_fingerprint": True,
+    "deviation_timing": "next",
+    "critic_target": "period",
+    "reward_baseline": "local",
+    "gating_step": 1.0,
+    "heading_encoding": "unit",
+    "heading_head": "residual",
+    "heading_residual_penalty": 0.05,
+}
+
+
+@pytest.mark.parametrize(("old", "path"), [(OLD_PAPER, "paper"), (OLD_OURS, "ours")])
+def test_a_saved_config_with_the_retired_switches_loads_as_its_path(old: dict, path: str, tmp_path: Path) -> None:
+    """Old run directories still evaluate and resume: their config is the same RunConfig."""
     import yaml
 
+    from marl_uav.training.config import upgrade_saved_config
+
     f = tmp_path / "run.yaml"
-    f.write_text(yaml.safe_dump({"train": switches}))
-    t = load_run_config(f).train
-    assert t.update_path == path and t.heading_residual_penalty is None
+    f.write_text(yaml.safe_dump({"train": old}))
+    today = load_run_config(PAPER_UPDATE if path == "paper" else None)
+    assert load_run_config(f) == today
+    assert from_dict(RunConfig, upgrade_saved_config({"train": dict(old)}, "saved")) == today
+    a_few = {k: old[k] for k in ("critic_target", "relaxation")}  # the rest at their old defaults (ours)
+    f.write_text(yaml.safe_dump({"train": a_few}))
+    if path == "ours":
+        assert load_run_config(f).train.update_path == "ours"
+    else:
+        with pytest.raises(ConfigError, match="mixes the paper's update with ours"):
+            load_run_config(f)
+
+
+def test_the_replay_loads_a_checkpoint_written_before_its_fields_carried_their_shapes() -> None:
+    from marl_uav.training.replay import EpisodeReplay, legacy_name
+
+    batch = _batch(_cfg(), b=2)
+    old = {legacy_name(name): t for name, t in batch.arrays().items()}
+    assert {"obs", "theta", "zom", "fingerprint"} <= set(old)
+    replay = EpisodeReplay(4)
+    replay.load_state_dict({"ptr": 2, "size": 2, "capacity": 4, "data": old})
+    got = replay.get(np.array([0, 1]))
+    assert set(got.arrays()) == set(batch.arrays())
+    assert all(torch.equal(a, getattr(batch, name)) for name, a in got.arrays().items())
 
 
 def test_a_mixture_of_the_retired_switches_is_a_one_line_error_naming_them() -> None:

@@ -453,14 +453,18 @@ RETIRED_SWITCHES: dict[str, tuple[Any, Any]] = {
 }
 """The retired update-path switches: name → (the paper's value, ours). Each run was one of the
 two compositions (`train.update_path`); the mixtures were never reported (docs/choices.md)."""
+PATH_DEFAULTS: dict[str, tuple[float, float | None]] = {"paper": (0.0, None), "ours": (1.0, 0.05)}
+"""Each path's own (gating_step, heading_residual_penalty): what `null` means for it (the
+learner's `UpdatePath`; a config saved with the retired switches spells them out)."""
 
 
 def retire_switches(data: dict[str, Any], where: str) -> dict[str, Any]:
     """`data` (a run config's dict) with the retired update-path switches read as the
     `train.update_path` they spell: all at the paper's values (a switch not given takes its old
     default, ours) → `paper`, all at ours → `ours`; any mixture is a `ConfigError` naming the
-    switches. A saved paper-path config's `heading_residual_penalty` is dropped: the paper's
-    absolute head never read it."""
+    switches. The path's own `gating_step` / `heading_residual_penalty`, which such a config
+    spells out, become null (the same run); a paper-path config's penalty is dropped: the
+    paper's absolute head never read it."""
     train = data.get("train")
     if not isinstance(train, dict) or not set(train) & set(RETIRED_SWITCHES):
         return data
@@ -471,7 +475,9 @@ def retire_switches(data: dict[str, Any], where: str) -> dict[str, Any]:
             if rest.get("update_path", path) != path:
                 raise ConfigError(f"{where}: train.update_path={rest['update_path']} contradicts its retired switches")
             rest["update_path"] = path
-            if path == "paper":
+            if rest.get("gating_step") == PATH_DEFAULTS[path][0]:
+                rest.pop("gating_step")  # the path's own weight, as today's null spells it
+            if path == "paper" or rest.get("heading_residual_penalty") == PATH_DEFAULTS[path][1]:
                 rest.pop("heading_residual_penalty", None)
             return {**data, "train": rest}
     odd = [f"{k}={train[k]}" for k, (paper, _) in RETIRED_SWITCHES.items() if k in train and train[k] == paper]

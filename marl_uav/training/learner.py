@@ -52,7 +52,7 @@ from agents.policy import Policy, Relaxation
 from marl_uav.sim.rng import stream
 from marl_uav.sim.schedule import Schedule
 from marl_uav.training.collector import Exploration
-from marl_uav.training.config import TrainConfig
+from marl_uav.training.config import PATH_DEFAULTS, TrainConfig
 from marl_uav.training.critics import HEADING_DIMS, Critics, heading_features, soft_update
 from marl_uav.training.factorised_critic import CriticSplit, FactorisedCritic, GDGeometry
 from marl_uav.training.qvalues import FactorisedQ, FlatQ
@@ -240,8 +240,8 @@ PATHS: dict[str, UpdatePath] = {
         rewards=paper_rewards,
         target_decision=paper_target_decision,
         actor_mask=stored_mask,
-        gating_step=0.0,
-        residual_penalty=0.0,
+        gating_step=PATH_DEFAULTS["paper"][0],
+        residual_penalty=0.0,  # no residual head
     ),
     "ours": UpdatePath(
         name="ours",
@@ -255,8 +255,8 @@ PATHS: dict[str, UpdatePath] = {
         rewards=our_rewards,
         target_decision=consistent_target_decision,
         actor_mask=own_top_u_mask,
-        gating_step=1.0,
-        residual_penalty=0.05,
+        gating_step=PATH_DEFAULTS["ours"][0],
+        residual_penalty=PATH_DEFAULTS["ours"][1] or 0.0,
     ),
 }
 """The two update paths: the paper's, and ours (the default)."""
