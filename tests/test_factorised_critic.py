@@ -309,3 +309,38 @@ def test_target_q_equals_the_per_slot_spelling(path: str) -> None:
         assert bool(ix.is_decision_N[js].any()) and bool((ix.active_N[js] * (~ix.is_decision_N[js]).float()).any())
     else:
         assert not bool(ix.active_N[js].any())
+
+
+@pytest.mark.parametrize("router_update", ["actor_and_gating", "gating"])
+def test_router_update_gating_leaves_the_router_to_the_gating_step(
+    router_update: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`train.router_update = gating`: the actor loss no longer reaches the router (only the
+    gating step does), the experts still learn from it; the default keeps both."""
+    from .test_train_update import _batch
+
+    eq = ["train.actor_arch=equivariant", "scenario.observation.extra_features=true"]
+    cfg = _cfg(*eq, f"train.router_update={router_update}")
+    learner, _ = build_learner(cfg)
+    batch = _batch(cfg)
+    # a gating step that carries no gradient: what moves the router is then the actor loss alone
+    monkeypatch.setattr(learner, "gating_step", lambda s, zx, zo, expl: 0.0 * zx.sum())
+    inference = learner.policy.inference
+    assert inference is not None
+    before = {n: p.detach().clone() for n, p in inference.named_parameters()}
+    learner.update(batch, 0.05, EXPL)
+    moved = {n: not torch.equal(before[n], p) for n, p in inference.named_parameters()}
+    router = [m for n, m in moved.items() if n.startswith("router.")]
+    experts = [m for n, m in moved.items() if n.startswith("expert.")]
+    assert router and experts and all(experts)
+    assert all(router) if router_update == "actor_and_gating" else not any(router)
+
+
+def test_router_update_gating_needs_the_gating_step() -> None:
+    assert _cfg().train.router_update == "actor_and_gating"
+    with pytest.raises(ConfigError, match="train.router_update"):
+        _cfg("train.router_update=gating", "train.gating_step=0")
+    with pytest.raises(ConfigError, match="train.router_update"):
+        _cfg("train.router_update=gating", "train.update_path=paper")
+    with pytest.raises(ConfigError, match="train.router_update"):
+        _cfg("train.router_update=gating", "train.team.router=greedy_entropy")

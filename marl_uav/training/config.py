@@ -141,6 +141,17 @@ class TrainConfig:
     the top-U of its per-GD marginal values — and the gating is pulled toward it by
     cross-entropy, −Σ_{k∈S*} log softmax(z_ξ)_k. 0 turns it off (an ablation in
     docs/results/trainer_settings.md)."""
+    router_update: Literal["actor_and_gating", "gating"] = "actor_and_gating"
+    """**(ours)** What trains the router (z_ξ). `actor_and_gating`: the actor loss (∂Q/∂ẑ_ξ
+    through the relaxed top-U) plus `gating_step` × the gating step. `gating`: the gating step
+    alone — ẑ_ξ (and the expert mask) enter the actor loss detached; the experts and the UAV
+    actor learn from it as before. With the factorised critic the gating target is Q's exact
+    argmax, while ∂Q/∂ẑ_ξ is the critic's slope along an input it mostly sees near 0 / 1: at
+    K = 32, U = 16 it was 24–36× the gating step's gradient on the logits, ranked the GDs like
+    the marginal values only weakly (Spearman 0.14–0.32) and, in the seed that failed, opposed
+    the gating step on the router's weights (cosine −0.36), so the router never learned the
+    critic's ranking (docs/results/structured_learner.md). Needs a learned router and a gating
+    step."""
     gating_candidates: int = 64
     """Largest candidate set the flat critic's gating step scores per decision state **(ours)**."""
     gating_rows: int = 2048
@@ -300,6 +311,13 @@ class TrainConfig:
             raise ConfigError(f"train.gating_step: must be >= 0, got {self.gating_step}")
         if self.heading_residual_penalty is not None and self.heading_residual_penalty < 0:
             raise ConfigError(f"train.heading_residual_penalty: must be >= 0, got {self.heading_residual_penalty}")
+        gating = self.gating_step if self.gating_step is not None else PATH_DEFAULTS[self.update_path][0]
+        if self.router_update == "gating" and (gating <= 0 or not self.team.learns_router):
+            raise ConfigError(
+                "train.router_update: gating trains the router by the gating step alone; it needs a "
+                f"gating step (train.gating_step {gating} on the {self.update_path} path) and a learned router "
+                f"(train.team.router={self.team.router})"
+            )
         if self.heading_residual_penalty is not None and self.update_path == "paper":
             raise ConfigError(
                 "train.heading_residual_penalty: the paper's update path has an absolute heading head, no "

@@ -466,8 +466,9 @@ class Learner:
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """The actor loss's relaxed decision from a fresh Gumbel sample — ẑ_ξ (B, P, K), ẑ_ω
         (B, P, K, W), the expert mask (B, P, K) (`UpdatePath.actor_mask`; with
-        `gating_gradient = straight_through` its gradient also reaches the gating) — and the
-        gating step's loss (0 without one). A heuristic part's stored one-hots replace the
+        `gating_gradient = straight_through` its gradient also reaches the gating; with
+        `router_update = gating` neither ẑ_ξ nor the mask carries gradient) — and the gating
+        step's loss (0 without one). A heuristic part's stored one-hots replace the
         network's relaxed vector (`heuristic_parts`)."""
         batch = s.batch
         assert self.policy.inference is not None
@@ -485,6 +486,8 @@ class Learner:
             # Forward value = the hard ξ (experts stay masked); backward also reaches the gating
             # through the mask: ∂Q/∂ξ_k = Σ_j ∂Q/∂(ξẑ_ω)_kj · ẑ_ω,kj.
             mask = mask + zx - zx.detach()
+        if self.cfg.router_update == "gating":  # the router learns from the gating step alone
+            zx, mask = zx.detach(), mask.detach()
         gating_loss = torch.zeros(())
         if self.gating_weight > 0 and self.cfg.team.learns_router:
             gating_loss = self.gating_step(s, zx_logits.view(b, p, k), zo_logits, expl)
