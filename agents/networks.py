@@ -58,8 +58,8 @@ class ReferenceFrame:
 class UAVActor(nn.Module):
     """π_UAV(o[n], ξ, ω) → θ. Input: the sim's UAV observation.
 
-    `frame=None` (paper): θ = π·tanh(f(o)) ∈ (−π, π). With a `ReferenceFrame` **(ours,
-    `train.heading_head = residual`)**: θ = wrap(β[n] + π·tanh(f(o))) where β[n] is the heading
+    `frame=None` (paper): θ = π·tanh(f(o)) ∈ (−π, π). With a `ReferenceFrame` **(ours, on
+    our update path)**: θ = wrap(β[n] + π·tanh(f(o))) where β[n] is the heading
     from q[n] toward the next reference checkpoint, read off the observation; the last layer
     starts near zero, so an untrained actor flies the duty path and learning moves it off the
     path only where the critic says that pays. The flight's function class is the same (any θ

@@ -25,7 +25,7 @@ def action_dim(num_gds: int, num_ratios: int, heading_dim: int = 1) -> int:
 
 
 HEADING_DIMS = {"angle": 1, "unit": 2}
-"""Width of the heading's slot in ã for each `train.heading_encoding`."""
+"""Width of the heading's slot in ã for each heading encoding (`UpdatePath.heading_encoding`)."""
 
 
 def heading_features(theta_B: torch.Tensor, encoding: str) -> torch.Tensor:

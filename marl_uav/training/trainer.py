@@ -142,7 +142,7 @@ def episode_seeds(cfg: RunConfig) -> np.ndarray:
 
 
 FINGERPRINT_EPISODES = 5000
-"""The unit of the critic's fingerprint (`train.critic_fingerprint`): training progress in units
+"""The unit of the critic's fingerprint (our update path's): training progress in units
 of the paper's 5,000-episode budget, e / 5000 — a constant, not `train.episodes`, so a resumed
 run that extends `train.episodes` trains exactly as one longer run."""
 
