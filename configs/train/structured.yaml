@@ -7,6 +7,9 @@
 scenario:
   observation:
     extra_features: true
+# Where U is large (U >= 8) add --set train.router_update=gating: the router then learns from the
+# gating step alone (K = 32 of the paper's scenario, K = 16 of the trade-off scenario; at U = 2 it
+# does not help; docs/results/structured_learner.md).
 train:
   critic_arch: factorised
   actor_arch: equivariant
