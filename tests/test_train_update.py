@@ -129,7 +129,7 @@ def test_a_saved_config_with_the_retired_switches_loads_as_its_path(old: dict, p
     if path == "ours":
         assert load_run_config(f).train.update_path == "ours"
     else:
-        with pytest.raises(ConfigError, match="mixes the paper's update with ours"):
+        with pytest.raises(ConfigError, match="is not one update path"):
             load_run_config(f)
 
 
@@ -147,9 +147,11 @@ def test_the_replay_loads_a_checkpoint_written_before_its_fields_carried_their_s
 
 
 def test_a_mixture_of_the_retired_switches_is_a_one_line_error_naming_them() -> None:
-    with pytest.raises(ConfigError, match=r"train\.critic_target=one_step mixes the paper's update with ours") as e:
+    with pytest.raises(ConfigError, match=r"train\.critic_target=one_step is not one update path") as e:
         load_run_config(None, ["train.critic_target=one_step"])
     assert "\n" not in str(e.value) and "update_path=paper" in str(e.value)
+    with pytest.raises(ConfigError, match=r"train\.critic_target=foo is not one update path"):
+        load_run_config(None, ["train.critic_target=foo"])  # neither path's value: named, not blank
     with pytest.raises(ConfigError, match="heading_residual_penalty"):
         load_run_config(None, ["train.update_path=paper", "train.heading_residual_penalty=0.1"])
 

@@ -498,10 +498,10 @@ def retire_switches(data: dict[str, Any], where: str) -> dict[str, Any]:
             if path == "paper" or rest.get("heading_residual_penalty") == PATH_DEFAULTS[path][1]:
                 rest.pop("heading_residual_penalty", None)
             return {**data, "train": rest}
-    odd = [f"{k}={train[k]}" for k, (paper, _) in RETIRED_SWITCHES.items() if k in train and train[k] == paper]
+    odd = [f"{k}={train[k]}" for k, (_, ours) in RETIRED_SWITCHES.items() if k in train and train[k] != ours]
     raise ConfigError(
-        f"{where}: train.{', train.'.join(odd)} mixes the paper's update with ours; those switches were retired "
-        "(docs/choices.md): set train.update_path=paper (all of the paper's) or leave it at ours"
+        f"{where}: train.{', train.'.join(odd)} is not one update path (the paper's or ours); those switches "
+        "were retired (docs/choices.md): set train.update_path=paper (all of the paper's) or leave it at ours"
     )
 
 

@@ -125,7 +125,7 @@ def diagnose(learner: Learner, states: DiagnosticStates, expl: Exploration, prog
     """The diagnostics of the learner's current critic and gating on the fixed states
     (`progress` = e / episodes, the critic's fingerprint when it has one)."""
     cand = states.candidates_CK
-    c, k = cand.shape
+    k = cand.shape[1]
     d = states.obs_DO.shape[0]
     cobs = learner.critic_inputs(states.episodes, progress)[:, states.decision_slots].reshape(d, -1)
     w = learner.w
