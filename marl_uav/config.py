@@ -360,12 +360,25 @@ class ObservationConfig:
     [0, 1) without clipping) and the largest ratio whose payload fits, over ω_max
     (`marl_uav.sim.observe.duty_outlook`). What `bayes_foresight` on the reference path knows
     and greedy does not."""
+    outlook_of: Literal["duty", "flight"] = "duty"
+    """**(ours)** Whose flight the outlook assumes. `duty`: the reference path (above; one value
+    per period, whatever the UAV does). `flight`: the UAV keeps its *current offset* from the
+    reference path over the period's window — the window slots' checkpoints shifted by
+    q[n] − ref[n] (`marl_uav.sim.observe.flight_outlook`). Still causal (it reads the UAV's own
+    position now and its known duty), it equals `duty` on the path, and it follows the UAV when it
+    leaves it: flying toward a GD raises that GD's outlook and, with `train.expert_mask=outlook`,
+    unlocks the ratios that then fit; flying away shrinks it, so the mask keeps the uploads that
+    still fit. Needs `outlook`."""
 
     @property
     def per_gd_columns(self) -> int:
         """Columns of o[n] per GD: t_k, then (rate, Δx, Δy) with `extra_features`, then (capacity
         share, fitting ratio) with `outlook`."""
         return 1 + 3 * self.extra_features + 2 * self.outlook
+
+    def __post_init__(self) -> None:
+        if self.outlook_of == "flight" and not self.outlook:
+            raise ConfigError("observation.outlook_of: flight shapes the outlook columns; set observation.outlook=true")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -191,3 +191,91 @@ def test_masked_experts_attempt_only_ratios_the_outlook_allows(tmp_path) -> None
     assert ro.offloaded_BPK.any() and (fit_PK < 1.0).any()  # the tiny scenario's channel binds
     # exploring too (Gumbel noise on the logits), no attempt exceeds what the outlook allows
     assert np.all(frac_BPK[ro.offloaded_BPK] <= np.broadcast_to(fit_PK, frac_BPK.shape)[ro.offloaded_BPK] + 1e-6)
+
+
+# -- the outlook of the flight to come (`observation.outlook_of = flight`) ------------------------------
+def _flight_world(channel: ChannelConfig | None = LOG_DISTANCE) -> World:
+    obs = ObservationConfig(extra_features=True, outlook=True, outlook_of="flight")
+    sc = small_scenario(observation=obs)
+    return World.build(sc if channel is None else dataclasses.replace(sc, channel=channel))
+
+
+def _expected_outlook(world: World, cap_BK: np.ndarray) -> np.ndarray:
+    """The two outlook columns from capacities, spelled out (duty_outlook's formula)."""
+    ratios, d = world.ratios_W, world.cfg.offload.payload_bits
+    fit = ratios[max_feasible_ratio_index(cap_BK, ratios, d)] / ratios[-1]
+    return np.concatenate([cap_BK / (cap_BK + ratios[-1] * d), fit], axis=1)
+
+
+@pytest.mark.parametrize("channel", [None, LOG_DISTANCE])
+def test_flight_outlook_is_the_window_capacity_with_the_current_offset_held(channel: ChannelConfig | None) -> None:
+    world = _flight_world(channel)
+    k = world.num_gds
+    ref = world.ref_xy_N2
+    st = reset(world, [0, 1, 2])
+    rng = np.random.default_rng(0)
+    off_path = 0
+    for slot in range(world.num_slots):
+        o = observation(world, st)
+        period = world.schedule.period_of(slot)
+        # the whole mission's reference path shifted by each episode's offset now: its period-p
+        # window capacity, by the function the channel-aware heuristics use
+        shifted_BN2 = ref[None] + (st.q_B2 - ref[slot])[:, None, :]
+        cap_BK = trajectory_capacity(world, shifted_BN2)[:, period]
+        np.testing.assert_allclose(o[:, 3 + 4 * k :], _expected_outlook(world, cap_BK), rtol=1e-5, atol=1e-6)
+        off_path += int(np.any(np.abs(o[:, 3 + 4 * k :] - duty_outlook(world)[period]) > 1e-3))
+        advance(world, st, rng.uniform(-np.pi, np.pi, 3))
+    assert off_path > 0  # random headings leave the path, and the outlook follows
+
+
+def test_flight_outlook_is_the_duty_outlook_on_the_path_and_grows_toward_a_gd() -> None:
+    world = _flight_world()
+    k = world.num_gds
+    table = duty_outlook(world)
+    st = reset(world, [0])
+    for slot in range(world.num_slots):
+        period = world.schedule.period_of(slot)
+        on_path = dataclasses.replace(st, q_B2=world.ref_xy_N2[slot][None].copy())
+        np.testing.assert_allclose(observation(world, on_path)[0, 3 + 4 * k :], table[period], rtol=1e-5, atol=1e-6)
+        if world.schedule.decision_slot(period) == slot:
+            # halfway from the path to GD 0: its window carries more, the others' no more than far
+            near = dataclasses.replace(st, q_B2=((world.ref_xy_N2[slot] + world.gd_xy_K2[0]) / 2)[None])
+            o_near = observation(world, near)[0, 3 + 4 * k :]
+            assert o_near[0] > table[period, 0]
+        advance(world, st, np.zeros(1))
+
+
+def test_flight_outlook_needs_the_outlook_columns() -> None:
+    from marl_uav.schema import ConfigError
+
+    with pytest.raises(ConfigError, match="outlook_of: flight .* set observation.outlook=true"):
+        ObservationConfig(outlook_of="flight")
+    with pytest.raises(ConfigError, match="outlook_of: 'hover' is not one of"):
+        load_run_config(None, ["scenario.observation.outlook=true", "scenario.observation.outlook_of=hover"])
+
+
+def test_masked_experts_follow_the_flight_outlook(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """With the flight outlook the mask reads the outlook of the UAV's own flight: every attempted
+    ratio fits the outlook o[n] held at the decision (the held-offset capacity), on a learned,
+    wandering UAV too."""
+    from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
+    from marl_uav.training.evaluate import load_policy
+
+    over = [*TINY_TRAIN, *STRUCTURED_CHANNEL, "train.expert_mask=outlook", "scenario.observation.outlook_of=flight"]
+    run = train(load_run_config(None, over), tmp_path / "moe", progress=False)
+    cfg, team = load_policy(run)
+    world = evaluation_world(cfg.scenario, cfg.eval)
+    ro = evaluate_team(world, team, episodes=8, seed=cfg.eval.seed, explore=True).rollout
+    k = world.num_gds
+    ref = world.ref_xy_N2
+    fit_BPK = np.ones(ro.ratio_BPK.shape)
+    for p in range(world.schedule.num_periods):
+        d = world.schedule.decision_slot(p)
+        if d is None:
+            continue
+        q_B2 = ro.traj_BN2[:, d]
+        cap_BK = trajectory_capacity(world, ref[None] + (q_B2 - ref[d])[:, None, :])[:, p]
+        fit_BPK[:, p] = _expected_outlook(world, cap_BK)[:, k:]
+    frac_BPK = ro.ratio_BPK / world.ratios_W[-1]
+    assert ro.offloaded_BPK.any()
+    assert np.all(frac_BPK[ro.offloaded_BPK] <= fit_BPK[ro.offloaded_BPK] + 1e-6)

@@ -36,16 +36,26 @@ def trajectory_rates(world: World, traj_BN2: np.ndarray, shadow_db_BNK: np.ndarr
 
 def capacity_from_rates(world: World, r_BNK: np.ndarray) -> np.ndarray:
     """(B, P, K) bits each GD's window carries under the per-slot rates (B, N, K)."""
-    b = r_BNK.shape[0]
     sch = world.schedule
-    out = np.zeros((b, sch.num_periods, world.num_gds))
-    dt = world.cfg.flight.slot_s
+    out = np.zeros((r_BNK.shape[0], sch.num_periods, world.num_gds))
     for p in range(sch.num_periods):
-        acc = np.zeros((b, world.num_gds))
-        for s in sch.window_slots(p):
-            acc = acc + r_BNK[:, s] * dt
-        out[:, p] = acc
+        out[:, p] = _accumulate(world, r_BNK[:, list(sch.window_slots(p))])
     return out
+
+
+def window_capacity(world: World, traj_BW2: np.ndarray, shadow_db_BWK: np.ndarray | None = None) -> np.ndarray:
+    """(B, K) bits each GD's window carries with the UAV at the W points of `traj_BW2`, one per
+    window slot in order (the same accumulation as `capacity_from_rates`)."""
+    return _accumulate(world, trajectory_rates(world, traj_BW2, shadow_db_BWK))
+
+
+def _accumulate(world: World, r_BWK: np.ndarray) -> np.ndarray:
+    """(B, K) Σ_w r[w]·Δt, slot by slot in window order — as `core.advance` delivers the bits."""
+    acc = np.zeros((r_BWK.shape[0], world.num_gds))
+    dt = world.cfg.flight.slot_s
+    for w in range(r_BWK.shape[1]):
+        acc = acc + r_BWK[:, w] * dt
+    return acc
 
 
 def period_capacity(world: World, traj_BN2: np.ndarray, shadow_db_BNK: np.ndarray | None = None) -> np.ndarray:

@@ -3,7 +3,7 @@
 o[n] = (n/N, q[n] normalised by the area, t_1..t_K / log C) — the paper's o[n] — optionally
 followed by per-GD rates / r_max and GD positions relative to the UAV (normalised by the area)
 (`observation.extra_features`), then by each GD's duty-path outlook for the current period
-(`observation.outlook`, `duty_outlook`).
+(`observation.outlook`: `duty_outlook`, or `flight_outlook` with `observation.outlook_of = flight`).
 The UAV's observation appends the current period's ξ (K) and ω (K). The global state (for
 centralised critics) appends, to the UAV observation, the per-GD rates and the delivered bits
 of the current window as a fraction of D.
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from marl_uav.sim.channel import rates_fast
-from marl_uav.sim.feasibility import period_capacity
+from marl_uav.sim.feasibility import period_capacity, window_capacity
 from marl_uav.sim.offload import max_feasible_ratio_index
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World, slot_rates
@@ -100,19 +100,38 @@ def duty_outlook(world: World) -> np.ndarray:
     cached = _OUTLOOKS.get(world)
     if cached is not None:
         return cached
-    cap_PK = period_capacity(
-        world,
-        world.ref_xy_N2[None],
-        None if world.cfg.channel.shadowing_db == 0.0 else np.zeros((1, world.num_slots, world.num_gds)),
-    )[0]
-    ratios = world.ratios_W
-    d = world.cfg.offload.payload_bits
-    full = float(ratios[-1]) * d
-    fit_PK = ratios[max_feasible_ratio_index(cap_PK, ratios, d)] / float(ratios[-1])
-    out = np.concatenate([cap_PK / (cap_PK + full), fit_PK], axis=1).astype(np.float32)
+    cap_PK = period_capacity(world, world.ref_xy_N2[None], _mean_channel(world, world.num_slots))[0]
+    out = _outlook_columns(world, cap_PK)
     out.setflags(write=False)
     _OUTLOOKS[world] = out
     return out
+
+
+def flight_outlook(world: World, st: BatchState) -> np.ndarray:
+    """(B, 2K) float32 outlook columns of the current period (`observation.outlook_of = flight`):
+    `duty_outlook`'s two columns, with cap the bits GD k's window carries if the UAV keeps its
+    current offset from the reference path — window slot s at ref[s] + (q[n] − ref[n]) — under
+    the mean channel (`feasibility.window_capacity`, the simulator's accumulation). Causal: q[n]
+    and the duty only. On the path (q[n] = ref[n]) it is `duty_outlook`'s row to rounding."""
+    n = min(st.slot, world.num_slots - 1)
+    ref = world.ref_xy_N2
+    win = np.asarray(world.schedule.window_slots(world.schedule.period_of(n)), dtype=np.intp)
+    traj_BW2 = st.q_B2[:, None, :] + (ref[win] - ref[n])[None]
+    return _outlook_columns(world, window_capacity(world, traj_BW2, _mean_channel(world, len(win))))
+
+
+def _mean_channel(world: World, slots: int) -> np.ndarray | None:
+    """The outlook's channel: the mean one — a zero shadowing draw where the scenario shadows."""
+    return None if world.cfg.channel.shadowing_db == 0.0 else np.zeros((1, slots, world.num_gds))
+
+
+def _outlook_columns(world: World, cap_XK: np.ndarray) -> np.ndarray:
+    """(X, 2K) float32: cap / (cap + ω_max·D), then the largest fitting ratio over ω_max."""
+    ratios = world.ratios_W
+    d = world.cfg.offload.payload_bits
+    full = float(ratios[-1]) * d
+    fit_XK = ratios[max_feasible_ratio_index(cap_XK, ratios, d)] / float(ratios[-1])
+    return np.concatenate([cap_XK / (cap_XK + full), fit_XK], axis=1).astype(np.float32)
 
 
 def ratio_fractions(world: World) -> tuple[float, ...]:
@@ -150,7 +169,10 @@ def observation(world: World, st: BatchState) -> np.ndarray:
         out[:, 3 + k : 3 + 2 * k] = r / c.max_rate
         out[:, 3 + 2 * k : 3 + 4 * k] = ((world.gd_xy_K2[None] - q[:, None, :]) / c.half_2).reshape(b, -1)
     if world.cfg.observation.outlook:
-        out[:, 3 + (cols - 2) * k :] = duty_outlook(world)[period]
+        if world.cfg.observation.outlook_of == "flight":
+            out[:, 3 + (cols - 2) * k :] = flight_outlook(world, st)
+        else:
+            out[:, 3 + (cols - 2) * k :] = duty_outlook(world)[period]
     return out
 
 
