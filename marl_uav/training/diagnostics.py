@@ -10,7 +10,9 @@ reference path. It uses the labels; it is a diagnostic, never a training signal.
 
 * `critic_rank_corr` — mean over states of the Pearson correlation between the critic's
   Q(o, ã_S) and the realised gains of the candidates: ≈ 0 the critic cannot tell selections
-  apart, → 1 it ranks them as the data does.
+  apart, → 1 it ranks them as the data does. Each selected GD is scored at the smallest upload
+  ratio, or at ratio 0 where masked experts (`train.expert_mask=outlook`) may not take it
+  (`probe_ratios`): a critic is asked only about actions its policy can take.
 * `gating_greedy_agreement` — |top-U(z_ξ) ∩ top-U(entropies)| / U over the states: how often the
   learned router picks what greedy-entropy (near-optimal on the shipped scenario) picks.
 * `gating_logit_spread` — mean of max − min of z_ξ (a collapsed router shows a large spread that
@@ -31,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from agents.equivariant import EquivariantMoE, feasible_ratios
 from agents.heuristics import ReferenceFollower, trajectory_capacity
 from agents.learned import ExplorationNoise
 from agents.team import build_team
@@ -128,10 +131,8 @@ def diagnose(learner: Learner, states: DiagnosticStates, expl: Exploration, prog
     k = cand.shape[1]
     d = states.obs_DO.shape[0]
     cobs = learner.critic_inputs(states.episodes, progress)[:, states.decision_slots].reshape(d, -1)
-    w = learner.w
     with torch.no_grad():
-        om = torch.zeros((d, k, w))
-        om[:, :, 1 if w > 1 else 0] = 1.0
+        om = probe_ratios(learner, states.obs_DO, k)
         zx = None
         if learner.policy.inference is not None:
             zx, _ = learner.policy.inference(states.obs_DO)
@@ -147,6 +148,26 @@ def diagnose(learner: Learner, states: DiagnosticStates, expl: Exploration, prog
         out["gating_greedy_agreement"] = float(np.mean(overlap)) / u
         out["gating_logit_spread"] = float(np.mean(z.max(axis=1) - z.min(axis=1)))
     return out
+
+
+def probe_ratios(learner: Learner, obs_DO: torch.Tensor, num_gds: int) -> torch.Tensor:
+    """(D, K, W) the one-hot ratio each candidate's GDs are scored at: the smallest upload ratio
+    (the realised gain's), except where the learned experts' mask (`train.expert_mask=outlook`)
+    forbids it at that state — there ratio 0, the only action of that GD the critic was trained
+    on (its value is then what the gain says: no upload gain). Without a mask, every GD at the
+    smallest upload ratio."""
+    w = learner.w
+    w1 = 1 if w > 1 else 0
+    om = torch.zeros((obs_DO.shape[0], num_gds, w))
+    inference = learner.policy.inference
+    fractions = inference.fractions_W if isinstance(inference, EquivariantMoE) else None
+    if fractions is None:
+        om[:, :, w1] = 1.0
+        return om
+    allowed = feasible_ratios(obs_DO, num_gds, fractions)[:, :, w1]
+    om[:, :, w1] = allowed.float()
+    om[:, :, 0] = (~allowed).float()
+    return om
 
 
 def rank_corr_ceiling(states: DiagnosticStates, *, channel: bool = False) -> float:
