@@ -200,9 +200,14 @@ OURS = ("train.critic_arch=factorised", "train.actor_arch=equivariant", "scenari
 """Issue 21's learner: the per-GD factorised critic, GD-equivariant actors, the GDs' features in o[n]."""
 
 
+ACTOR_ROWS = "train.actor_gd_rows=3072"
+"""The actor step within K = 4's per-GD rows at 64 episodes (64 × 12 periods × 4 GDs)."""
+
+
 def train_ours_section(options: BenchOptions) -> list[Row]:
     """`train_ours`: issue 21's cost bars for its learner (`OURS`) — steady-state episodes/s as
-    `train` at K ∈ {4, 16, 64} (U = K/2) and K = 64's share of K = 4's (bar: ≥ 0.4), then a real
+    `train` at K ∈ {4, 16, 64} (U = K/2) and K = 64's share of K = 4's (bar: ≥ 0.4), the same at
+    K = 16 and 64 with the actor step within K = 4's per-GD rows (`ACTOR_ROWS`), then a real
     5,000-episode K = 4 run end to end as `train_full`, the default path's first and ours right
     after (bar: ours no slower). `--quick`: 100-episode runs scaled to 5,000."""
     budget = 0.3 if options.quick else max(2.0, options.budget_s * 3)
@@ -214,6 +219,13 @@ def train_ours_section(options: BenchOptions) -> list[Row]:
         rate[k], runs, _, _ = _episodes_per_s(cfg, budget, repeats)
         rows.append(Row("train", f"ours episodes/s K={k}", rate[k], "ep/s", runs))
     rows.append(Row("train", "ours K=64 / K=4", rate[64] / rate[4], "x", (rate[64] / rate[4],)))
+    budget_rate: dict[int, float] = {}
+    for k in (16, 64):  # the actor step within K = 4's per-GD rows (`train.actor_gd_rows`)
+        extra = [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *OURS, ACTOR_ROWS]
+        budget_rate[k], runs, _, _ = _episodes_per_s(_cfg(options, extra), budget, repeats)
+        rows.append(Row("train", f"ours {ACTOR_ROWS} episodes/s K={k}", budget_rate[k], "ep/s", runs))
+    share = budget_rate[64] / rate[4]
+    rows.append(Row("train", f"ours {ACTOR_ROWS} K=64 / ours K=4", share, "x", (share,)))
     walls: dict[str, Row] = {}
     for name, extra in (("default", ()), ("ours", OURS)):
         wall = train_full_section(options, extra)[0]

@@ -152,6 +152,14 @@ class TrainConfig:
     the gating step on the router's weights (cosine −0.36), so the router never learned the
     critic's ranking (docs/results/structured_learner.md). Needs a learned router and a gating
     step."""
+    actor_gd_rows: int | None = None
+    """**(ours, speed knob for large K)** Most per-GD rows (episodes × periods × K) the actor step
+    works on: it runs on the first ⌊actor_gd_rows / (P·K)⌋ episodes (at least 1) of the
+    mini-batch — a random subset, the mini-batch being a random draw — with its loss scaled by
+    batch_episodes / that count, so it estimates the whole batch's. The critic step keeps the
+    whole batch. None (default): the whole batch (bit for bit as before). The per-GD networks
+    share their weights over the GDs, so at large K fewer episodes carry as many per-GD samples:
+    3072 gives K = 64 the actor rows of K = 4 with 64 episodes (docs/results/factorised_critic.md#cost)."""
     gating_candidates: int = 64
     """Largest candidate set the flat critic's gating step scores per decision state **(ours)**."""
     gating_rows: int = 2048
@@ -309,6 +317,8 @@ class TrainConfig:
                 raise ConfigError(f"train.{name}: {getattr(self, name)} exceeds the documented maximum {most}")
         if self.gating_step is not None and self.gating_step < 0:
             raise ConfigError(f"train.gating_step: must be >= 0, got {self.gating_step}")
+        if self.actor_gd_rows is not None and self.actor_gd_rows < 1:
+            raise ConfigError(f"train.actor_gd_rows: must be >= 1 (or null: the whole batch), got {self.actor_gd_rows}")
         if self.heading_residual_penalty is not None and self.heading_residual_penalty < 0:
             raise ConfigError(f"train.heading_residual_penalty: must be >= 0, got {self.heading_residual_penalty}")
         gating = self.gating_step if self.gating_step is not None else PATH_DEFAULTS[self.update_path][0]

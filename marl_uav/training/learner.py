@@ -115,6 +115,16 @@ class UpdateInputs:
     gd_RKF: torch.Tensor | None
     """(B·P, K, F) the GDs' own features at each period's decision slot (factorised critic)."""
 
+    def head(self, count: int, periods: int) -> UpdateInputs:
+        """The same for the first `count` episodes (`train.actor_gd_rows`)."""
+        return UpdateInputs(
+            batch=self.batch.head(count),
+            r_BN=self.r_BN[:count],
+            cobs_BNC=self.cobs_BNC[:count],
+            cobs_now_BNC=self.cobs_now_BNC[:count],
+            gd_RKF=None if self.gd_RKF is None else self.gd_RKF[: count * periods],
+        )
+
 
 # -- the steps that differ between the two paths ------------------------------------------------------
 def paper_rewards(batch: ReplayBatch, lam: float) -> torch.Tensor:
@@ -304,7 +314,7 @@ class Learner:
         q_GR, critic_loss = self.critic_step(s, y_GR)
         actor_loss, gating_loss = torch.zeros(()), torch.zeros(())
         if self.actor_opt is not None:
-            actor_loss, gating_loss = self.actor_step(s, expl)
+            actor_loss, gating_loss = self.actor_step(*self.actor_inputs(s), expl)
         self.soft_update()
         self.updates += 1
         return self.stats(s, q_GR, y_GR, critic_loss, actor_loss, gating_loss)
@@ -319,6 +329,18 @@ class Learner:
             cobs_now_BNC=self.critic_inputs(batch, progress),
             gd_RKF=self.decision_gd_features(batch.obs_BND) if self.factorised else None,
         )
+
+    def actor_inputs(self, s: UpdateInputs) -> tuple[UpdateInputs, float]:
+        """(what the actor step works on, its loss scale): the whole mini-batch (scale 1), or its
+        first episodes within `train.actor_gd_rows` per-GD rows (at least one), scaled by
+        B / their count so that the loss estimates the whole batch's."""
+        rows = self.cfg.actor_gd_rows
+        b = s.r_BN.shape[0]
+        p = self.index.num_periods
+        if rows is None or rows >= b * p * self.k:
+            return s, 1.0
+        count = max(1, rows // (p * self.k))
+        return s.head(count, p), b / count
 
     def targets(self, s: UpdateInputs, expl: Exploration) -> torch.Tensor:
         """(G, B·N) y = R[n] + γ^h·Q'(o[nxt], â[nxt]): R the rewards from n up to nxt = n + 1
@@ -349,10 +371,11 @@ class Learner:
         self._step(self.critic_opt, loss, list(self.critics.parameters()))
         return q, loss
 
-    def actor_step(self, s: UpdateInputs, expl: Exploration) -> tuple[torch.Tensor, torch.Tensor]:
+    def actor_step(self, s: UpdateInputs, loss_scale: float, expl: Exploration) -> tuple[torch.Tensor, torch.Tensor]:
         """(actor loss, gating loss): one Adam step of every actor on −Q at the live joint action
         (θ from the UAV actor, the inference part from a fresh Gumbel sample), plus the gating
-        step and the residual head's penalty; the critics are held fixed."""
+        step and the residual head's penalty; the critics are held fixed. `loss_scale` multiplies
+        the −Q term (`actor_inputs`: B / sub-batch size, else 1)."""
         batch = s.batch
         b, n = batch.theta_BN.shape
         self.critics.requires_grad_(False)
@@ -363,6 +386,8 @@ class Learner:
                 zx, zo, mask, gating_loss = self.live_inference(s, expl)
             q = self.qv.q(self.critics, s.cobs_now_BNC, theta.view(b, n), zx, zo, mask, s)  # type: ignore[arg-type]
             actor_loss = -q.mean(dim=1).sum()
+            if loss_scale != 1.0:  # a sub-batch (`train.actor_gd_rows`)
+                actor_loss = actor_loss * loss_scale
             total = actor_loss + self.gating_weight * gating_loss if self.gating_weight > 0 else actor_loss
             if self.residual_penalty > 0:
                 total = total + residual_loss

@@ -57,6 +57,10 @@ class Episodes(Generic[A]):
     def size(self) -> int:
         return int(self.theta_BN.shape[0])
 
+    def head(self, count: int) -> Episodes[A]:
+        """The first `count` episodes."""
+        return dataclasses.replace(self, **{name: v[:count] for name, v in self.arrays().items()})
+
     def arrays(self) -> dict[str, A]:
         """name → array, for the fields this batch holds (None fields left out)."""
         return {f.name: v for f in dataclasses.fields(self) if (v := getattr(self, f.name)) is not None}
