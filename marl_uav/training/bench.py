@@ -221,8 +221,8 @@ def train_ours_section(options: BenchOptions) -> list[Row]:
     rows.append(Row("train", "ours K=64 / K=4", rate[64] / rate[4], "x", (rate[64] / rate[4],)))
     budget_rate: dict[int, float] = {}
     for k in (16, 64):  # the actor step within K = 4's per-GD rows (`train.actor_gd_rows`)
-        extra = [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *OURS, ACTOR_ROWS]
-        budget_rate[k], runs, _, _ = _episodes_per_s(_cfg(options, extra), budget, repeats)
+        over = [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *OURS, ACTOR_ROWS]
+        budget_rate[k], runs, _, _ = _episodes_per_s(_cfg(options, over), budget, repeats)
         rows.append(Row("train", f"ours {ACTOR_ROWS} episodes/s K={k}", budget_rate[k], "ep/s", runs))
     share = budget_rate[64] / rate[4]
     rows.append(Row("train", f"ours {ACTOR_ROWS} K=64 / ours K=4", share, "x", (share,)))
