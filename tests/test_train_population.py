@@ -68,6 +68,7 @@ CASES = {
     ),
     "state_critic_aec": (["train.critic_input=state", "train.collector=aec"], SEEDS[:2]),
     "random_parts": (["train.team.router=random"], SEEDS[:2]),
+    "excursions": (["train.excursion_share=0.5"], SEEDS[:2]),
 }
 
 

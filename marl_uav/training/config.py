@@ -176,6 +176,16 @@ class TrainConfig:
     validation split, docs/training.md); 0 = off. The paper's absolute head has no residual to
     penalise: setting it with `update_path: paper` is an error."""
 
+    excursion_share: float = 0.0
+    """**(ours)** Share of training chunks (episodes, with episodes_per_collect = 1) whose UAV flies
+    an *excursion* instead of its actor: it heads for a point drawn uniformly over the area and
+    circles over it (`agents.heuristics.FlyTo`, the flight references' hover family), the
+    return rule bringing it home; the router and experts act and explore as usual, and the
+    replay records the flight as flown. The critic then sees flights that an actor on its duty
+    never flies (docs/results/flight_outlook.md). Drawn per chunk from the `excursion/<e0>`
+    stream, so it leaves the other streams as they were. Needs a learned heading and the batched
+    collector. 0 (default): off."""
+
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
     """τ_ξ[0], Gumbel-softmax temperature of the offload (gating) relaxation."""
@@ -317,6 +327,17 @@ class TrainConfig:
                 raise ConfigError(f"train.{name}: {getattr(self, name)} exceeds the documented maximum {most}")
         if self.gating_step is not None and self.gating_step < 0:
             raise ConfigError(f"train.gating_step: must be >= 0, got {self.gating_step}")
+        if not 0.0 <= self.excursion_share <= 1.0:
+            raise ConfigError(f"train.excursion_share: must lie in [0, 1], got {self.excursion_share}")
+        if self.excursion_share > 0 and not self.team.learns_heading:
+            raise ConfigError(
+                "train.excursion_share: replaces a learned heading's episodes; "
+                f"the team's heading is {self.team.heading}"
+            )
+        if self.excursion_share > 0 and self.collector != "batched":
+            raise ConfigError(
+                "train.excursion_share: excursions are flown by the batched collector; set train.collector=batched"
+            )
         if self.actor_gd_rows is not None and self.actor_gd_rows < 1:
             raise ConfigError(f"train.actor_gd_rows: must be >= 1 (or null: the whole batch), got {self.actor_gd_rows}")
         if self.heading_residual_penalty is not None and self.heading_residual_penalty < 0:

@@ -51,6 +51,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from agents.heuristics import FlyTo
 from agents.learned import ExplorationNoise
 from agents.team import TeamParts, build_team
 from agents.team_spec import PartRef, with_parts
@@ -331,6 +332,20 @@ class Chunk:
     actors: TeamParts
 
 
+def excursion_target(cfg: RunConfig, e0: int) -> tuple[float, float] | None:
+    """The point the chunk starting at episode e0 flies an excursion to, or None (its actor
+    flies): with probability `train.excursion_share`, uniform over the area, from the stream
+    `excursion/<e0>` (stateless, so a resumed run draws the same)."""
+    share = cfg.train.excursion_share
+    if share <= 0:
+        return None
+    rng = stream(cfg.train.seed, f"excursion/{e0}")
+    if rng.random() >= share:
+        return None
+    a = cfg.scenario.area
+    return (float(rng.uniform(a.x_min, a.x_max)), float(rng.uniform(a.y_min, a.y_max)))
+
+
 def collect_chunk(run: _Run, chunk: Chunk) -> tuple[EpisodeBatch, EpisodeStats]:
     """Roll out one chunk of `run` (batched sim, or the AEC env) with its own noise stream."""
     critic_state = run.cfg.train.critic_input == "state"
@@ -386,7 +401,11 @@ class RunLoop:
         count = min(t.episodes_per_collect, t.episodes - e0)
         tau_xi, tau_om, var = t.temperatures(e0)
         seeds = [int(s) for s in self.seeds[e0 : e0 + count]]
-        return Chunk(e0, count, seeds, Exploration(tau_xi, tau_om, var), run.lam, run.actors.frozen())
+        actors = run.actors.frozen()
+        target = excursion_target(self.cfg, e0)
+        if target is not None:  # this chunk's UAV flies an excursion (`train.excursion_share`)
+            actors = dataclasses.replace(actors, uav=None, heading_part=FlyTo(target))
+        return Chunk(e0, count, seeds, Exploration(tau_xi, tau_om, var), run.lam, actors)
 
     def absorb(self, chunk: Chunk, batch: EpisodeBatch, st: EpisodeStats) -> None:
         """Everything a collected chunk leads to, in order."""
