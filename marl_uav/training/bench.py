@@ -200,37 +200,38 @@ OURS = ("train.critic_arch=factorised", "train.actor_arch=equivariant", "scenari
 """Issue 21's learner: the per-GD factorised critic, GD-equivariant actors, the GDs' features in o[n]."""
 
 
-ACTOR_ROWS = "train.actor_gd_rows=3072"
-"""The actor step within K = 4's per-GD rows at 64 episodes (64 × 12 periods × 4 GDs)."""
+ACTOR_ROWS = "train.actor_gd_rows=768"
+"""The actor step within 768 per-GD rows: 16 of the 64 episodes at K = 4 (12 periods × 4 GDs), one
+at K = 64 (docs/results/structured_reruns.md)."""
 
 
 def train_ours_section(options: BenchOptions) -> list[Row]:
     """`train_ours`: issue 21's cost bars for its learner (`OURS`) — steady-state episodes/s as
-    `train` at K ∈ {4, 16, 64} (U = K/2) and K = 64's share of K = 4's (bar: ≥ 0.4), the same at
-    K = 16 and 64 with the actor step within K = 4's per-GD rows (`ACTOR_ROWS`), then a real
-    5,000-episode K = 4 run end to end as `train_full`, the default path's first and ours right
-    after (bar: ours no slower). `--quick`: 100-episode runs scaled to 5,000."""
+    `train` at K ∈ {4, 16, 64} (U = K/2) and K = 64's share of K = 4's (bar: ≥ 0.4), the same with
+    the actor step's row budget (`ACTOR_ROWS`), then real 5,000-episode K = 4 runs end to end as
+    `train_full` — the default path's, ours, ours with the budget — and ours' walls over the
+    default's (bar: no slower). `--quick`: 100-episode runs scaled to 5,000."""
     budget = 0.3 if options.quick else max(2.0, options.budget_s * 3)
     repeats = 1 if options.quick else options.repeats
     rows: list[Row] = []
-    rate: dict[int, float] = {}
-    for k in (4, 16, 64):
-        cfg = _cfg(options, [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *OURS])
-        rate[k], runs, _, _ = _episodes_per_s(cfg, budget, repeats)
-        rows.append(Row("train", f"ours episodes/s K={k}", rate[k], "ep/s", runs))
-    rows.append(Row("train", "ours K=64 / K=4", rate[64] / rate[4], "x", (rate[64] / rate[4],)))
-    budget_rate: dict[int, float] = {}
-    for k in (16, 64):  # the actor step within K = 4's per-GD rows (`train.actor_gd_rows`)
-        over = [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *OURS, ACTOR_ROWS]
-        budget_rate[k], runs, _, _ = _episodes_per_s(_cfg(options, over), budget, repeats)
-        rows.append(Row("train", f"ours {ACTOR_ROWS} episodes/s K={k}", budget_rate[k], "ep/s", runs))
-    share = budget_rate[64] / rate[4]
-    rows.append(Row("train", f"ours {ACTOR_ROWS} K=64 / ours K=4", share, "x", (share,)))
+    for tag, extra in (("ours", OURS), (f"ours {ACTOR_ROWS}", (*OURS, ACTOR_ROWS))):
+        rate: dict[int, float] = {}
+        for k in (4, 16, 64):
+            cfg = _cfg(options, [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *extra])
+            rate[k], runs, _, _ = _episodes_per_s(cfg, budget, repeats)
+            rows.append(Row("train", f"{tag} episodes/s K={k}", rate[k], "ep/s", runs))
+        rows.append(Row("train", f"{tag} K=64 / K=4", rate[64] / rate[4], "x", (rate[64] / rate[4],)))
     walls: dict[str, Row] = {}
-    for name, extra in (("default", ()), ("ours", OURS)):
-        wall = train_full_section(options, extra)[0]
+    full: tuple[tuple[str, tuple[str, ...]], ...] = (
+        ("default", ()),
+        ("ours", OURS),
+        (f"ours {ACTOR_ROWS}", (*OURS, ACTOR_ROWS)),
+    )
+    for name, over in full:
+        wall = train_full_section(options, over)[0]
         walls[name] = wall
         rows.append(dataclasses.replace(wall, name=f"{name}: {wall.name}"))
-    ratio = walls["ours"].value / walls["default"].value
-    rows.append(Row("train", "ours / default wall, 5000 ep K=4", ratio, "x", (ratio,)))
+    for name in ("ours", f"ours {ACTOR_ROWS}"):
+        ratio = walls[name].value / walls["default"].value
+        rows.append(Row("train", f"{name} / default wall, 5000 ep K=4", ratio, "x", (ratio,)))
     return rows
