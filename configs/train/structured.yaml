@@ -10,6 +10,9 @@ scenario:
 # Where U is large (U >= 8) add --set train.router_update=gating: the router then learns from the
 # gating step alone (K = 32 of the paper's scenario, K = 16 of the trade-off scenario; at U = 2 it
 # does not help; docs/results/structured_learner.md).
+# Faster (issue 21's cost bars, same accuracy on validation and test): add --set train.actor_gd_rows=768,
+# the actor step on 768 per-GD rows of the mini-batch; with it use router_update=gating at U >= 8
+# (docs/results/structured_reruns.md).
 train:
   critic_arch: factorised
   actor_arch: equivariant

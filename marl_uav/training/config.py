@@ -158,8 +158,10 @@ class TrainConfig:
     mini-batch — a random subset, the mini-batch being a random draw — with its loss scaled by
     batch_episodes / that count, so it estimates the whole batch's. The critic step keeps the
     whole batch. None (default): the whole batch (bit for bit as before). The per-GD networks
-    share their weights over the GDs, so at large K fewer episodes carry as many per-GD samples:
-    3072 gives K = 64 the actor rows of K = 4 with 64 episodes (docs/results/factorised_critic.md#cost)."""
+    share their weights over the GDs, so at large K fewer episodes carry as many per-GD samples.
+    768 (16 / 4 / 1 actor episodes at K = 4 / 16 / 64, chosen on validation) makes K = 64 0.45× as
+    fast as K = 4 and a K = 4 run faster than the default path; where U is large use it with
+    `router_update=gating` (docs/results/structured_reruns.md)."""
     gating_candidates: int = 64
     """Largest candidate set the flat critic's gating step scores per decision state **(ours)**."""
     gating_rows: int = 2048
