@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -176,15 +178,20 @@ def test_expert_mask_needs_its_inputs_and_masks_what_does_not_fit() -> None:
     assert (table[:, k:] < 1.0).any()
 
 
-def test_masked_experts_attempt_only_ratios_the_outlook_allows(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def _exploring_rollout(run_dir: Path, extra: list[str]) -> tuple[World, Any]:
+    """A tiny masked-experts run trained into `run_dir`, then 8 exploring evaluation episodes of
+    its policy: (the evaluation world, their rollout)."""
     from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
     from marl_uav.training.evaluate import load_policy
 
-    over = [*TINY_TRAIN, *STRUCTURED_CHANNEL, "train.expert_mask=outlook", "train.team.heading=reference_follower"]
-    run = train(load_run_config(None, over), tmp_path / "ft", progress=False)
-    cfg, team = load_policy(run)
+    over = [*TINY_TRAIN, *STRUCTURED_CHANNEL, "train.expert_mask=outlook", *extra]
+    cfg, team = load_policy(train(load_run_config(None, over), run_dir, progress=False))
     world = evaluation_world(cfg.scenario, cfg.eval)
-    ro = evaluate_team(world, team, episodes=8, seed=cfg.eval.seed, explore=True).rollout
+    return world, evaluate_team(world, team, episodes=8, seed=cfg.eval.seed, explore=True).rollout
+
+
+def test_masked_experts_attempt_only_ratios_the_outlook_allows(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    world, ro = _exploring_rollout(tmp_path / "ft", ["train.team.heading=reference_follower"])
     k = world.num_gds
     fit_PK = duty_outlook(world)[:, k:]
     frac_BPK = ro.ratio_BPK / world.ratios_W[-1]
@@ -258,14 +265,7 @@ def test_masked_experts_follow_the_flight_outlook(tmp_path) -> None:  # type: ig
     """With the flight outlook the mask reads the outlook of the UAV's own flight: every attempted
     ratio fits the outlook o[n] held at the decision (the held-offset capacity), on a learned,
     wandering UAV too."""
-    from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
-    from marl_uav.training.evaluate import load_policy
-
-    over = [*TINY_TRAIN, *STRUCTURED_CHANNEL, "train.expert_mask=outlook", "scenario.observation.outlook_of=flight"]
-    run = train(load_run_config(None, over), tmp_path / "moe", progress=False)
-    cfg, team = load_policy(run)
-    world = evaluation_world(cfg.scenario, cfg.eval)
-    ro = evaluate_team(world, team, episodes=8, seed=cfg.eval.seed, explore=True).rollout
+    world, ro = _exploring_rollout(tmp_path / "moe", ["scenario.observation.outlook_of=flight"])
     k = world.num_gds
     ref = world.ref_xy_N2
     fit_BPK = np.ones(ro.ratio_BPK.shape)
@@ -277,5 +277,5 @@ def test_masked_experts_follow_the_flight_outlook(tmp_path) -> None:  # type: ig
         cap_BK = trajectory_capacity(world, ref[None] + (q_B2 - ref[d])[:, None, :])[:, p]
         fit_BPK[:, p] = _expected_outlook(world, cap_BK)[:, k:]
     frac_BPK = ro.ratio_BPK / world.ratios_W[-1]
-    assert ro.offloaded_BPK.any()
+    assert ro.offloaded_BPK.any() and (fit_BPK < 1.0).any()  # the mask binds somewhere
     assert np.all(frac_BPK[ro.offloaded_BPK] <= fit_BPK[ro.offloaded_BPK] + 1e-6)
