@@ -17,6 +17,7 @@ from typing import Any, Literal
 from torch import nn
 
 from agents.equivariant import EquivariantMoE
+from agents.flight_plans import FlightPlanner
 from agents.networks import InferenceActor, MoEInference, MonolithicInference, NumpyInference, NumpyUAVActor, UAVActor
 
 Relaxation = Literal["softmax", "relaxed_topk"]
@@ -34,8 +35,10 @@ class Policy:
     """The inference actor (router and experts), or None where both are heuristic parts."""
     relaxation: Relaxation = "softmax"
     """How the collector relaxes a learned router's selection for the critic."""
+    plan: FlightPlanner | None = None
+    """The flight planner where the heading is `planned` (buffers only: its statistics)."""
 
-    NAMES = ("uav", "inference")
+    NAMES = ("uav", "inference", "plan")
 
     def modules(self) -> dict[str, nn.Module]:
         """name → network, for the networks this policy has."""

@@ -105,6 +105,11 @@ class TeamParts:
             relaxation=self.relaxation,
         )
 
+    def planned_paths(self, b: int) -> np.ndarray | None:
+        """(B, N, 2) the flight plan the heading part declares (`agents.flight_plans`), or None."""
+        path = getattr(self.heading_part, "planned_path_N2", None)
+        return None if path is None else np.repeat(np.asarray(path)[None], b, axis=0)
+
     def reset(self, seed: int) -> None:
         """Reseed the heuristic parts that draw (the random ones) for an episode."""
         for part in (self.heading_part, self.router_part, self.expert_part):
@@ -214,11 +219,18 @@ def build_team(spec: TeamSpec, policy: Policy | None = None) -> TeamParts:
         raise ValueError("build_team: train.team.heading=learned needs a UAV actor")
     if spec.learns_inference and inference is None:
         raise ValueError("build_team: a learned router or learned experts need an inference actor")
+    if spec.plans_heading and policy.plan is None:
+        raise ValueError("build_team: train.team.heading=planned needs the policy's flight planner")
+    heading: HeadingPart | None = None
+    if spec.plans_heading and policy.plan is not None:
+        heading = policy.plan.part()
+    elif not spec.learns_heading:
+        heading = _part(spec, "heading", HEADINGS)
     return TeamParts(
         spec=spec,
         uav=uav if spec.learns_heading else None,
         inference=inference if spec.learns_inference else None,
-        heading_part=None if spec.learns_heading else _part(spec, "heading", HEADINGS),
+        heading_part=heading,
         router_part=None if spec.learns_router else _part(spec, "router", ROUTERS),
         expert_part=None if spec.learns_experts else _part(spec, "experts", EXPERTS),
         relaxation=policy.relaxation,

@@ -31,7 +31,7 @@ from typing import Any, Literal, get_args
 
 from marl_uav.schema import ConfigError
 
-Heading = Literal["learned", "reference_follower", "serve_selected", "random"]
+Heading = Literal["learned", "reference_follower", "serve_selected", "random", "planned"]
 Router = Literal["learned", "greedy_entropy", "random"]
 Experts = Literal["learned", "max_feasible", "fixed_max", "random"]
 InferenceNet = Literal["moe", "monolithic"]
@@ -45,7 +45,10 @@ class TeamSpec:
     heading: Heading | str = "learned"
     """The `uav` agent: `learned` (the UAV actor π_UAV), `reference_follower` (FT: heads for the
     next reference checkpoint), `serve_selected` (a flying baseline: toward the selected GDs while
-    their window is open, else the duty path), `random` (uniform headings, seeded per episode)."""
+    their window is open, else the duty path), `random` (uniform headings, seeded per episode),
+    `planned` (ours: a flight plan — the duty, a GD probe or a hover point — chosen on the
+    training returns by the run's `agents.flight_plans.FlightPlanner`; `train.plan_grid`,
+    `train.plan_explore`)."""
     router: Router | str = "learned"
     """The `router` agent: `learned` (the gating network, top-U of its logits), `greedy_entropy`
     (GI: the U GDs with the highest local entropy), `random` (a uniform random U-subset)."""
@@ -81,6 +84,11 @@ class TeamSpec:
     @property
     def learns_heading(self) -> bool:
         return self.heading == "learned"
+
+    @property
+    def plans_heading(self) -> bool:
+        """The heading is a flight plan chosen in training (`planned`)."""
+        return self.heading == "planned"
 
     @property
     def learns_router(self) -> bool:

@@ -360,7 +360,7 @@ class ObservationConfig:
     [0, 1) without clipping) and the largest ratio whose payload fits, over ω_max
     (`marl_uav.sim.observe.duty_outlook`). What `bayes_foresight` on the reference path knows
     and greedy does not."""
-    outlook_of: Literal["duty", "flight"] = "duty"
+    outlook_of: Literal["duty", "flight", "plan"] = "duty"
     """**(ours)** Whose flight the outlook assumes. `duty`: the reference path (above; one value
     per period, whatever the UAV does). `flight`: the UAV keeps its *current offset* from the
     reference path over the period's window — the window slots' checkpoints shifted by
@@ -368,7 +368,10 @@ class ObservationConfig:
     position now and its known duty), it equals `duty` on the path, and it follows the UAV when it
     leaves it: flying toward a GD raises that GD's outlook and, with `train.expert_mask=outlook`,
     unlocks the ratios that then fit; flying away shrinks it, so the mask keeps the uploads that
-    still fit. Needs `outlook`."""
+    still fit. `plan`: along the flight plan the UAV declared at the episode's start
+    (`marl_uav.sim.observe.declare_plan`; `train.team.heading=planned` declares its plan), the
+    duty where none was declared. Causal too: an open-loop plan is known before it is flown.
+    Needs `outlook`."""
 
     @property
     def per_gd_columns(self) -> int:
@@ -377,8 +380,10 @@ class ObservationConfig:
         return 1 + 3 * self.extra_features + 2 * self.outlook
 
     def __post_init__(self) -> None:
-        if self.outlook_of == "flight" and not self.outlook:
-            raise ConfigError("observation.outlook_of: flight shapes the outlook columns; set observation.outlook=true")
+        if self.outlook_of != "duty" and not self.outlook:
+            raise ConfigError(
+                f"observation.outlook_of: {self.outlook_of} shapes the outlook columns; set observation.outlook=true"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -33,6 +33,17 @@ TINY_TRAIN = [
 ]
 """A tiny training budget (6 episodes, updates from the third) on the tiny scenario."""
 
+TINY_PLANNED = [
+    "train.team.heading=planned",
+    "train.plan_grid=1",
+    "train.plan_explore=1.0",
+    "train.episodes=15",
+    "scenario.observation.outlook=true",
+    "scenario.observation.outlook_of=plan",
+]
+"""Overrides of a planned team on the tiny scenario (`train.team.heading: planned`): 5 plans
+(reference, 3 probes, 1 hover), 3 halving rounds of 5 episodes."""
+
 
 TINY_SHORT = [
     "train.episodes=4",

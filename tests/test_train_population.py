@@ -21,7 +21,7 @@ from marl_uav.training.evaluate import load_policy
 from marl_uav.training.population import MEMBER_FIELDS, train_population
 from marl_uav.training.trainer import train
 
-from .conftest import TINY_RUN_SCENARIO
+from .conftest import TINY_PLANNED, TINY_RUN_SCENARIO
 
 TINY = [
     *TINY_RUN_SCENARIO,
@@ -69,6 +69,7 @@ CASES = {
     "state_critic_aec": (["train.critic_input=state", "train.collector=aec"], SEEDS[:2]),
     "random_parts": (["train.team.router=random"], SEEDS[:2]),
     "excursions": (["train.excursion_share=0.5"], SEEDS[:2]),
+    "planned": (TINY_PLANNED, SEEDS[:2]),
 }
 
 

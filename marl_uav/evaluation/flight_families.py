@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.base import ComposedTeam, HeadingPart
-from agents.heuristics import FlyTo, GreedyEntropyRouter, LocalOnly, ReferenceFollower
-from marl_uav.evaluation.rollout import rollout
+from agents.base import HeadingPart
+from agents.flight_plans import flown_path, plain_flights
+from agents.heuristics import FlyTo
 from marl_uav.sim import World
 from marl_uav.sim.state import BatchState
 
@@ -55,27 +55,17 @@ class Flights:
         return np.array([i for i, n in enumerate(self.names) if n.startswith(prefix)], dtype=np.int64)
 
 
-def _flown(world: World, part: HeadingPart) -> np.ndarray:
-    return rollout(world, ComposedTeam(part, GreedyEntropyRouter(), LocalOnly()), [0]).traj_BN2[0]
-
-
 def flight_families(world: World, *, grid: int = HOVER_GRID, switches: tuple[float, ...] = TOUR_SWITCHES) -> Flights:
-    """The reference path, the per-GD probes, the hover grid and the two-point tours."""
+    """The reference path, the per-GD probes, the hover grid (`agents.flight_plans.plain_flights`)
+    and the two-point tours."""
     if grid < 1:
         raise ValueError(f"flight_families: need a hover grid of >= 1 point a side, got {grid}")
     if any(not 0.0 < f < 1.0 for f in switches):
         raise ValueError(f"flight_families: tour switches are fractions of the mission in (0, 1), got {switches}")
-    names = ["reference"]
-    parts: list[HeadingPart] = [ReferenceFollower()]
+    plain = plain_flights(world, grid)
+    names = [name for name, _ in plain]
+    parts: list[HeadingPart] = [part for _, part in plain]
     gds = [(float(x), float(y)) for x, y in world.gd_xy_K2]
-    for k, xy in enumerate(gds):
-        names.append(f"probe:gd{k}")
-        parts.append(FlyTo(xy))
-    a = world.cfg.area
-    for x in np.linspace(a.x_min, a.x_max, grid) if grid > 1 else [(a.x_min + a.x_max) / 2]:
-        for y in np.linspace(a.y_min, a.y_max, grid) if grid > 1 else [(a.y_min + a.y_max) / 2]:
-            names.append(f"hover:({x:.0f},{y:.0f})")
-            parts.append(FlyTo((float(x), float(y))))
     n = world.num_slots
     for f in switches:
         for i, first in enumerate(gds):
@@ -83,4 +73,4 @@ def flight_families(world: World, *, grid: int = HOVER_GRID, switches: tuple[flo
                 if i != j:
                     names.append(f"tour:gd{i}->gd{j}@{f:g}")
                     parts.append(Tour(FlyTo(first), FlyTo(second), int(round(f * n))))
-    return Flights(tuple(names), np.stack([_flown(world, p) for p in parts]))
+    return Flights(tuple(names), np.stack([flown_path(world, p) for p in parts]))

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.base import TeamPolicy
+from agents.flight_plans import declared_paths
 from marl_uav.sim import World, advance, decide, reset
+from marl_uav.sim.observe import declare_plan
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,6 +46,9 @@ class Rollout:
 def rollout(world: World, team: TeamPolicy, seeds: Sequence[int], *, explore: bool = False) -> Rollout:
     """Run `team` on the episodes `seeds` (one batch). The team is not reset here."""
     st = reset(world, seeds)
+    paths = declared_paths(team, st.batch)
+    if paths is not None:  # a heading that flies a declared plan (`agents.flight_plans`)
+        declare_plan(world, st, paths)
     b, k, n = st.batch, world.num_gds, world.num_slots
     sch = world.schedule
     p = sch.num_periods

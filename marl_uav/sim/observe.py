@@ -3,7 +3,8 @@
 o[n] = (n/N, q[n] normalised by the area, t_1..t_K / log C) — the paper's o[n] — optionally
 followed by per-GD rates / r_max and GD positions relative to the UAV (normalised by the area)
 (`observation.extra_features`), then by each GD's duty-path outlook for the current period
-(`observation.outlook`: `duty_outlook`, or `flight_outlook` with `observation.outlook_of = flight`).
+(`observation.outlook`: `duty_outlook`, or `flight_outlook` with `observation.outlook_of = flight`,
+or the declared plan's `plan_outlook` with `observation.outlook_of = plan`).
 The UAV's observation appends the current period's ξ (K) and ω (K). The global state (for
 centralised critics) appends, to the UAV observation, the per-GD rates and the delivered bits
 of the current window as a fraction of D.
@@ -120,6 +121,35 @@ def flight_outlook(world: World, st: BatchState) -> np.ndarray:
     return _outlook_columns(world, window_capacity(world, traj_BW2, _mean_channel(world, len(win))))
 
 
+def plan_outlook(world: World, traj_BN2: np.ndarray) -> np.ndarray:
+    """(B, P, 2K) float32 outlook columns of every period along the planned flights `traj_BN2`:
+    `duty_outlook`'s columns with cap each GD's window capacity on the plan under the mean channel
+    (`feasibility.period_capacity`). `plan_outlook(world, ref[None])[0]` is `duty_outlook(world)`."""
+    b = traj_BN2.shape[0]
+    cap_BPK = period_capacity(world, traj_BN2, _mean_channel(world, world.num_slots))
+    p, k = cap_BPK.shape[1:]
+    return _outlook_columns(world, cap_BPK.reshape(b * p, k)).reshape(b, p, 2 * k)
+
+
+def declare_plan(world: World, st: BatchState, traj_BN2: np.ndarray) -> None:
+    """Declare, before the first slot, the flight each episode's UAV will fly (B, N, 2): with
+    `observation.outlook_of = plan` the outlook columns then follow it (`plan_outlook`). A plan
+    is what the UAV knows of its own open-loop flight; the sim does not make the UAV fly it."""
+    traj = np.asarray(traj_BN2, dtype=np.float64)
+    if st.slot != 0:
+        raise ValueError(
+            f"declare_plan: a flight plan is declared at slot 0, before the episode runs; at slot {st.slot}"
+        )
+    if traj.shape != (st.batch, world.num_slots, 2):
+        raise ValueError(
+            f"declare_plan: expected plans of shape ({st.batch}, {world.num_slots}, 2) (one flight per episode), "
+            f"got {traj.shape}"
+        )
+    if not np.all(np.isfinite(traj)):
+        raise ValueError("declare_plan: the plans hold non-finite positions")
+    st.plan_outlook_BPC = plan_outlook(world, traj)
+
+
 def _mean_channel(world: World, slots: int) -> np.ndarray | None:
     """The outlook's channel: the mean one — a zero shadowing draw where the scenario shadows."""
     return None if world.cfg.channel.shadowing_db == 0.0 else np.zeros((1, slots, world.num_gds))
@@ -169,8 +199,11 @@ def observation(world: World, st: BatchState) -> np.ndarray:
         out[:, 3 + k : 3 + 2 * k] = r / c.max_rate
         out[:, 3 + 2 * k : 3 + 4 * k] = ((world.gd_xy_K2[None] - q[:, None, :]) / c.half_2).reshape(b, -1)
     if world.cfg.observation.outlook:
-        if world.cfg.observation.outlook_of == "flight":
+        of = world.cfg.observation.outlook_of
+        if of == "flight":
             out[:, 3 + (cols - 2) * k :] = flight_outlook(world, st)
+        elif of == "plan" and st.plan_outlook_BPC is not None:
+            out[:, 3 + (cols - 2) * k :] = st.plan_outlook_BPC[:, period]
         else:
             out[:, 3 + (cols - 2) * k :] = duty_outlook(world)[period]
     return out

@@ -28,6 +28,9 @@ class BatchState:
     """Per-slot shadowing of each GD's link (dB, drawn at reset); None = no shadowing."""
     decided_slot: int = -1
     """The slot whose decision `decide` last set (a second `decide` in one slot is refused)."""
+    plan_outlook_BPC: np.ndarray | None = None
+    """The outlook columns (B, P, 2K) of the flight plan each episode's UAV declared
+    (`observe.declare_plan`); None: none declared."""
 
     @property
     def batch(self) -> int:
@@ -45,4 +48,5 @@ class BatchState:
             seeds=self.seeds,
             shadow_db_BNK=None if self.shadow_db_BNK is None else self.shadow_db_BNK.copy(),
             decided_slot=self.decided_slot,
+            plan_outlook_BPC=None if self.plan_outlook_BPC is None else self.plan_outlook_BPC.copy(),
         )

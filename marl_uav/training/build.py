@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from agents.equivariant import EquivariantMoE
+from agents.flight_plans import FlightPlan, FlightPlanner, plain_flights
 from agents.networks import MoEInference, MonolithicInference, ReferenceFrame, UAVActor
 from agents.policy import Policy
 from marl_uav.sim.observe import ObsLayout, ratio_fractions
@@ -118,6 +119,7 @@ def build_learner(cfg: RunConfig, world: World | None = None) -> tuple[Learner, 
     with init_stream(cfg.train.seed):
         policy = build_policy(cfg.train, shape)
         critics = build_critics(cfg.train, shape)
+    policy.plan = build_planner(cfg.train, world)
     return Learner(cfg.train, shape, policy, critics), world
 
 
@@ -126,4 +128,15 @@ def build_policy_for(cfg: RunConfig, world: World | None = None) -> tuple[Policy
     trained policy needs."""
     world = world or build_world(cfg)
     with init_stream(cfg.train.seed):
-        return build_policy(cfg.train, run_shape(cfg, world)), world
+        policy = build_policy(cfg.train, run_shape(cfg, world))
+    policy.plan = build_planner(cfg.train, world)
+    return policy, world
+
+
+def build_planner(cfg: TrainConfig, world: World) -> FlightPlanner | None:
+    """The flight planner of a `planned` heading (no random draws: the init stream is untouched),
+    else None."""
+    if not cfg.team.plans_heading:
+        return None
+    plans = [FlightPlan.of(world, name, part) for name, part in plain_flights(world, cfg.plan_grid)]
+    return FlightPlanner(plans, int(cfg.plan_explore * cfg.episodes))

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.flight_plans import declared_paths
 from agents.learned import Exploration, ExplorationNoise
 from agents.team import TeamParts
 from marl_uav.envs.coinference import raw_env
@@ -26,6 +27,7 @@ from marl_uav.evaluation.metrics import served_distances
 from marl_uav.sim import advance, decide, global_state, observation, reset, uav_observation
 from marl_uav.sim.core import M2_PER_KM2, local_inference_reward
 from marl_uav.sim.geometry import path_deviation
+from marl_uav.sim.observe import declare_plan
 from marl_uav.sim.schedule import UAV
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
@@ -141,6 +143,9 @@ def collect_batched(
     """Roll out len(seeds) episodes in lockstep with exploration (random parts reseeded with
     the first episode's seed)."""
     st = reset(world, seeds)
+    paths = declared_paths(team, st.batch)
+    if paths is not None:  # a `planned` heading's flight plans (the outlook of `outlook_of: plan`)
+        declare_plan(world, st, paths)
     team.reset(int(seeds[0]))
     b, k = st.batch, world.num_gds
     sch = world.schedule

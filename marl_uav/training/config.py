@@ -15,6 +15,7 @@ errors naming the field; `--set train.episodes=50` overrides. Never mutate a con
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -187,6 +188,18 @@ class TrainConfig:
     never flies (docs/results/flight_outlook.md). Drawn per chunk from the `excursion/<e0>`
     stream, so it leaves the other streams as they were. Needs a learned heading and the batched
     collector. 0 (default): off."""
+    plan_grid: int = 5
+    """**(ours)** With `team.heading: planned`: the hover lattice's points a side. The plans are
+    the duty path, one probe per GD and the grid × grid hovers (`agents.flight_plans`)."""
+    plan_explore: float = 0.5
+    """**(ours)** With `team.heading: planned`: the share of the training episodes the flight
+    planner spends on successive halving over the plans. Each round's episodes go round-robin
+    over the live plans, then the better half by mean return stays. Later episodes fly the
+    winner, so the router and experts finish training on the flight that is evaluated."""
+    plan_eval_episodes: int = 100
+    """**(ours)** With `team.heading: planned`: the training-split episodes each live plan is
+    scored on at a halving round's end (the current team, without exploration, flying it;
+    `marl_uav.training.flight_planning`)."""
 
     # -- exploration and annealing (Table II) -----------------------------------------------------
     tau_xi0: float = 0.5
@@ -340,6 +353,22 @@ class TrainConfig:
             raise ConfigError(
                 "train.excursion_share: excursions are flown by the batched collector; set train.collector=batched"
             )
+        if self.plan_grid < 1:
+            raise ConfigError(f"train.plan_grid: must be >= 1 (hover points a side), got {self.plan_grid}")
+        if self.plan_eval_episodes < 1:
+            raise ConfigError(f"train.plan_eval_episodes: must be >= 1, got {self.plan_eval_episodes}")
+        if not 0.0 < self.plan_explore <= 1.0:
+            raise ConfigError(f"train.plan_explore: must lie in (0, 1], got {self.plan_explore}")
+        if self.team.plans_heading and self.episodes_per_collect != 1:
+            raise ConfigError(
+                "train.team.heading: planned flies the live plans round-robin, one episode each; "
+                f"set train.episodes_per_collect=1, got {self.episodes_per_collect}"
+            )
+        if self.team.plans_heading and self.collector != "batched":
+            raise ConfigError(
+                "train.team.heading: planned declares its flight plan to the batched collector; "
+                "set train.collector=batched"
+            )
         if self.actor_gd_rows is not None and self.actor_gd_rows < 1:
             raise ConfigError(f"train.actor_gd_rows: must be >= 1 (or null: the whole batch), got {self.actor_gd_rows}")
         if self.heading_residual_penalty is not None and self.heading_residual_penalty < 0:
@@ -460,6 +489,16 @@ class RunConfig:
     """What `marl-uav run` trains and compares."""
 
     def __post_init__(self) -> None:
+        if self.train.team.plans_heading:
+            plans = 1 + self.scenario.gds.count + self.train.plan_grid**2
+            rounds = math.ceil(math.log2(plans))
+            explore = int(self.train.plan_explore * self.train.episodes)
+            if explore // rounds < plans:
+                raise ConfigError(
+                    f"train.plan_explore: {explore} exploration episodes over {rounds} halving rounds give the first "
+                    f"round fewer episodes than its {plans} flight plans; raise train.plan_explore or train.episodes, "
+                    "or lower train.plan_grid"
+                )
         if self.train.expert_mask == "outlook" and not self.scenario.observation.outlook:
             raise ConfigError(
                 "train.expert_mask: outlook reads o[n]'s outlook columns; set scenario.observation.outlook=true"

@@ -231,6 +231,7 @@ def _state_rows(st: BatchState, sl: slice) -> BatchState:
         delivered_BK=st.delivered_BK[sl],
         seeds=tuple(st.seeds[sl]),
         shadow_db_BNK=None if st.shadow_db_BNK is None else st.shadow_db_BNK[sl],
+        plan_outlook_BPC=None if st.plan_outlook_BPC is None else st.plan_outlook_BPC[sl],
     )
 
 
@@ -251,6 +252,15 @@ class _StackedTeam:
     def reset(self, seed: int) -> None:
         for parts, s in zip(self.parts, self.first_seeds):
             parts.reset(s)
+
+    def planned_paths(self, b: int) -> np.ndarray | None:
+        """Each member's declared flight plans on its rows (`TeamParts.planned_paths`), or None."""
+        per = [p.planned_paths(sl.stop - sl.start) for p, sl in zip(self.parts, self.slices)]
+        if all(x is None for x in per):
+            return None
+        if any(x is None for x in per) or sum(len(x) for x in per if x is not None) != b:
+            raise ValueError("population: every member's heading must declare a flight plan, or none")
+        return np.concatenate([x for x in per if x is not None])
 
     def logits(self, obs_BD: np.ndarray) -> Logits | None:
         per = [p.logits(obs_BD[sl]) for p, sl in zip(self.parts, self.slices)]

@@ -75,6 +75,7 @@ from marl_uav.training.checkpoint import (
 from marl_uav.training.collector import EpisodeStats, Exploration, collect_aec, collect_batched
 from marl_uav.training.config import RunConfig, upgrade_saved_config
 from marl_uav.training.diagnostics import DIAGNOSTIC_KEYS, DiagnosticStates, diagnose
+from marl_uav.training.flight_planning import close_due_rounds
 from marl_uav.training.learner import PATHS, UpdateStats
 from marl_uav.training.limits import check_fits
 from marl_uav.training.replay import EpisodeBatch, EpisodeReplay
@@ -330,6 +331,8 @@ class Chunk:
     expl: Exploration
     lam: float
     actors: TeamParts
+    plan_arm: int | None = None
+    """The flight plan this chunk flies (`train.team.heading: planned`), else None."""
 
 
 def excursion_target(cfg: RunConfig, e0: int) -> tuple[float, float] | None:
@@ -405,12 +408,20 @@ class RunLoop:
         target = excursion_target(self.cfg, e0)
         if target is not None:  # this chunk's UAV flies an excursion (`train.excursion_share`)
             actors = dataclasses.replace(actors, uav=None, heading_part=FlyTo(target))
-        return Chunk(e0, count, seeds, Exploration(tau_xi, tau_om, var), run.lam, actors)
+        planner, arm = run.learner.policy.plan, None
+        if planner is not None:  # the flight plan this chunk flies (`heading: planned`)
+            close_due_rounds(self.cfg, run.world, run.actors, planner, e0)
+            arm = planner.assign(e0)
+            actors = dataclasses.replace(actors, heading_part=planner.part(arm))
+        return Chunk(e0, count, seeds, Exploration(tau_xi, tau_om, var), run.lam, actors, arm)
 
     def absorb(self, chunk: Chunk, batch: EpisodeBatch, st: EpisodeStats) -> None:
         """Everything a collected chunk leads to, in order."""
         run = self.run
         run.replay.add(with_fingerprint(batch, chunk.e0, self.cfg))
+        planner = run.learner.policy.plan
+        if planner is not None and chunk.plan_arm is not None:  # the episodes' returns, as logged
+            planner.record(chunk.plan_arm, st.r_inf_B - chunk.lam * st.dev_km2_B)
         scale = float(np.max(np.abs(st.r_inf_B)) + run.lam * np.max(st.dev_km2_B))  # names the guard's cause
         guard = _Guard(_last_good(self.stage, chunk.e0), scale)
         updated = self.update_steps(chunk, guard)
@@ -534,6 +545,8 @@ class RunLoop:
         cfg, run, t = self.cfg, self.run, self.cfg.train
         wall = time.perf_counter() - self.t0 if wall is None else wall
         out = self.stage.path
+        if run.learner.policy.plan is not None:  # a halving round that ended with the training
+            close_due_rounds(cfg, run.world, run.actors, run.learner.policy.plan, run.done)
         torch_save_atomic(run.policy_state(), out / POLICY)
         trained = run.done - self.start_done
         summary = {
@@ -549,6 +562,8 @@ class RunLoop:
             "machine": machine(),  # the hash is reproducible on the same CPU kind (marl_uav/machine.py)
         }
         summary.update(_last_means(out / LOG))
+        if run.learner.policy.plan is not None:
+            summary["flight_plan"] = run.learner.policy.plan.summary()
         merge_metrics(out, {"training": summary})
         try:
             from marl_uav.training.plots import plot_training_curve
