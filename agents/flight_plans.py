@@ -115,12 +115,14 @@ class FlightPlanner(nn.Module):
         self.sums: torch.Tensor
         self.counts: torch.Tensor
         self.scores: torch.Tensor
+        self.scored: torch.Tensor
         self.alive: torch.Tensor
         self.round: torch.Tensor
         self.explore: torch.Tensor
         self.register_buffer("sums", torch.zeros(x, dtype=torch.float64))
         self.register_buffer("counts", torch.zeros(x, dtype=torch.int64))
-        self.register_buffer("scores", torch.full((x,), float("nan"), dtype=torch.float64))
+        self.register_buffer("scores", torch.zeros(x, dtype=torch.float64))
+        self.register_buffer("scored", torch.zeros(x, dtype=torch.bool))  # (no NaN in a saved policy)
         self.register_buffer("alive", torch.ones(x, dtype=torch.bool))
         self.register_buffer("round", torch.zeros((), dtype=torch.int64))
         self.register_buffer("explore", torch.tensor(int(explore_episodes), dtype=torch.int64))
@@ -161,6 +163,7 @@ class FlightPlanner(nn.Module):
                 f"FlightPlanner.close_round: expected {len(live)} finite scores (one per live plan), got {sc.tolist()}"
             )
         self.scores[torch.as_tensor(live)] = torch.as_tensor(sc)
+        self.scored[torch.as_tensor(live)] = True
         order = sorted(range(len(live)), key=lambda i: (-sc[i], live[i]))
         alive = torch.zeros_like(self.alive)
         alive[torch.as_tensor(live[order[: math.ceil(len(live) / 2)]])] = True
@@ -179,8 +182,10 @@ class FlightPlanner(nn.Module):
         """The live plan with the best last score (lowest index on ties); before any score, the
         first live plan (the reference path)."""
         live = self.live()
-        sc = self.scores.numpy()[live]
-        return int(live[int(np.nanargmax(sc))]) if np.isfinite(sc).any() else int(live[0])
+        if not bool(self.scored[torch.as_tensor(live)].any()):
+            return int(live[0])
+        sc = np.where(self.scored.numpy()[live], self.scores.numpy()[live], -np.inf)
+        return int(live[int(np.argmax(sc))])
 
     def part(self, arm: int | None = None) -> FlightPlan:
         """Plan `arm` (default: the leader)."""
@@ -189,7 +194,7 @@ class FlightPlanner(nn.Module):
     def summary(self) -> dict[str, Any]:
         """What metrics.json records: the chosen plan, and per plan its training episodes, their
         mean return, its last score and whether it is live."""
-        c, sums, sc = self.counts.numpy(), self.sums.numpy(), self.scores.numpy()
+        c, sums, sc, scored = self.counts.numpy(), self.sums.numpy(), self.scores.numpy(), self.scored.numpy()
         return {
             "chosen": self.names[self.leader()],
             "round": int(self.round),
@@ -198,7 +203,7 @@ class FlightPlanner(nn.Module):
                 n: {
                     "episodes": int(c[i]),
                     "mean_return": float(sums[i] / c[i]) if c[i] else None,
-                    "score": float(sc[i]) if np.isfinite(sc[i]) else None,
+                    "score": float(sc[i]) if scored[i] else None,
                     "live": bool(self.alive[i]),
                 }
                 for i, n in enumerate(self.names)

@@ -107,6 +107,8 @@ def test_successive_halving_flies_the_live_plans_round_robin_and_keeps_the_bette
     planner = _planner(world, 16)  # 5 plans, 3 rounds: episodes 0-4, 5-9, 10-15
     assert planner.rounds == 3 and [planner.boundary(r) for r in range(4)] == [0, 5, 10, 16]
     assert planner.leader() == 0  # before any score: the reference path
+    # a policy saved before any round closed holds no NaN (`load_policy` refuses non-finite tensors)
+    assert all(t.isfinite().all() for t in planner.state_dict().values() if t.is_floating_point())
     flown = []
     for e in range(16):
         if planner.due(e):
