@@ -13,7 +13,7 @@ import pytest
 
 from agents.base import ComposedTeam
 from agents.flight_plans import FlightPlan, FlightPlanner, declared_paths, flown_path, plain_flights
-from agents.heuristics import FlyTo, GreedyEntropyRouter, MaxFeasibleRatio
+from agents.heuristics import FlyTo, GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from agents.team import build_team
 from marl_uav.evaluation.rollout import rollout
 from marl_uav.schema import ConfigError
@@ -23,6 +23,7 @@ from marl_uav.training.build import build_learner
 from marl_uav.training.config import load_run_config
 from marl_uav.training.evaluate import load_policy
 from marl_uav.training.flight_planning import plan_eval_seeds, score_plans
+from marl_uav.training.part_swap import learned_groups, swapped
 from marl_uav.training.trainer import train
 
 from .conftest import TINY_PLANNED, TINY_RUN_SCENARIO, TINY_TRAIN
@@ -175,6 +176,8 @@ def test_a_planned_team_trains_deterministically_and_loads_its_chosen_plan(tmp_p
     _, team = load_policy(runs[0])
     assert isinstance(team, ComposedTeam) and isinstance(team.heading_part, FlightPlan)
     assert team.heading_part.name == plan["chosen"]
+    assert learned_groups(cfg) == ["router", "experts", "heading"]  # the part swap weighs the plan too
+    assert isinstance(swapped(team, "heading").heading_part, ReferenceFollower)
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,8 @@
 * **part swap** — the team as trained, then the same team with one learned part replaced by the
   heuristic it competes with, the other parts kept: the learned router by greedy-entropy's
   (`GreedyEntropyRouter`), the learned experts by GI's max-feasible ratios (`MaxFeasibleRatio`),
-  the learned heading by the reference-path follower (`ReferenceFollower`). A part's *worth* is
+  the learned (or planned) heading by the reference-path follower (`ReferenceFollower`; a
+  follower declares no plan, so with `outlook_of: plan` the swapped team sees the duty's outlook). A part's *worth* is
   the team's accuracy minus the swapped team's, in points; the issue's bar is worth ≥ −0.1.
 * **router agreement** — the share of the team's upload attempts whose GD the heuristic picks
   in the same period: greedy-entropy's top-U entropies (`greedy_agreement`) and
@@ -80,7 +81,11 @@ class PartReport:
 def learned_groups(cfg: RunConfig) -> list[str]:
     """The team's learned groups, in `SWAPS` order."""
     team = cfg.train.team
-    flags = {"router": team.learns_router, "experts": team.learns_experts, "heading": team.learns_heading}
+    flags = {
+        "router": team.learns_router,
+        "experts": team.learns_experts,
+        "heading": team.learns_heading or team.plans_heading,  # a planned flight is chosen in training too
+    }
     return [g for g in SWAPS if flags[g]]
 
 
