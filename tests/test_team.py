@@ -42,7 +42,10 @@ TEAMS: list[dict[str, str]] = [
     {"heading": "reference_follower", "router": "random", "experts": "random"},
     {"heading": "serve_selected", "router": "learned", "experts": "max_feasible"},
 ]
-"""Together every value of every part of `TeamSpec` (checked below)."""
+"""With `BATCHED_ONLY`, every value of every part of `TeamSpec` (checked below)."""
+BATCHED_ONLY: list[dict[str, str]] = [{"heading": "planned"}]
+"""Teams the AEC collector refuses (a planned heading declares its plan to the batched collector):
+trained, loaded and evaluated in tests/test_flight_plans.py."""
 
 
 def _cfg(team: dict[str, str], *extra: str) -> RunConfig:
@@ -59,7 +62,7 @@ def test_the_teams_cover_every_value_of_every_part() -> None:
     for name in hints:
         text = describe_fields(TeamSpec)[[f.name for f in dataclasses.fields(TeamSpec)].index(name)].type
         allowed = set(text.removeprefix("one of ").removesuffix(" or str").split(" | "))
-        used = {getattr(TeamSpec(**t), name) for t in TEAMS}
+        used = {getattr(TeamSpec(**t), name) for t in [*TEAMS, *BATCHED_ONLY]}
         assert used == allowed, name
 
 
