@@ -6,7 +6,8 @@ behind `train.team.heading = planned`.
   part) pairs. The flight references' families (`marl_uav.evaluation.flight_families`) are these
   plus the two-point tours.
 * `flown_path(world, part)` — the path a heading part that ignores the episode flies (the
-  return rule included), flown once in the sim.
+  return rule included), flown once in the sim. `within_duty` keeps the plans whose path keeps
+  the duty's limit d_dev ≤ d_max (a plan's path, hence its d_dev, is known in advance).
 * `FlightPlan` — one plain flight as a heading part that also knows its path
   (`planned_path_N2`), so the UAV can declare it at the episode's start
   (`marl_uav.sim.observe.declare_plan`; with `observation.outlook_of = plan` the outlook columns
@@ -41,6 +42,7 @@ from torch import nn
 from agents.base import HeadingPart
 from agents.heuristics import FlyTo, ReferenceFollower
 from marl_uav.sim import World, advance, decide, reset
+from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.state import BatchState
 
 
@@ -56,6 +58,15 @@ def plain_flights(world: World, grid: int) -> list[tuple[str, HeadingPart]]:
         for y in np.linspace(a.y_min, a.y_max, grid) if grid > 1 else [(a.y_min + a.y_max) / 2]:
             out.append((f"hover:({x:.0f},{y:.0f})", FlyTo((float(x), float(y)))))
     return out
+
+
+def within_duty(world: World, plans: Sequence[FlightPlan]) -> list[FlightPlan]:
+    """The plans whose known path keeps the duty's limit, d_dev ≤ `reward.d_max_m`; the first
+    plan (the reference path) is always kept."""
+    d_max = world.cfg.reward.d_max_m
+    return [
+        p for i, p in enumerate(plans) if i == 0 or path_deviation(p.planned_path_N2[None], world.ref_xy_N2)[0] <= d_max
+    ]
 
 
 def flown_path(world: World, part: HeadingPart) -> np.ndarray:

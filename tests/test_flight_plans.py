@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from agents.base import ComposedTeam
-from agents.flight_plans import FlightPlan, FlightPlanner, declared_paths, flown_path, plain_flights
+from agents.flight_plans import FlightPlan, FlightPlanner, declared_paths, flown_path, plain_flights, within_duty
 from agents.heuristics import FlyTo, GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from agents.team import build_team
 from marl_uav.evaluation.rollout import rollout
 from marl_uav.schema import ConfigError
 from marl_uav.sim import World, reset
+from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.observe import declare_plan, duty_outlook, observation, plan_outlook
 from marl_uav.training.build import build_learner
 from marl_uav.training.config import load_run_config
@@ -96,6 +97,22 @@ def test_a_bad_plan_is_refused_and_changes_nothing(plans: str, slot: int, messag
     with pytest.raises(ValueError, match=message):
         declare_plan(world, st, traj)
     assert st.plan_outlook_BPC is None
+
+
+def test_only_plans_within_d_max_are_candidates() -> None:
+    world = _world()
+    plans = [FlightPlan.of(world, n, p) for n, p in plain_flights(world, 3)]
+    d_dev = path_deviation(np.stack([p.planned_path_N2 for p in plans]), world.ref_xy_N2)
+    assert len(within_duty(world, plans)) == len(plans)  # d_max = 800 m: every plain flight
+    tight = _world("reward.d_max_m=210")
+    kept = within_duty(tight, plans)
+    assert kept[0].name == "reference" and 1 < len(kept) < len(plans)
+    assert [p.name for p in kept[1:]] == [p.name for p, d in zip(plans[1:], d_dev[1:]) if d <= 210.0]
+    cfg = load_run_config(None, [*TINY_TRAIN, *PLANNED, "scenario.reward.d_max_m=210"])
+    learner, w = build_learner(cfg)  # the planner a run builds holds the same selection
+    expected = within_duty(w, [FlightPlan.of(w, n, p) for n, p in plain_flights(w, cfg.train.plan_grid)])
+    assert learner.policy.plan is not None and learner.policy.plan.names == tuple(p.name for p in expected)
+    assert len(expected) < 1 + w.num_gds + 1
 
 
 def _planner(world: World, explore: int) -> FlightPlanner:

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from agents.equivariant import EquivariantMoE
-from agents.flight_plans import FlightPlan, FlightPlanner, plain_flights
+from agents.flight_plans import FlightPlan, FlightPlanner, plain_flights, within_duty
 from agents.networks import MoEInference, MonolithicInference, ReferenceFrame, UAVActor
 from agents.policy import Policy
 from marl_uav.sim.observe import ObsLayout, ratio_fractions
@@ -134,9 +134,9 @@ def build_policy_for(cfg: RunConfig, world: World | None = None) -> tuple[Policy
 
 
 def build_planner(cfg: TrainConfig, world: World) -> FlightPlanner | None:
-    """The flight planner of a `planned` heading (no random draws: the init stream is untouched),
-    else None."""
+    """The flight planner of a `planned` heading over the plain flights within d_max (no random
+    draws: the init stream is untouched), else None."""
     if not cfg.team.plans_heading:
         return None
     plans = [FlightPlan.of(world, name, part) for name, part in plain_flights(world, cfg.plan_grid)]
-    return FlightPlanner(plans, int(cfg.plan_explore * cfg.episodes))
+    return FlightPlanner(within_duty(world, plans), int(cfg.plan_explore * cfg.episodes))
