@@ -13,19 +13,20 @@ behind `train.team.heading = planned`.
   (`marl_uav.sim.observe.declare_plan`; with `observation.outlook_of = plan` the outlook columns
   then follow the plan instead of the duty). An open-loop plan is known before it is flown, so
   this stays causal.
-* `FlightPlanner` — which plan to fly. During the first `train.plan_explore` share of training it
-  runs successive halving over the plans on the training episodes' returns: the plans share
-  each round's episodes round-robin, in blocks that fly one common episode seed (a paired
-  comparison), and at the round's end the better half by mean return stays. After the last
-  round the winner flies every episode. Before that, the leader is the live plan with the best
-  mean return. It is a torch module of buffers only, so the checkpoint
-  and `policy.pt` hold its statistics.
+* `FlightPlanner` — which plan to fly: successive halving over the plans during the first
+  `train.plan_explore` share of training. Within a round the training episodes fly the live
+  plans round-robin, so the router and experts learn on each. At the round's end the caller
+  scores every live plan (the trainer rolls the current team out, without exploration, on
+  common training-split episodes: `marl_uav.training.flight_planning`), and the better half
+  stays. After the last round the winner flies every episode. Before any score the leader is
+  the reference path. It is a torch module of buffers only, so the checkpoint and `policy.pt`
+  hold its state.
 * `declared_paths(team, b)` — the (B, N, 2) plans a team's heading declares, or None.
 
 Why (docs/results/flight_plans.md): on the trade-off scenario a fixed flight pays (+0.70 for
 bayes_foresight), but a DDPG heading never finds it. Its critic has only seen headings near the
-duty, so its value of every other heading is extrapolation. A plan chosen on whole-episode returns
-needs no such extrapolation.
+duty, so its value of every other heading is extrapolation. A plan scored by flying it needs no
+such extrapolation.
 """
 
 from __future__ import annotations
@@ -98,8 +99,8 @@ class FlightPlan:
 
 
 def declared_paths(team: Any, b: int) -> np.ndarray | None:
-    """(B, N, 2) the plans `team` declares for a batch of b episodes (`team.planned_paths(b)`,
-    else its heading part's `planned_path_N2`), or None."""
+    """(B, N, 2) the plans `team` declares for a batch of b episodes (`team.planned_paths(b)`, a
+    population's per-member plans, else its heading part's `planned_path_N2`), or None."""
     own = getattr(team, "planned_paths", None)
     if own is not None:
         return own(b)

@@ -105,11 +105,6 @@ class TeamParts:
             relaxation=self.relaxation,
         )
 
-    def planned_paths(self, b: int) -> np.ndarray | None:
-        """(B, N, 2) the flight plan the heading part declares (`agents.flight_plans`), or None."""
-        path = getattr(self.heading_part, "planned_path_N2", None)
-        return None if path is None else np.repeat(np.asarray(path)[None], b, axis=0)
-
     def reset(self, seed: int) -> None:
         """Reseed the heuristic parts that draw (the random ones) for an episode."""
         for part in (self.heading_part, self.router_part, self.expert_part):

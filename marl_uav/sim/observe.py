@@ -101,8 +101,7 @@ def duty_outlook(world: World) -> np.ndarray:
     cached = _OUTLOOKS.get(world)
     if cached is not None:
         return cached
-    cap_PK = period_capacity(world, world.ref_xy_N2[None], _mean_channel(world, world.num_slots))[0]
-    out = _outlook_columns(world, cap_PK)
+    out = plan_outlook(world, world.ref_xy_N2[None])[0]
     out.setflags(write=False)
     _OUTLOOKS[world] = out
     return out

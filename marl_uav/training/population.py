@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from agents.flight_plans import declared_paths
 from agents.learned import Exploration, ExplorationNoise
 from agents.team import Logits, TeamParts
 from marl_uav.locks import dir_lock
@@ -254,8 +255,8 @@ class _StackedTeam:
             parts.reset(s)
 
     def planned_paths(self, b: int) -> np.ndarray | None:
-        """Each member's declared flight plans on its rows (`TeamParts.planned_paths`), or None."""
-        per = [p.planned_paths(sl.stop - sl.start) for p, sl in zip(self.parts, self.slices)]
+        """Each member's declared flight plans on its rows (`agents.flight_plans.declared_paths`), or None."""
+        per = [declared_paths(p, sl.stop - sl.start) for p, sl in zip(self.parts, self.slices)]
         if all(x is None for x in per):
             return None
         if any(x is None for x in per) or sum(len(x) for x in per if x is not None) != b:
