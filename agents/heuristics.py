@@ -31,7 +31,7 @@ import numpy as np
 
 from agents.base import HeadingPart
 from marl_uav.sim.channel import rates
-from marl_uav.sim.data import Outcomes
+from marl_uav.sim.data import Outcomes, entropy_bins
 from marl_uav.sim.feasibility import period_capacity
 from marl_uav.sim.mobility import step_positions
 from marl_uav.sim.offload import max_feasible_ratio_index, top_u, window_capacity
@@ -409,7 +409,7 @@ class ExpectedGain:
         if bins < 1:
             raise ValueError(f"ExpectedGain.fit: need >= 1 entropy bin, got {bins}")
         t = outcomes.entropy_S
-        edges = np.unique(np.quantile(t, np.linspace(0.0, 1.0, bins + 1)[1:-1]))
+        edges = entropy_bins(t, bins)
         b_S = np.searchsorted(edges, t, side="right")
         c = outcomes.correct_SO.astype(np.float64)
         gain_SO = c - c[:, :1]

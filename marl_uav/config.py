@@ -302,7 +302,8 @@ class OffloadConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class RewardConfig:
-    """Reward r[n] = -Σ_k CE·[n ends a period] - λ·‖q[n] - q_ref[n]‖² (km²) and the constraint."""
+    """Reward r[n] = -Σ_k L_k·[n ends a period] - λ·‖q[n] - q_ref[n]‖² (km²) and the constraint,
+    with L_k GD k's answer's loss (`inference`: its cross-entropy, the paper's, by default)."""
 
     deviation_weight: float = 0.05
     """λ ≥ 0 on the squared deviation in km². **(ours)**: the paper gives no value; 0.05 makes
@@ -311,9 +312,23 @@ class RewardConfig:
     """d_max, the path-deviation requirement d_dev ≤ d_max (m); the paper sweeps 400–1000."""
     ce_floor: float = 1e-7
     """Probability floor inside log for the cross-entropy (float16 tables can hold exact 0)."""
+    inference: Literal["cross_entropy", "errors", "expected_errors"] = "cross_entropy"
+    """What a period charges each GD's answer: `cross_entropy` (the paper's eq. (8): −log p_y);
+    **ours**: `errors` — 1 for a wrong answer, 0 for a right one, so the return counts the
+    accuracy the results report; `expected_errors` — 1 − P(the answer is right | the sample's
+    local entropy), the option's error rate over the training split's samples in the same
+    entropy bin (`sim.data.expected_correct`): the expectation of `errors` given what a policy
+    observes of the sample, with less variance. Cross-entropy also rewards confidence; on the
+    shipped low-ratio table its training split ranks ω = 0.02 above ω = 0.04 (mean CE 0.387 <
+    0.390) though 0.04 answers 0.9 points more samples correctly, so a learner of the paper's
+    reward takes the smaller ratio (docs/results/reward_alignment.md)."""
 
     def __post_init__(self) -> None:
         _finite("reward", self.deviation_weight, self.d_max_m, self.ce_floor)
+        if self.inference not in ("cross_entropy", "errors", "expected_errors"):
+            raise ConfigError(
+                f"reward.inference: expected cross_entropy, errors or expected_errors, got {self.inference!r}"
+            )
         if self.deviation_weight < 0:
             raise ConfigError(f"reward.deviation_weight: λ must be >= 0, got {self.deviation_weight}")
         if self.d_max_m <= 0:

@@ -59,6 +59,35 @@ def test_part_report_of_a_learned_heading_and_of_ft(runs: dict[str, Path]) -> No
     assert ft.flight_value == pytest.approx(0.0, abs=1e-12)
 
 
+def test_part_report_scores_the_swaps_on_the_reward_too(runs: dict[str, Path]) -> None:
+    rep = part_report(runs["moe"])
+    assert set(rep.swapped_reward_inference) == set(rep.swapped_accuracy)
+    for g, w in rep.reward_worth.items():
+        assert w == pytest.approx(rep.reward_inference - rep.swapped_reward_inference[g])
+    assert rep.reward_inference < 0.0  # −Σ cross-entropies
+    shares = [v for v in rep.ratio_vs_fit.values() if v is not None]
+    assert shares == [] or sum(shares) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("experts", ["fixed_max", "max_feasible"])
+def test_ratios_above_the_flown_windows_fit_are_exactly_the_failed_uploads(experts: str) -> None:
+    from agents.heuristics import FixedRatio, RandomHeading
+    from marl_uav.training.part_swap import ratio_vs_fit
+
+    cfg = load_run_config(None, [*TINY_TRAIN, "eval.episodes=8"])
+    world = evaluation_world(cfg.scenario, cfg.eval)
+    part = FixedRatio(-1) if experts == "fixed_max" else MaxFeasibleRatio()
+    team = ComposedTeam(RandomHeading(), GreedyEntropyRouter(), part)
+    res = evaluate_team(world, team, episodes=8, seed=1)
+    ro = res.rollout
+    shares = ratio_vs_fit(world, ro, list(res.episode_seeds))
+    failed = float(1.0 - ro.upload_ok_BPK[ro.offloaded_BPK].mean())
+    assert shares["above_fit"] == pytest.approx(failed, abs=1e-12)
+    assert sum(v for v in shares.values() if v is not None) == pytest.approx(1.0)
+    if experts == "fixed_max":  # the largest ratio is never below what fits
+        assert shares["below_fit"] == 0.0 and failed > 0.0
+
+
 def test_agreement_counts_the_attempts_the_other_also_makes() -> None:
     a = np.array([[[True, False, True]], [[False, False, True]]])
     b = np.array([[[True, True, False]], [[False, False, True]]])

@@ -11,6 +11,7 @@ import pytest
 
 from marl_uav.config import (
     ChannelConfig,
+    ConfigError,
     DataConfig,
     FlightConfig,
     GDConfig,
@@ -24,6 +25,8 @@ from marl_uav.config import (
 from marl_uav.logits.synthetic import synthetic_table
 from marl_uav.sim import World, advance, decide, reset
 from marl_uav.sim.channel import rates
+from marl_uav.sim.core import local_inference_reward
+from marl_uav.sim.data import Outcomes, expected_correct
 from marl_uav.sim.feasibility import feasible_share, period_capacity
 from marl_uav.sim.geometry import path_deviation, path_length, reference_path, reference_polyline
 from marl_uav.sim.schedule import Schedule
@@ -207,6 +210,71 @@ def test_reward_terms_at_a_period_end() -> None:
     assert res.reward_deviation_B[0] == pytest.approx(-0.5 * dev_m2 / 1e6)
     assert res.reward_B[0] == pytest.approx(res.reward_inference_B[0] + res.reward_deviation_B[0])
     assert res.correct_BK[0].tolist() == world.outcomes.correct_SO[samples, 0].tolist()
+
+
+def test_errors_reward_counts_the_wrong_answers_and_keeps_the_cross_entropy_column() -> None:
+    # reward.inference = errors: a period charges 1 per wrong answer (uploads included); the
+    # cross-entropy the metrics read is unchanged, and so is every non-inference term.
+    cfg = small_scenario(gds=GDConfig(count=3, positions=((0.0, 20.0), (400.0, 900.0), (-450.0, 950.0))))
+    errors = dataclasses.replace(cfg, reward=dataclasses.replace(cfg.reward, inference="errors"))
+    runs = {}
+    for name, c in (("ce", cfg), ("errors", errors)):
+        world = World.build(c)
+        st = reset(world, [2, 3])
+        advance(world, st, np.full(2, np.pi / 2))
+        decide(world, st, np.array([[True, True, False]] * 2), np.array([[1, 3, 0]] * 2))
+        out = []
+        while st.slot < world.num_slots:
+            res = advance(world, st, np.full(2, np.pi / 2))
+            if res.period_end:
+                local = local_inference_reward(world, st, world.schedule.period_of(res.slot))
+                out.append((res, local, st.samples_BPK[:, world.schedule.period_of(res.slot)]))
+        runs[name] = (world, out)
+    world, out = runs["errors"]
+    assert any(r.upload_ok_BK.any() for r, _, _ in out)  # an upload's answer is charged too
+    for (r, local, samples), (r_ce, _, _) in zip(out, runs["ce"][1], strict=True):
+        wrong = (~r.correct_BK).sum(axis=1)
+        np.testing.assert_array_equal(r.reward_inference_B, -wrong.astype(np.float64))
+        np.testing.assert_array_equal(local, -(~world.outcomes.correct_SO[samples, 0]).sum(axis=1).astype(np.float64))
+        np.testing.assert_array_equal(r.ce_BK, r_ce.ce_BK)  # the same decisions, the same answers
+        np.testing.assert_array_equal(r.reward_deviation_B, r_ce.reward_deviation_B)
+        np.testing.assert_allclose(r_ce.reward_inference_B, -r_ce.ce_BK.sum(axis=1))
+
+
+def test_expected_correct_is_the_bin_mean_of_the_fitting_samples() -> None:
+    # Two entropy bins (edge at the median): option 1 is right on 1 of the 2 low-entropy
+    # fitting samples and on both high-entropy ones.
+    fit = Outcomes(
+        ce_SO=np.zeros((4, 2)),
+        correct_SO=np.array([[1, 1], [0, 0], [0, 1], [1, 1]], dtype=bool),
+        entropy_S=np.array([0.1, 0.2, 0.8, 0.9]),
+        num_classes=2,
+    )
+    got = expected_correct(fit, np.array([0.0, 0.15, 0.85, 5.0]), bins=2)
+    np.testing.assert_array_equal(got, [[0.5, 0.5], [0.5, 0.5], [0.5, 1.0], [0.5, 1.0]])
+    np.testing.assert_array_equal(fit.loss_SO("expected_errors", fit), 1.0 - expected_correct(fit, fit.entropy_S))
+    with pytest.raises(ValueError, match="expected_errors needs the outcomes it is fitted on"):
+        fit.loss_SO("expected_errors")
+
+
+def test_expected_errors_reward_is_fitted_on_the_training_split_whatever_split_the_world_reads() -> None:
+    cfg = small_scenario()
+    cfg = dataclasses.replace(cfg, reward=dataclasses.replace(cfg.reward, inference="expected_errors"))
+    train, test = World.build(cfg, split="drl_train"), World.build(cfg, split="test")
+    np.testing.assert_array_equal(train.loss_SO, 1.0 - expected_correct(train.outcomes, train.outcomes.entropy_S))
+    np.testing.assert_array_equal(test.loss_SO, 1.0 - expected_correct(train.outcomes, test.outcomes.entropy_S))
+    st = reset(test, [5])
+    while st.slot < test.num_slots:
+        res = advance(test, st, np.zeros(1))
+        if res.period_end:  # nobody offloads: every answer is the local one
+            samples = st.samples_BPK[0, test.schedule.period_of(res.slot)]
+            assert res.reward_inference_B[0] == pytest.approx(-test.loss_SO[samples, 0].sum(), abs=0, rel=1e-15)
+
+
+def test_reward_inference_refuses_an_unknown_loss() -> None:
+    msg = "reward.inference: expected cross_entropy, errors or expected_errors, got 'accuracy'"
+    with pytest.raises(ConfigError, match=msg):
+        RewardConfig(inference="accuracy")  # type: ignore[arg-type]
 
 
 def test_successful_upload_answers_with_the_uav_model_at_its_ratio() -> None:

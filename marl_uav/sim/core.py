@@ -9,7 +9,8 @@ Order inside slot n: (at a decision slot) `decide` sets ξ, ω; then `advance(θ
     add r[n]·Δt to each GD's delivered bits;
  2. if n ends a period: each offloading GD succeeds iff delivered ≥ ω·D; its answer is p^s(ω)
     if so, else p^d; cross-entropy and correctness are read from the precomputed outcomes;
- 3. reward r[n] = −Σ_k CE_k·[n ends a period] − λ·‖q[n] − q_ref[n]‖² (km²);
+ 3. reward r[n] = −Σ_k L_k·[n ends a period] − λ·‖q[n] − q_ref[n]‖² (km²), L_k the answer's
+    cross-entropy (the paper's) or, with `reward.inference = errors`, 1 if it is wrong;
  4. move q[n] → q[n+1] with the return rule (no move after the last slot);
  5. at a period's end, clear ξ, ω and the delivered bits for the next period.
 
@@ -98,11 +99,12 @@ class SlotResult:
 
 
 def local_inference_reward(world: World, st: BatchState, period: int) -> np.ndarray:
-    """(B,) −Σ_k CE_k of the *local* answers of `period`'s samples: the inference reward that
-    period gives when nobody offloads. It does not depend on any decision (the samples are
-    exogenous), so a learner may subtract it from the period's reward as a baseline."""
+    """(B,) −Σ_k L_k of the *local* answers of `period`'s samples (`World.loss_SO`): the
+    inference reward that period gives when nobody offloads. It does not depend on any decision
+    (the samples are exogenous), so a learner may subtract it from the period's reward as a
+    baseline."""
     samples = st.samples_BPK[:, period, :]
-    return -world.outcomes.ce_SO[samples, 0].sum(axis=1)
+    return -world.loss_SO[samples, 0].sum(axis=1)
 
 
 def check_state(world: World, st: BatchState, where: str) -> None:
@@ -218,7 +220,7 @@ def advance(world: World, st: BatchState, theta_B: np.ndarray) -> SlotResult:
         samples = st.samples_BPK[:, c.period_of[n], :]
         ce = world.outcomes.ce_SO[samples, option]
         correct = world.outcomes.correct_SO[samples, option]
-        r_inf = -ce.sum(axis=1)
+        r_inf = -world.loss_SO[samples, option].sum(axis=1)  # −Σ_k CE_k by default (reward.inference)
     else:
         offloaded = ok = correct = np.zeros((b, k), dtype=bool)
         ce = np.zeros((b, k))

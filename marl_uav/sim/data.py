@@ -30,6 +30,20 @@ class Outcomes:
     """Local entropy t (nats)."""
     num_classes: int
 
+    def loss_SO(self, inference: str, fit: Outcomes | None = None) -> np.ndarray:
+        """The loss a period charges each option (`reward.inference`): `ce_SO` (cross_entropy),
+        1 − `correct_SO` as float64 (errors), or 1 − the mean correctness of the option over
+        `fit`'s samples in the same local-entropy bin (expected_errors; `expected_correct`)."""
+        if inference == "cross_entropy":
+            return self.ce_SO
+        if inference == "errors":
+            return 1.0 - self.correct_SO.astype(np.float64)
+        if inference == "expected_errors":
+            if fit is None:
+                raise ValueError("reward.inference: expected_errors needs the outcomes it is fitted on")
+            return 1.0 - expected_correct(fit, self.entropy_S)
+        raise ValueError(f"reward.inference: expected cross_entropy, errors or expected_errors, got {inference!r}")
+
     @classmethod
     def from_split(cls, split: LogitSplit, ce_floor: float) -> Outcomes:
         p = np.concatenate([split.p_local_SC[:, None, :], split.p_uav_SRC], axis=1).astype(np.float64)
@@ -41,6 +55,30 @@ class Outcomes:
             entropy_S=split.local_entropy(),
             num_classes=int(split.p_local_SC.shape[1]),
         )
+
+
+EXPECTED_LOSS_BINS = 20
+"""Local-entropy bins of `expected_correct` (quantiles of the fitting split)."""
+
+
+def entropy_bins(entropy_S: np.ndarray, bins: int) -> np.ndarray:
+    """Inner edges (nats, increasing) of `bins` entropy-quantile bins of `entropy_S`, ties merged:
+    bin i holds entropies in [edges[i-1], edges[i]) (`np.searchsorted(edges, t, side="right")`)."""
+    return np.unique(np.quantile(entropy_S, np.linspace(0.0, 1.0, bins + 1)[1:-1]))
+
+
+def expected_correct(fit: Outcomes, entropy_S: np.ndarray, bins: int = EXPECTED_LOSS_BINS) -> np.ndarray:
+    """(S, O) float64: for samples of local entropy `entropy_S`, each answer option's mean
+    correctness over `fit`'s samples in the same entropy bin (`entropy_bins` of `fit`) — the
+    probability that the option answers right given what a policy observes of the sample (its
+    entropy). A bin without fitting samples gets 0 (quantile bins are never empty)."""
+    edges = entropy_bins(fit.entropy_S, bins)
+    b_fit = np.searchsorted(edges, fit.entropy_S, side="right")
+    nb = len(edges) + 1
+    sums = np.zeros((nb, fit.correct_SO.shape[1]))
+    np.add.at(sums, b_fit, fit.correct_SO.astype(np.float64))
+    mean_BO = sums / np.maximum(np.bincount(b_fit, minlength=nb), 1)[:, None]
+    return mean_BO[np.searchsorted(edges, entropy_S, side="right")]
 
 
 def gd_pools(

@@ -16,6 +16,9 @@ from marl_uav.sim.derived import check_derived
 from marl_uav.sim.geometry import gd_positions, reference_path
 from marl_uav.sim.schedule import Schedule
 
+EXPECTED_LOSS_SPLIT = "drl_train"
+"""The table split `reward.inference = expected_errors` is fitted on (the DRL training split)."""
+
 
 @dataclass(frozen=True, eq=False)
 class World:
@@ -109,6 +112,22 @@ class World:
     @property
     def max_window_slots(self) -> int:
         return self.cfg.timing.n_sync - self.cfg.timing.n_local
+
+    @cached_property
+    def loss_SO(self) -> np.ndarray:
+        """(S, O) the loss the reward charges each sample's answer options
+        (`reward.inference`; `Outcomes.loss_SO`), resolved once. `expected_errors` is fitted on
+        the table's training split (`EXPECTED_LOSS_SPLIT`) whatever split the world reads, so no
+        validation or test label enters a reward."""
+        inference = self.cfg.reward.inference
+        fit = None
+        if inference == "expected_errors":
+            fit = (
+                self.outcomes
+                if self.split == EXPECTED_LOSS_SPLIT
+                else Outcomes.from_split(self.table.split(EXPECTED_LOSS_SPLIT), self.cfg.reward.ce_floor)
+            )
+        return self.outcomes.loss_SO(inference, fit)
 
     @cached_property
     def hot(self) -> HotConstants:

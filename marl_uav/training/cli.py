@@ -223,8 +223,13 @@ def parts_text(parts: dict[str, Any]) -> str:
     def share(x: float | None) -> str:
         return "—" if x is None else f"{x:.2f}"
 
+    on_reward = ", ".join(f"{g} {w:+.3f}" for g, w in parts.get("reward_worth", {}).items()) or "no learned part"
+    fit = parts.get("ratio_vs_fit") or {}
+    ratios = ", ".join(f"{k.replace('_', ' ')} {share(v)}" for k, v in fit.items()) or "—"
     return (
         f"part swap (points over the heuristic in its place): {worth}\n"
+        f"part swap on the reward (inference return per episode): {on_reward}\n"
+        f"upload ratios against the flown window: {ratios}\n"
         f"router agreement: greedy {share(parts['greedy_agreement'])}, "
         f"bayes_foresight on the team's flight {share(parts['bayes_agreement'])}\n"
         f"flight value (bayes_foresight on the team's flight − on the reference path): "

@@ -4,8 +4,9 @@ following it? Cheap enough to run every few dozen episodes of every run.
 A fixed set of decision states is rolled out once per run, on the training split, by a fixed
 behaviour (the reference follower, the greedy-entropy router, max-feasible ratios), so
 the states do not move with the policy. At each state every candidate U-subset S (all C(K, U)
-when there are few, else random ones) has a *realised gain*: Σ_{k∈S} (CE of k's local answer −
-CE of its UAV answer at the smallest ratio), 0 for a GD whose upload would not fit along the
+when there are few, else random ones) has a *realised gain*: Σ_{k∈S} (the reward's loss of k's
+local answer − that of its UAV answer at the smallest ratio; the loss is the CE, or the error
+with `reward.inference = errors`), 0 for a GD whose upload would not fit along the
 reference path. It uses the labels; it is a diagnostic, never a training signal.
 
 * `critic_rank_corr` — mean over states of the Pearson correlation between the critic's
@@ -87,13 +88,13 @@ class DiagnosticStates:
         b = len(seeds)
         st = reset(world, seeds)
         samples = st.samples_BPK[:, valid]  # (B, P', K)
-        out = world.outcomes
+        loss = world.loss_SO  # the reward's loss (`reward.inference`), what the critic is trained on
         w1 = 1 if len(world.ratios_W) > 1 else 0
         fits = (
             trajectory_capacity(world, batch_traj(world, seeds), episode_shadowing(world, seeds))[:, valid]
             >= world.ratios_W[w1] * world.cfg.offload.payload_bits
         )
-        gain_BPK = np.where(fits, out.ce_SO[samples, 0] - out.ce_SO[samples, w1], 0.0)
+        gain_BPK = np.where(fits, loss[samples, 0] - loss[samples, w1], 0.0)
         k, u = world.num_gds, world.cfg.offload.max_offload
         cand = candidate_sets(k, u, 64)
         if cand is None:
@@ -108,7 +109,7 @@ class DiagnosticStates:
             decision_slots=torch.from_numpy(dec).long(),
             obs_DO=t.obs_BND[:, dec].reshape(b * len(dec), -1),
             theta_D=t.theta_BN[:, dec].reshape(-1),
-            entropy_DK=out.entropy_S[samples].reshape(-1, k),
+            entropy_DK=world.outcomes.entropy_S[samples].reshape(-1, k),
             candidates_CK=cand,
             gain_DC=gain,
             fits_DK=fits.reshape(-1, k),

@@ -14,6 +14,12 @@
   (`bayes_agreement`: the causal router that knows the channel of the flight flown).
 * **flight value** — `bayes_foresight` on the team's own flight minus `bayes_foresight` on the
   reference path, in points: what the flight is worth to a router that knows its channel.
+* **worth on the reward** — the same swaps scored on the mean inference return per episode
+  (the reward's own loss, `reward.inference`): a part can beat its heuristic on the objective it
+  was trained on and lose on accuracy (docs/results/reward_alignment.md).
+* **ratios against the window** — of the team's upload attempts, the share whose ratio is below
+  the largest one the window of its own flight carried (`below_fit`: a larger upload would have
+  succeeded), at it (`at_fit`), or above it (`above_fit`: the upload failed).
 
 Label-free except the accuracies themselves. `marl-uav evaluate RUN --parts` prints it.
 """
@@ -26,10 +32,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from agents.base import ComposedTeam, TeamPolicy
 from agents.heuristics import GreedyEntropyRouter, LocalOnly, MaxFeasibleRatio, ReferenceFollower
 from marl_uav.evaluation.bounds import bayes_on_paths, fitted_gain
 from marl_uav.evaluation.metrics import EvalResult, agreement, evaluate_team, evaluation_world
+from marl_uav.evaluation.rollout import Rollout
+from marl_uav.sim.feasibility import episode_shadowing, period_capacity
+from marl_uav.sim.offload import max_feasible_ratio_index
 from marl_uav.sim.world import World
 from marl_uav.training.config import RunConfig
 from marl_uav.training.evaluate import load_policy
@@ -59,11 +70,22 @@ class PartReport:
     bayes_reference_path: float
     """`bayes_foresight`'s accuracy on the reference path."""
     episodes: int
+    reward_inference: float = float("nan")
+    """The team's mean inference return per episode (−Σ of the reward's losses)."""
+    swapped_reward_inference: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Learned group → the swapped team's mean inference return per episode."""
+    ratio_vs_fit: dict[str, float | None] = dataclasses.field(default_factory=dict)
+    """Shares of the attempts below / at / above the largest ratio their flown window carried."""
 
     @property
     def worth(self) -> dict[str, float]:
         """Learned group → accuracy points it adds over the heuristic in its place."""
         return {g: 100.0 * (self.accuracy - a) for g, a in self.swapped_accuracy.items()}
+
+    @property
+    def reward_worth(self) -> dict[str, float]:
+        """Learned group → inference return per episode it adds over the heuristic in its place."""
+        return {g: self.reward_inference - r for g, r in self.swapped_reward_inference.items()}
 
     @property
     def flight_value(self) -> float:
@@ -74,6 +96,7 @@ class PartReport:
         return {
             **dataclasses.asdict(self),
             "worth_points": self.worth,
+            "reward_worth": self.reward_worth,
             "flight_value_points": self.flight_value,
         }
 
@@ -112,7 +135,7 @@ def part_report(
     world = evaluation_world(cfg.scenario, cfg.eval)
     res = evaluate_team(world, team, episodes=n, seed=seed)
     seeds = list(res.episode_seeds)
-    swaps = {g: _accuracy(world, swapped(team, g), n, seed) for g in learned_groups(cfg)}
+    swaps = {g: _scores(world, swapped(team, g), n, seed) for g in learned_groups(cfg)}
     gain = fitted_gain(world)
     on_own = bayes_on_paths(world, res.trajectories_BN2, seeds, seed, gain)
     follower = ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), LocalOnly())
@@ -121,7 +144,10 @@ def part_report(
     ro = res.rollout
     return PartReport(
         accuracy=float(res.metrics["accuracy"]),
-        swapped_accuracy=swaps,
+        swapped_accuracy={g: a for g, (a, _) in swaps.items()},
+        reward_inference=float(res.metrics["reward_inference_mean"]),
+        swapped_reward_inference={g: r for g, (_, r) in swaps.items()},
+        ratio_vs_fit=ratio_vs_fit(world, ro, seeds),
         greedy_agreement=res.metrics["greedy_agreement"],
         bayes_agreement=agreement(ro.offloaded_BPK, on_own.rollout.offloaded_BPK),
         bayes_policy_path=float(on_own.metrics["accuracy"]),
@@ -130,6 +156,19 @@ def part_report(
     )
 
 
-def _accuracy(world: World, team: TeamPolicy, episodes: int, seed: int) -> float:
+def ratio_vs_fit(world: World, ro: Rollout, seeds: list[int]) -> dict[str, float | None]:
+    """Shares of `ro`'s upload attempts whose ratio is below / at / above the largest ratio the
+    window of the flight flown carried (`max_feasible_ratio_index` of `period_capacity` along
+    `ro.traj_BN2`, with the episodes' shadowing); None each without attempts."""
+    cap_BPK = period_capacity(world, ro.traj_BN2, episode_shadowing(world, seeds))
+    fit = max_feasible_ratio_index(cap_BPK, world.ratios_W, world.cfg.offload.payload_bits)[ro.offloaded_BPK]
+    chosen = np.searchsorted(world.ratios_W, ro.ratio_BPK[ro.offloaded_BPK])
+    n = len(chosen)
+    shares = {"below_fit": chosen < fit, "at_fit": chosen == fit, "above_fit": chosen > fit}
+    return {name: (float(m.mean()) if n else None) for name, m in shares.items()}
+
+
+def _scores(world: World, team: TeamPolicy, episodes: int, seed: int) -> tuple[float, float]:
+    """(accuracy, mean inference return per episode) of `team`."""
     res: EvalResult = evaluate_team(world, team, episodes=episodes, seed=seed)
-    return float(res.metrics["accuracy"])
+    return float(res.metrics["accuracy"]), float(res.metrics["reward_inference_mean"])
