@@ -215,3 +215,16 @@ def test_a_planned_team_trains_deterministically_and_loads_its_chosen_plan(tmp_p
 def test_bad_plan_settings_are_one_line_errors(over: list[str], message: str) -> None:
     with pytest.raises(ConfigError, match=message):
         load_run_config(None, [*TINY_TRAIN, *PLANNED, *over])
+
+
+def test_a_team_trained_on_expected_errors_is_deterministic_and_differs_from_the_cross_entropy_one(
+    tmp_path: Path,
+) -> None:
+    # scenario.reward.inference (the structured_accuracy recipe's loss): the same seed gives the
+    # same parameters, and the loss reaches the learner (another reward, other parameters).
+    over = [*TINY_TRAIN, *PLANNED]
+    cfg = load_run_config(None, [*over, "scenario.reward.inference=expected_errors"])
+    runs = [train(cfg, tmp_path / name, progress=False) for name in ("a", "b")]
+    ce = train(load_run_config(None, over), tmp_path / "ce", progress=False)
+    hashes = [json.loads((r / "metrics.json").read_text())["training"]["parameter_hash"] for r in (*runs, ce)]
+    assert hashes[0] == hashes[1] != hashes[2]

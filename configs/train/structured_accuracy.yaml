@@ -1,0 +1,24 @@
+# The structured_planned recipe (configs/train/structured_planned.yaml) trained on the accuracy it
+# is scored on (ours; docs/results/reward_alignment.md): `reward.inference: expected_errors` charges
+# each answer 1 − P(it is right | the sample's local entropy), fitted on the DRL-train split, in
+# place of the paper's cross-entropy, which on the shipped tables ranks the smaller ratios first.
+# expected_errors was chosen on the validation split over the cross-entropy and over `errors`
+# (the 0/1 loss): with this recipe on the trade-off scenario at K = 4 and 6, and with the
+# structured recipe's observation (no outlook, no mask) and the planned flight on the paper's
+# scenario at K = 4. The results file has the commands.
+scenario:
+  observation:
+    extra_features: true
+    outlook: true
+    outlook_of: plan
+  reward:
+    inference: expected_errors
+train:
+  critic_arch: factorised
+  actor_arch: equivariant
+  expert_mask: outlook
+  team:
+    heading: planned
+  plan_grid: 5
+  plan_explore: 0.5
+  plan_eval_episodes: 300
