@@ -5,7 +5,9 @@
 # expected_errors was chosen on the validation split over the cross-entropy and over `errors`
 # (the 0/1 loss): with this recipe on the trade-off scenario at K = 4 and 6, and with the
 # structured recipe's observation (no outlook, no mask) and the planned flight on the paper's
-# scenario at K = 4. The results file has the commands.
+# scenario at K = 4. With it, exploring over 0.7 of the episodes (over structured_planned's 0.5)
+# was chosen on validation at trade-off K = 6: 82.26 ± 0.03 % against 82.11 ± 0.28 %, where one
+# seed's planner had kept the duty path. The results file has the commands.
 scenario:
   observation:
     extra_features: true
@@ -20,5 +22,5 @@ train:
   team:
     heading: planned
   plan_grid: 5
-  plan_explore: 0.5
+  plan_explore: 0.7
   plan_eval_episodes: 300

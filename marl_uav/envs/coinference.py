@@ -39,7 +39,9 @@ every agent at every step, also after the end (then n/N = 1); each call returns 
 
 ## Rewards
 The team reward r[n] = −Σ_k CE_k·[n ends a period] − λ‖q[n] − q_ref[n]‖² (km²) is earned when
-the slot advances (in the `uav`'s step). Two ways to hand it out (`reward_at_turn`):
+the slot advances (in the `uav`'s step); `reward.inference = errors | expected_errors` charges
+each answer its error (or its expected error given the local entropy) in place of CE_k. Two ways
+to hand it out (`reward_at_turn`):
 
 * `reward_at_turn=True` (the default): each agent gets, in its own step, the return it earned
   since its previous own step — the uav r[n] at once (its step advances the world), the router
