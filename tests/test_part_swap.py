@@ -72,7 +72,7 @@ def test_part_report_scores_the_swaps_on_the_reward_too(runs: dict[str, Path]) -
 @pytest.mark.parametrize("experts", ["fixed_max", "max_feasible"])
 def test_ratios_above_the_flown_windows_fit_are_exactly_the_failed_uploads(experts: str) -> None:
     from agents.heuristics import FixedRatio, RandomHeading
-    from marl_uav.training.part_swap import ratio_vs_fit
+    from marl_uav.evaluation.metrics import ratio_vs_fit
 
     cfg = load_run_config(None, [*TINY_TRAIN, "eval.episodes=8"])
     world = evaluation_world(cfg.scenario, cfg.eval)
@@ -80,7 +80,7 @@ def test_ratios_above_the_flown_windows_fit_are_exactly_the_failed_uploads(exper
     team = ComposedTeam(RandomHeading(), GreedyEntropyRouter(), part)
     res = evaluate_team(world, team, episodes=8, seed=1)
     ro = res.rollout
-    shares = ratio_vs_fit(world, ro, list(res.episode_seeds))
+    shares = ratio_vs_fit(world, ro)
     failed = float(1.0 - ro.upload_ok_BPK[ro.offloaded_BPK].mean())
     assert shares["above_fit"] == pytest.approx(failed, abs=1e-12)
     assert sum(v for v in shares.values() if v is not None) == pytest.approx(1.0)

@@ -36,7 +36,9 @@ from marl_uav.evaluation.config import EvalConfig
 from marl_uav.evaluation.rollout import Rollout, rollout
 from marl_uav.logits.table import LogitTable
 from marl_uav.sim import World
+from marl_uav.sim.feasibility import capacity_from_rates
 from marl_uav.sim.geometry import path_deviation
+from marl_uav.sim.offload import max_feasible_ratio_index
 from marl_uav.sim.rng import child_seeds
 
 EPISODE_SEED_STREAM = "eval_episodes"
@@ -101,6 +103,19 @@ def agreement(attempts_BPK: np.ndarray, other_BPK: np.ndarray) -> float | None:
     without attempts."""
     att = int(attempts_BPK.sum())
     return float((attempts_BPK & other_BPK).sum()) / att if att else None
+
+
+def ratio_vs_fit(world: World, ro: Rollout) -> dict[str, float | None]:
+    """Shares of `ro`'s upload attempts whose ratio is below / at / above the largest ratio the
+    window of the flight flown carried (`max_feasible_ratio_index` of the window capacity of the
+    rates the sim delivered, `ro.rate_BNK`): `below_fit` a larger upload would have succeeded,
+    `above_fit` the upload failed. None each without attempts."""
+    cap_BPK = capacity_from_rates(world, ro.rate_BNK)
+    att = ro.offloaded_BPK
+    fit = max_feasible_ratio_index(cap_BPK, world.ratios_W, world.cfg.offload.payload_bits)[att]
+    chosen = np.searchsorted(world.ratios_W, ro.ratio_BPK[att])
+    shares = {"below_fit": chosen < fit, "at_fit": chosen == fit, "above_fit": chosen > fit}
+    return {name: (float(m.mean()) if len(chosen) else None) for name, m in shares.items()}
 
 
 def greedy_agreement(world: World, ro: Rollout) -> float | None:

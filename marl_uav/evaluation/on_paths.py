@@ -21,12 +21,14 @@ from agents.heuristics import (
 from marl_uav.evaluation.metrics import EvalResult
 from marl_uav.evaluation.rollout import rollout
 from marl_uav.sim import World
-from marl_uav.sim.data import Outcomes
+from marl_uav.sim.data import EXPECTED_LOSS_BINS, Outcomes
 from marl_uav.sim.feasibility import episode_shadowing
+from marl_uav.sim.world import EXPECTED_LOSS_SPLIT
 
-GAIN_FIT_SPLIT = "drl_train"
-"""The split `bayes_foresight`'s expected gains are fitted on."""
-GAIN_BINS = 20
+GAIN_FIT_SPLIT = EXPECTED_LOSS_SPLIT
+"""The split `bayes_foresight`'s expected gains are fitted on: the one `reward.inference =
+expected_errors` is fitted on, so the two models of accuracy are the same fit."""
+GAIN_BINS = EXPECTED_LOSS_BINS
 """Entropy bins of the expected-gain fit (quantiles of the fitting split: 250 samples a bin on
 5,000)."""
 

@@ -10,7 +10,8 @@ Order inside slot n: (at a decision slot) `decide` sets ξ, ω; then `advance(θ
  2. if n ends a period: each offloading GD succeeds iff delivered ≥ ω·D; its answer is p^s(ω)
     if so, else p^d; cross-entropy and correctness are read from the precomputed outcomes;
  3. reward r[n] = −Σ_k L_k·[n ends a period] − λ·‖q[n] − q_ref[n]‖² (km²), L_k the answer's
-    cross-entropy (the paper's) or, with `reward.inference = errors`, 1 if it is wrong;
+    cross-entropy (the paper's), or 1 if it is wrong (`reward.inference = errors`), or its
+    expected error given the local entropy (`expected_errors`; `World.loss_SO`);
  4. move q[n] → q[n+1] with the return rule (no move after the last slot);
  5. at a period's end, clear ξ, ω and the delivered bits for the next period.
 

@@ -6,8 +6,8 @@ behaviour (the reference follower, the greedy-entropy router, max-feasible ratio
 the states do not move with the policy. At each state every candidate U-subset S (all C(K, U)
 when there are few, else random ones) has a *realised gain*: Σ_{k∈S} (the reward's loss of k's
 local answer − that of its UAV answer at the smallest ratio; the loss is the CE, or the error
-with `reward.inference = errors`), 0 for a GD whose upload would not fit along the
-reference path. It uses the labels; it is a diagnostic, never a training signal.
+or expected error with `reward.inference = errors | expected_errors`), 0 for a GD whose upload
+would not fit along the reference path. It uses the labels; it is a diagnostic, never a training signal.
 
 * `critic_rank_corr` — mean over states of the Pearson correlation between the critic's
   Q(o, ã_S) and the realised gains of the candidates: ≈ 0 the critic cannot tell selections

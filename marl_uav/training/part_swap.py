@@ -32,15 +32,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agents.base import ComposedTeam, TeamPolicy
 from agents.heuristics import GreedyEntropyRouter, LocalOnly, MaxFeasibleRatio, ReferenceFollower
 from marl_uav.evaluation.bounds import bayes_on_paths, fitted_gain
-from marl_uav.evaluation.metrics import EvalResult, agreement, evaluate_team, evaluation_world
-from marl_uav.evaluation.rollout import Rollout
-from marl_uav.sim.feasibility import episode_shadowing, period_capacity
-from marl_uav.sim.offload import max_feasible_ratio_index
+from marl_uav.evaluation.metrics import EvalResult, agreement, evaluate_team, evaluation_world, ratio_vs_fit
 from marl_uav.sim.world import World
 from marl_uav.training.config import RunConfig
 from marl_uav.training.evaluate import load_policy
@@ -70,12 +65,13 @@ class PartReport:
     bayes_reference_path: float
     """`bayes_foresight`'s accuracy on the reference path."""
     episodes: int
-    reward_inference: float = float("nan")
+    reward_inference: float
     """The team's mean inference return per episode (−Σ of the reward's losses)."""
-    swapped_reward_inference: dict[str, float] = dataclasses.field(default_factory=dict)
+    swapped_reward_inference: dict[str, float]
     """Learned group → the swapped team's mean inference return per episode."""
-    ratio_vs_fit: dict[str, float | None] = dataclasses.field(default_factory=dict)
-    """Shares of the attempts below / at / above the largest ratio their flown window carried."""
+    ratio_vs_fit: dict[str, float | None]
+    """Shares of the attempts below / at / above the largest ratio their flown window carried
+    (`marl_uav.evaluation.metrics.ratio_vs_fit`)."""
 
     @property
     def worth(self) -> dict[str, float]:
@@ -147,25 +143,13 @@ def part_report(
         swapped_accuracy={g: a for g, (a, _) in swaps.items()},
         reward_inference=float(res.metrics["reward_inference_mean"]),
         swapped_reward_inference={g: r for g, (_, r) in swaps.items()},
-        ratio_vs_fit=ratio_vs_fit(world, ro, seeds),
+        ratio_vs_fit=ratio_vs_fit(world, ro),
         greedy_agreement=res.metrics["greedy_agreement"],
         bayes_agreement=agreement(ro.offloaded_BPK, on_own.rollout.offloaded_BPK),
         bayes_policy_path=float(on_own.metrics["accuracy"]),
         bayes_reference_path=float(on_ref.metrics["accuracy"]),
         episodes=n,
     )
-
-
-def ratio_vs_fit(world: World, ro: Rollout, seeds: list[int]) -> dict[str, float | None]:
-    """Shares of `ro`'s upload attempts whose ratio is below / at / above the largest ratio the
-    window of the flight flown carried (`max_feasible_ratio_index` of `period_capacity` along
-    `ro.traj_BN2`, with the episodes' shadowing); None each without attempts."""
-    cap_BPK = period_capacity(world, ro.traj_BN2, episode_shadowing(world, seeds))
-    fit = max_feasible_ratio_index(cap_BPK, world.ratios_W, world.cfg.offload.payload_bits)[ro.offloaded_BPK]
-    chosen = np.searchsorted(world.ratios_W, ro.ratio_BPK[ro.offloaded_BPK])
-    n = len(chosen)
-    shares = {"below_fit": chosen < fit, "at_fit": chosen == fit, "above_fit": chosen > fit}
-    return {name: (float(m.mean()) if n else None) for name, m in shares.items()}
 
 
 def _scores(world: World, team: TeamPolicy, episodes: int, seed: int) -> tuple[float, float]:
