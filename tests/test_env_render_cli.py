@@ -167,3 +167,32 @@ def test_bench_page_is_rendered_from_its_json(tmp_path, monkeypatch) -> None:
     assert "| x per s | 2.5 | u | 2, 2.5, 3 |" in page and "(bench.json)" in page and "conditions: quiet" in page
     with pytest.raises(SystemExit, match="--markdown renders the rows --json writes"):
         main(["bench", "--section", "dummy", "--markdown", str(md)])
+
+
+def test_bench_accuracy_recipe_is_the_shipped_file() -> None:
+    """`train_ours` times configs/train/structured_accuracy.yaml: its overrides give the same
+    run config as the file (so the bench cannot drift from the recipe it reports)."""
+    from pathlib import Path
+
+    from marl_uav.training.bench import ACCURACY
+    from marl_uav.training.config import load_run_config
+
+    recipe = load_run_config(Path(__file__).resolve().parents[1] / "configs/train/structured_accuracy.yaml")
+    assert load_run_config(None, list(ACCURACY)) == recipe
+    assert load_run_config(None, list(ACCURACY[:-1])) != recipe
+
+
+def test_bench_steady_state_flies_the_plan() -> None:
+    """With a planned heading the steady-state bench's snapshot flies the planner's leader (as
+    after the exploration), and its timed loop runs."""
+    from marl_uav.timing import BenchOptions
+    from marl_uav.training.bench import ACCURACY, QUICK_PLANS, _cfg, _episodes_per_s
+    from marl_uav.training.trainer import _Run
+
+    over = [*ACCURACY, *QUICK_PLANS, "train.batch_episodes=4", "train.episodes=100"]
+    cfg = _cfg(BenchOptions(quick=True), over)
+    run = _Run(cfg)
+    assert run.learner.policy.plan is not None
+    assert run.actors.frozen().heading_part is run.learner.policy.plan.part()
+    rate, runs, collect_ms, update_ms = _episodes_per_s(cfg, 0.05, 1)
+    assert rate > 0 and len(runs) == 1 and collect_ms > 0 and update_ms > 0

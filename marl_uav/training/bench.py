@@ -205,33 +205,63 @@ ACTOR_ROWS = "train.actor_gd_rows=768"
 at K = 64 (docs/results/structured_reruns.md)."""
 
 
+ACCURACY = (
+    *OURS,
+    "scenario.observation.outlook=true",
+    "scenario.observation.outlook_of=plan",
+    "scenario.reward.inference=expected_errors",
+    "train.expert_mask=outlook",
+    "train.team.heading=planned",
+    "train.plan_grid=5",
+    "train.plan_explore=0.7",
+    "train.plan_eval_episodes=300",
+)
+"""The recipe configs/train/structured_accuracy.yaml as overrides (a test pins them to the file)."""
+
+
+QUICK_PLANS = ("train.plan_grid=3", "train.plan_eval_episodes=20")
+"""`--quick`'s 100-episode recipe run: 14 plans (5 × 5 would leave its halving rounds fewer
+episodes than plans) scored on 20 episodes."""
+
+
+def _gating(k: int) -> tuple[str, ...]:
+    """The recipes' rule: the router trained by the gating step alone where U = K/2 ≥ 8."""
+    return ("train.router_update=gating",) if k // 2 >= 8 else ()
+
+
 def train_ours_section(options: BenchOptions) -> list[Row]:
     """`train_ours`: issue 21's cost bars for its learner (`OURS`) — steady-state episodes/s as
     `train` at K ∈ {4, 16, 64} (U = K/2) and K = 64's share of K = 4's (bar: ≥ 0.4), the same with
-    the actor step's row budget (`ACTOR_ROWS`), then real 5,000-episode K = 4 runs end to end as
-    `train_full` — the default path's, ours, ours with the budget — and ours' walls over the
-    default's (bar: no slower). `--quick`: 100-episode runs scaled to 5,000."""
+    the actor step's row budget (`ACTOR_ROWS`), and the accuracy recipe (`ACCURACY`) with the
+    budget and `_gating` (a planned team's snapshot flies its planner's leader, as after the exploration), then real
+    5,000-episode K = 4 runs end to end as `train_full` — the default path's, ours, ours with the
+    budget, the recipe with the budget (its exploration rounds included) — and each one's wall
+    over the default's (bar: no slower). `--quick`: 100-episode runs scaled to 5,000."""
     budget = 0.3 if options.quick else max(2.0, options.budget_s * 3)
     repeats = 1 if options.quick else options.repeats
     rows: list[Row] = []
-    for tag, extra in (("ours", OURS), (f"ours {ACTOR_ROWS}", (*OURS, ACTOR_ROWS))):
+    recipe = f"accuracy recipe {ACTOR_ROWS}"
+    variants: tuple[tuple[str, tuple[str, ...], bool], ...] = (
+        ("ours", OURS, False),
+        (f"ours {ACTOR_ROWS}", (*OURS, ACTOR_ROWS), False),
+        (recipe, (*ACCURACY, ACTOR_ROWS), True),
+    )
+    for tag, extra, gated in variants:
         rate: dict[int, float] = {}
         for k in (4, 16, 64):
-            cfg = _cfg(options, [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *extra])
+            gate = _gating(k) if gated else ()
+            cfg = _cfg(options, [f"scenario.gds.count={k}", f"scenario.offload.max_offload={k // 2}", *extra, *gate])
             rate[k], runs, _, _ = _episodes_per_s(cfg, budget, repeats)
             rows.append(Row("train", f"{tag} episodes/s K={k}", rate[k], "ep/s", runs))
         rows.append(Row("train", f"{tag} K=64 / K=4", rate[64] / rate[4], "x", (rate[64] / rate[4],)))
     walls: dict[str, Row] = {}
-    full: tuple[tuple[str, tuple[str, ...]], ...] = (
-        ("default", ()),
-        ("ours", OURS),
-        (f"ours {ACTOR_ROWS}", (*OURS, ACTOR_ROWS)),
-    )
+    full = (("default", ()), *((tag, extra) for tag, extra, _ in variants))
     for name, over in full:
-        wall = train_full_section(options, over)[0]
+        quick_plans = QUICK_PLANS if options.quick and name == recipe else ()
+        wall = train_full_section(options, (*over, *quick_plans))[0]
         walls[name] = wall
         rows.append(dataclasses.replace(wall, name=f"{name}: {wall.name}"))
-    for name in ("ours", f"ours {ACTOR_ROWS}"):
+    for name, _, _ in variants:
         ratio = walls[name].value / walls["default"].value
         rows.append(Row("train", f"{name} / default wall, 5000 ep K=4", ratio, "x", (ratio,)))
     return rows
