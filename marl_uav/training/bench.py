@@ -232,19 +232,20 @@ def _gating(k: int) -> tuple[str, ...]:
 def train_ours_section(options: BenchOptions) -> list[Row]:
     """`train_ours`: issue 21's cost bars for its learner (`OURS`) — steady-state episodes/s as
     `train` at K ∈ {4, 16, 64} (U = K/2) and K = 64's share of K = 4's (bar: ≥ 0.4), the same with
-    the actor step's row budget (`ACTOR_ROWS`), and the accuracy recipe (`ACCURACY`) with the
-    budget and `_gating` (a planned team's snapshot flies its planner's leader, as after the exploration), then real
-    5,000-episode K = 4 runs end to end as `train_full` — the default path's, ours, ours with the
-    budget, the recipe with the budget (its exploration rounds included) — and each one's wall
-    over the default's (bar: no slower). `--quick`: 100-episode runs scaled to 5,000."""
+    the actor step's row budget (`ACTOR_ROWS`), and the accuracy recipe (`ACCURACY`, with
+    `_gating`) without and with the budget (a planned team's snapshot flies its planner's leader,
+    as after the exploration); then real 5,000-episode K = 4 runs end to end as `train_full` — the
+    default path's and each variant's (the recipe's exploration rounds included) — and each
+    variant's wall over the default's (bar: no slower). `--quick`: 100-episode runs scaled to 5,000."""
     budget = 0.3 if options.quick else max(2.0, options.budget_s * 3)
     repeats = 1 if options.quick else options.repeats
     rows: list[Row] = []
-    recipe = f"accuracy recipe {ACTOR_ROWS}"
+    recipes = ("accuracy recipe", f"accuracy recipe {ACTOR_ROWS}")
     variants: tuple[tuple[str, tuple[str, ...], bool], ...] = (
         ("ours", OURS, False),
         (f"ours {ACTOR_ROWS}", (*OURS, ACTOR_ROWS), False),
-        (recipe, (*ACCURACY, ACTOR_ROWS), True),
+        (recipes[0], ACCURACY, True),
+        (recipes[1], (*ACCURACY, ACTOR_ROWS), True),
     )
     for tag, extra, gated in variants:
         rate: dict[int, float] = {}
@@ -257,7 +258,7 @@ def train_ours_section(options: BenchOptions) -> list[Row]:
     walls: dict[str, Row] = {}
     full = (("default", ()), *((tag, extra) for tag, extra, _ in variants))
     for name, over in full:
-        quick_plans = QUICK_PLANS if options.quick and name == recipe else ()
+        quick_plans = QUICK_PLANS if options.quick and name in recipes else ()
         wall = train_full_section(options, (*over, *quick_plans))[0]
         walls[name] = wall
         rows.append(dataclasses.replace(wall, name=f"{name}: {wall.name}"))
