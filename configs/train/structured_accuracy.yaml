@@ -8,6 +8,9 @@
 # scenario at K = 4. With it, exploring over 0.7 of the episodes (over structured_planned's 0.5)
 # was chosen on validation at trade-off K = 6: 82.26 ± 0.03 % against 82.11 ± 0.28 %, where one
 # seed's planner had kept the duty path. The results file has the commands.
+# On the paper's scenario it is run with the actor step's row budget (`--set train.actor_gd_rows=768`)
+# and, where U >= 8, `--set train.router_update=gating`: one setting for K = 2 ... 64, chosen on
+# validation, that meets issue 21's cost bars (`marl-uav bench --section train_ours`).
 scenario:
   observation:
     extra_features: true
