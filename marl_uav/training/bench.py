@@ -13,6 +13,9 @@
   against the same three runs one after the other, back to back: episodes/s and the speed-up,
   over the whole runs and after the warm-up, at K = 4 (members updated on 1 and on 2 threads)
   and K = 16.
+* `train_ours` — issue 21's cost bars: `train`'s steady state at K ∈ {4, 16, 64} and `train_full`'s
+  5,000-episode K = 4 run for the structured learner (`OURS`) and the accuracy recipe
+  (`ACCURACY`), each without and with the actor step's row budget (`ACTOR_ROWS`).
 
 torch runs with `train.threads` (1) threads, as in training.
 """
