@@ -1,6 +1,6 @@
 """The HDRL-MoE acting networks (paper §IV): UAV actor, gating network, K grouped experts, the
 HDRL monolithic inference network, and their float32 numpy copies for collecting. (The critics
-are the learner's: `marl_uav.training.critics`; a run's networks together: `agents.policy`.)
+are the learner's: `marl_uav.hdrl.critics`; a run's networks together: `agents.policy`.)
 
 Shapes: B batch, K GDs, W = |Ω| ratios (including 0), D observation dim.
 

@@ -4,7 +4,7 @@
 where the team's part is a heuristic) and how a learned router's ẑ_ξ is relaxed while collecting.
 It is what acts and what `policy.pt` stores: `build_team(spec, policy)` builds the team from it,
 `frozen()` gives its float32 numpy copies for collecting, `state_dict` / `load_state_dict` are
-the policy file's content. The learner (`marl_uav.training.learner.Learner(policy, …)`) trains
+the policy file's content. The learner (`marl_uav.hdrl.learner.Learner(policy, …)`) trains
 these networks in place; it alone owns critics, targets and optimisers, so nothing here needs
 them and `load_policy` builds none.
 """

@@ -22,8 +22,9 @@ train:
     experts: learned
     inference_net: moe
     critics: unified
-  episodes: 5000
-  seed: 0
+  loop:
+    episodes: 5000
+    seed: 0
 eval:
   episodes: 200
   split: test

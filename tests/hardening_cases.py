@@ -874,7 +874,7 @@ def _debris_cases() -> list[Case]:
 @contextlib.contextmanager
 def _nan_critic_loss() -> Iterator[None]:
     """Every learner update reports a NaN critic loss (as a diverging critic would, at once)."""
-    from marl_uav.training.learner import Learner
+    from marl_uav.hdrl.learner import Learner
 
     original = Learner.update
 

@@ -12,13 +12,15 @@ import torch
 from agents.learned import ExplorationNoise
 from agents.team import build_team
 from agents.team_spec import TeamSpec
+from marl_uav.hdrl import paths
+from marl_uav.hdrl.context import UpdateInputs
+from marl_uav.hdrl.learner import Learner
+from marl_uav.hdrl.replay import ReplayBatch
 from marl_uav.schema import ConfigError
 from marl_uav.sim.rng import stream
 from marl_uav.training.build import build_learner
 from marl_uav.training.collector import Exploration, collect_batched
 from marl_uav.training.config import load_run_config
-from marl_uav.training.learner import Learner
-from marl_uav.training.replay import ReplayBatch
 from marl_uav.training.trainer import train, with_fingerprint
 
 from .conftest import TINY_TRAIN
@@ -53,21 +55,27 @@ def test_actor_inputs_are_the_first_episodes_within_the_budget() -> None:
         world, team, list(range(6)), Exploration(1.0, 1.0, 0.0), ExplorationNoise(stream(0, "t")), critic_state=False
     )
     rb = ReplayBatch(**{n: torch.from_numpy(a) for n, a in with_fingerprint(batch, 0, cfg).arrays().items()})
-    p, k = whole.index.num_periods, world.num_gds
-    s = whole.inputs(rb, 0.0, 0.5)
-    same, scale = whole.actor_inputs(s)
+    p, k = whole.ctx.index.num_periods, world.num_gds
+    s = paths.update_inputs(whole.ctx, rb, 0.0, 0.5)
+
+    def actor_batch(learner: Learner) -> tuple[UpdateInputs, float]:
+        return learner.ctx.actor_batch(learner.ctx, s)
+
+    same, scale = actor_batch(whole)
     assert same is s and scale == 1.0  # None: the whole batch
-    assert learner_with(6 * p * k).actor_inputs(s)[0] is s  # a budget the batch fits in
-    sub, scale = learner_with(2 * p * k + 1).actor_inputs(s)  # room for 2 of the 6 episodes
+    assert actor_batch(learner_with(6 * p * k))[0] is s  # a budget the batch fits in
+    sub, scale = actor_batch(learner_with(2 * p * k + 1))  # room for 2 of the 6 episodes
     assert scale == 3.0 and sub.r_BN.shape[0] == 2 and sub.batch.size == 2
     assert sub.gd_RKF is not None and s.gd_RKF is not None
     torch.testing.assert_close(sub.gd_RKF, s.gd_RKF[: 2 * p])
     torch.testing.assert_close(sub.batch.obs_BND, s.batch.obs_BND[:2])
     torch.testing.assert_close(sub.cobs_now_BNC, s.cobs_now_BNC[:2])
-    one, scale = learner_with(1).actor_inputs(s)  # less than one episode's rows: one episode
+    one, scale = actor_batch(learner_with(1))  # less than one episode's rows: one episode
     assert one.batch.size == 1 and scale == 6.0
 
 
 def test_actor_gd_rows_must_be_positive() -> None:
-    with pytest.raises(ConfigError, match=r"train.actor_gd_rows: must be >= 1 \(or null: the whole batch\), got 0"):
+    with pytest.raises(
+        ConfigError, match=r"train.update.actor_gd_rows: must be >= 1 \(or null: the whole batch\), got 0"
+    ):
         load_run_config(None, ["train.actor_gd_rows=0"])

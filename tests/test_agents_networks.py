@@ -18,11 +18,11 @@ from agents.networks import (
     NumpyUAVActor,
     UAVActor,
 )
+from marl_uav.hdrl.critics import Critics, action_dim, assemble_action
+from marl_uav.hdrl.replay import ReplayBatch
 from marl_uav.sim.observe import ObsLayout
 from marl_uav.training.build import build_learner
 from marl_uav.training.config import load_run_config
-from marl_uav.training.critics import Critics, action_dim, assemble_action
-from marl_uav.training.replay import ReplayBatch
 
 from .conftest import PAPER_UPDATE, TINY_RUN_SCENARIO
 
@@ -186,7 +186,7 @@ def test_monolithic_network_is_not_masked() -> None:
 
     cfg = load_run_config(None, [*TINY, "train.team.inference_net=monolithic"])
     learner, world = build_learner(cfg)
-    assert isinstance(learner.policy.inference, MonolithicInference) and not learner.masked
+    assert isinstance(learner.policy.inference, MonolithicInference) and not learner.ctx.masked
     batch = _batch(learner, world, np.random.default_rng(0))
     learner.update(batch, 0.05, Exploration(0.5, 0.5, 0.1))
     k, w = world.num_gds, len(world.ratios_W)

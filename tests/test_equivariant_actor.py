@@ -150,10 +150,10 @@ def test_one_set_of_weights_runs_at_any_k_and_a_gd_sees_only_its_own_columns() -
 def test_learner_builds_it_and_bad_settings_are_config_errors() -> None:
     cfg = load_run_config(None, [*TINY_RUN_SCENARIO, *EQ])
     learner, _ = build_learner(cfg)
-    assert isinstance(learner.policy.inference, EquivariantMoE) and learner.masked
+    assert isinstance(learner.policy.inference, EquivariantMoE) and learner.ctx.masked
     default, _ = build_learner(load_run_config(None, TINY_RUN_SCENARIO))
     assert not isinstance(default.policy.inference, EquivariantMoE)
-    with pytest.raises(ConfigError, match="train.actor_arch"):
+    with pytest.raises(ConfigError, match="train.nets.actor_arch"):
         load_run_config(None, [*TINY_RUN_SCENARIO, *EQ, "train.team.inference_net=monolithic"])
 
 
@@ -203,5 +203,5 @@ def test_a_trained_equivariant_policy_is_evaluated_at_another_k(tmp_path: Path) 
     # what cannot transfer is refused with the field that says why
     with pytest.raises(ConfigError, match="train.team.heading"):
         transferred_config(load_run_config(None, [*TINY_RUN_SCENARIO, *EQ]), 5, 3)
-    with pytest.raises(ConfigError, match="train.actor_arch"):
+    with pytest.raises(ConfigError, match="train.nets.actor_arch"):
         transferred_config(load_run_config(None, [*TINY_RUN_SCENARIO, "train.team.heading=reference_follower"]), 5, 3)

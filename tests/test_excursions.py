@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from marl_uav.hdrl.replay import EpisodeReplay
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import load_run_config
-from marl_uav.training.replay import EpisodeReplay
 from marl_uav.training.trainer import excursion_target, train
 
 from .conftest import TINY_TRAIN
@@ -45,7 +45,7 @@ def test_excursion_chunks_fly_to_their_point_and_train_deterministically(tmp_pat
     run = _run(tmp_path, "all", ["train.excursion_share=1.0"])
     cfg = load_run_config(None, [*TINY_TRAIN, "train.episodes=8", "train.excursion_share=1.0"])
     state = torch.load(run / "checkpoint.pt", weights_only=True)
-    replay = EpisodeReplay(cfg.train.replay_episodes)
+    replay = EpisodeReplay(cfg.train.optim.replay_episodes)
     replay.load_state_dict(state["replay"])
     half = np.asarray(cfg.scenario.area.half_extent)
     center = np.asarray(cfg.scenario.area.center)
@@ -71,12 +71,12 @@ def test_excursion_chunks_fly_to_their_point_and_train_deterministically(tmp_pat
 @pytest.mark.parametrize(
     "over, message",
     [
-        (["train.excursion_share=1.5"], r"train.excursion_share: must lie in \[0, 1\], got 1.5"),
+        (["train.excursion_share=1.5"], r"train.explore.excursion_share: must lie in \[0, 1\], got 1.5"),
         (
             ["train.excursion_share=0.2", "train.team.heading=reference_follower"],
             "replaces a learned heading's episodes; the team's heading is reference_follower",
         ),
-        (["train.excursion_share=0.2", "train.collector=aec"], "set train.collector=batched"),
+        (["train.excursion_share=0.2", "train.collector=aec"], "set train.loop.collector=batched"),
     ],
 )
 def test_bad_excursion_settings_are_one_line_errors(over: list[str], message: str) -> None:

@@ -48,7 +48,7 @@ def fake_load(run_dir: Path) -> tuple[Any, Any]:
     if cfg.method == "ft":
         team = ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio())
     else:  # "gi" etc.: a seeded random flight with GI's inference
-        team = ComposedTeam(RandomHeading(seed=cfg.train.seed), GreedyEntropyRouter(), RandomExperts())
+        team = ComposedTeam(RandomHeading(seed=cfg.train.loop.seed), GreedyEntropyRouter(), RandomExperts())
     return cfg, team
 
 
@@ -326,15 +326,18 @@ def test_section_v_experiment_files_resolve(name: str) -> None:
     if "table5" in name:  # U = K/2 at every K
         assert all(c.scenario.offload.max_offload * 2 == c.scenario.gds.count for c in cfgs)
     if "fig3" in name:
-        assert all(c.train.constraint == "lagrangian" for c in cfgs)
+        assert all(c.train.objective.constraint == "lagrangian" for c in cfgs)
         assert sorted({c.scenario.reward.d_max_m for c in cfgs}) == [100, 200, 400, 600, 800, 1000]
     if name == "paper_table3":  # each variant changes exactly one field of the default
         base = cfgs[0].train
         for c in cfgs[3::3]:
             changed = [
-                f
-                for f in ("tau_xi0", "tau_omega0", "lr_actor", "lr_critic", "heading_noise_var0", "decay")
-                if getattr(c.train, f) != getattr(base, f)
+                f"{part}.{f}"
+                for part, f in (
+                    *(("explore", f) for f in ("tau_xi0", "tau_omega0", "heading_noise_var0", "decay")),
+                    *(("optim", f) for f in ("lr_actor", "lr_critic")),
+                )
+                if getattr(getattr(c.train, part), f) != getattr(getattr(base, part), f)
             ]
             assert len(changed) == 1
 

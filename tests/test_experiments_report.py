@@ -236,8 +236,8 @@ def test_report_says_which_runs_are_bit_identical_across_grid_points(tmp_path: P
 
     def hashed_train(cfg: Any, out_dir: Path, *, resume: bool = True, progress: bool = False) -> Path:
         out = fake_train(cfg, out_dir)
-        tight = cfg.scenario.reward.d_max_m < 100 and (cfg.method == "gi" or cfg.train.seed == 1)
-        h = f"{cfg.method}-{cfg.train.seed}" + ("-tight" if tight else "")
+        tight = cfg.scenario.reward.d_max_m < 100 and (cfg.method == "gi" or cfg.train.loop.seed == 1)
+        h = f"{cfg.method}-{cfg.train.loop.seed}" + ("-tight" if tight else "")
         (out / "metrics.json").write_text(json.dumps({"training": {"parameter_hash": h}}))
         return out
 

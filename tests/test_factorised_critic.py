@@ -6,6 +6,7 @@ matching a per-slot one, the flat option untouched, a deterministic tiny trainin
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import json
 from pathlib import Path
@@ -14,14 +15,16 @@ import numpy as np
 import pytest
 import torch
 
+from marl_uav.hdrl import paths
+from marl_uav.hdrl.critics import Critics
+from marl_uav.hdrl.factorised_critic import GD_FEATURES, FactorisedCritic, GDGeometry
+from marl_uav.hdrl.qvalues import FactorisedQ, _head_RH
+from marl_uav.hdrl.relax import hard_top_k
 from marl_uav.schema import ConfigError
 from marl_uav.training.build import build_learner, build_world
 from marl_uav.training.collector import Exploration
 from marl_uav.training.config import RunConfig, load_run_config
-from marl_uav.training.critics import Critics
 from marl_uav.training.diagnostics import DiagnosticStates, _row_corr, diagnose, rank_corr_ceiling
-from marl_uav.training.factorised_critic import GD_FEATURES, FactorisedCritic, GDGeometry
-from marl_uav.training.relax import hard_top_k
 from marl_uav.training.trainer import train
 
 from .conftest import TINY_RUN_SCENARIO
@@ -158,12 +161,12 @@ def test_per_period_q_equals_the_per_slot_spelling() -> None:
     batch = _batch(cfg)
     critic = learner.critics
     assert isinstance(critic, FactorisedCritic)
-    s_ = learner.inputs(batch, 0.05, 0.25)
+    s_ = paths.update_inputs(learner.ctx, batch, 0.05, 0.25)
     cobs = s_.cobs_BNC
-    ix = learner.index
+    ix = learner.ctx.index
     b, n = batch.theta_BN.shape
-    q = learner.qv.q(critic, cobs, batch.theta_BN, batch.zxi_BPK, batch.zom_BPKW, batch.xi_BPK, s_).view(b, n)
-    head_RH = learner.qv._head_RH  # type: ignore[union-attr]
+    q = learner.nets.q.q(learner.ctx, s_, cobs, batch.theta_BN, batch.zxi_BPK, batch.zom_BPKW, batch.xi_BPK).view(b, n)
+    head_RH = functools.partial(_head_RH, learner.ctx)
     with torch.no_grad():
         for i in range(b):
             for s in range(n):
@@ -173,9 +176,9 @@ def test_per_period_q_equals_the_per_slot_spelling() -> None:
                     j = int(ix.period_N[s])
                     d = int(ix.decision_P[j])
                     hd = head_RH(batch.theta_BN[i, d : d + 1])
-                    ctx = learner.split.context(cobs[i, d : d + 1])
+                    ctx = learner.ctx.split.context(cobs[i, d : d + 1])
                     om = (batch.zom_BPKW[i, j] * batch.xi_BPK[i, j].unsqueeze(-1)).unsqueeze(0)
-                    gd_s = learner.gd_geometry.features(batch.obs_BND[i, d : d + 1])  # type: ignore[union-attr]
+                    gd_s = learner.ctx.gd_geometry.features(batch.obs_BND[i, d : d + 1])  # type: ignore[union-attr]
                     want = want + critic.gd_terms(ctx, hd, gd_s, batch.zxi_BPK[i, j : j + 1], om).sum(-1)
                 torch.testing.assert_close(q[i, s : s + 1].detach(), want, rtol=1e-5, atol=1e-5)
 
@@ -186,34 +189,40 @@ def test_factorised_gating_step_pulls_toward_the_top_u_of_the_marginal_values(mo
     cfg = _cfg()
     learner, world = build_learner(cfg)
     batch = _batch(cfg)
-    k, p = world.num_gds, learner.index.num_periods
+    k, p = world.num_gds, learner.ctx.index.num_periods
     value = torch.tensor([0.0, 3.0, 1.0])  # best {1, 2} at U = 2
     monkeypatch.setattr(learner.critics, "marginal_values", lambda ctx, head, gd, om, masked: value.expand(len(ctx), k))
     zx = torch.zeros(3, p, k, requires_grad=True)
-    zo = torch.zeros(3 * p, k, learner.w)
-    loss = learner.gating_step(learner.inputs(batch, 0.05, 0.25), zx, zo, EXPL)
+    zo = torch.zeros(3 * p, k, learner.ctx.w)
+    loss = paths.gating_loss(
+        learner.ctx, paths.update_inputs(learner.ctx, batch, 0.05, 0.25), learner.nets, zx, zo, EXPL
+    )
     loss.backward()
-    g = zx.grad.reshape(-1, k)[learner.index.has_decision_P.repeat(3)].mean(dim=0)  # type: ignore[union-attr]
+    g = zx.grad.reshape(-1, k)[learner.ctx.index.has_decision_P.repeat(3)].mean(dim=0)  # type: ignore[union-attr]
     assert g[1] < 0 and g[2] < 0 and g[0] > 0
     # every decision state is scored (no gating_rows cap): each row carries gradient
-    rows = zx.grad.reshape(-1, k)[learner.index.has_decision_P.repeat(3)]  # type: ignore[union-attr]
+    rows = zx.grad.reshape(-1, k)[learner.ctx.index.has_decision_P.repeat(3)]  # type: ignore[union-attr]
     assert torch.all(rows.abs().sum(dim=1) > 0)
 
 
 def test_flat_is_the_default_and_builds_todays_critic() -> None:
     cfg = load_run_config(None, TINY_RUN_SCENARIO)
-    assert cfg.train.critic_arch == "flat"
+    assert cfg.train.nets.critic_arch == "flat"
     learner, _ = build_learner(cfg)
-    assert isinstance(learner.critics, Critics) and not learner.factorised and learner.gd_geometry is None
+    assert (
+        isinstance(learner.critics, Critics)
+        and not isinstance(learner.nets.q, FactorisedQ)
+        and learner.ctx.gd_geometry is None
+    )
     assert isinstance(build_learner(_cfg())[0].critics, FactorisedCritic)
 
 
 @pytest.mark.parametrize(
     ("extra", "field"),
     [
-        (["train.team.critics=decentralised"], "train.critic_arch"),
-        (["train.critic_input=state"], "train.critic_arch"),
-        (["train.critic_gd_hidden=0"], "train.critic_gd_hidden"),
+        (["train.team.critics=decentralised"], "train.nets.critic_arch"),
+        (["train.critic_input=state"], "train.nets.critic_arch"),
+        (["train.critic_gd_hidden=0"], "train.nets.critic_gd_hidden"),
         (["train.critic_arch=deep"], "critic_arch"),
     ],
 )
@@ -279,19 +288,19 @@ def test_target_q_equals_the_per_slot_spelling(path: str) -> None:
     cfg = _cfg(f"train.update_path={path}")
     learner, _ = build_learner(cfg)
     batch = _batch(cfg)
-    ix = learner.index
-    s_ = learner.inputs(batch, 0.05, 0.25)
+    ix = learner.ctx.index
+    s_ = paths.update_inputs(learner.ctx, batch, 0.05, 0.25)
     cobs = s_.cobs_BNC
     js = torch.from_numpy(ix.boot_slots).long()
     b, nj = batch.theta_BN.shape[0], len(js)
-    head_RH = learner.qv._head_RH  # type: ignore[union-attr]
+    head_RH = functools.partial(_head_RH, learner.ctx)
     with torch.no_grad():
-        assert learner.target_uav is not None
-        th1 = learner.target_uav(batch.uav_obs_BNU[:, js].reshape(b * nj, -1))
-        zx, zo, xi = learner.path.target_decision(learner, batch, js, EXPL)
-        got = learner.qv.target_q(s_, js, th1, zx, zo, xi).view(b, nj)
-        critic = learner.target_critics
-        assert isinstance(critic, FactorisedCritic) and learner.gd_geometry is not None
+        assert learner.nets.target_uav is not None
+        th1 = learner.nets.target_uav(batch.uav_obs_BNU[:, js].reshape(b * nj, -1))
+        zx, zo, xi = learner.ctx.path.target_decision(learner.ctx, batch, learner.nets.target_inference, js, EXPL)
+        got = learner.nets.q.target_q(learner.ctx, s_, js, th1, zx, zo, xi).view(b, nj)
+        critic = learner.nets.q.target_critics
+        assert isinstance(critic, FactorisedCritic) and learner.ctx.gd_geometry is not None
         th1_BJ = th1.view(b, nj)
         for i in range(b):
             for c, j in enumerate(js.tolist()):
@@ -300,8 +309,8 @@ def test_target_q_equals_the_per_slot_spelling(path: str) -> None:
                     d = int(ix.decision_P[ix.period_N[j]])
                     th_d = th1_BJ[i, c : c + 1] if d == j else batch.theta_BN[i, d : d + 1]
                     om = (zo[i, c] * xi[i, c].unsqueeze(-1)).unsqueeze(0)
-                    gd = learner.gd_geometry.features(batch.obs_BND[i, d : d + 1])
-                    ctx = learner.split.context(cobs[i, d : d + 1])
+                    gd = learner.ctx.gd_geometry.features(batch.obs_BND[i, d : d + 1])
+                    ctx = learner.ctx.split.context(cobs[i, d : d + 1])
                     terms = critic.gd_terms(ctx, head_RH(th_d), gd, zx[i, c : c + 1], om)
                     want = want + terms.sum(-1)
                 torch.testing.assert_close(got[i, c : c + 1], want, rtol=1e-5, atol=1e-5)
@@ -324,7 +333,7 @@ def test_router_update_gating_leaves_the_router_to_the_gating_step(
     learner, _ = build_learner(cfg)
     batch = _batch(cfg)
     # a gating step that carries no gradient: what moves the router is then the actor loss alone
-    monkeypatch.setattr(learner, "gating_step", lambda s, zx, zo, expl: 0.0 * zx.sum())
+    monkeypatch.setattr(paths, "gating_loss", lambda ctx, s, nets, zx, zo, expl: 0.0 * zx.sum())
     inference = learner.policy.inference
     assert inference is not None
     before = {n: p.detach().clone() for n, p in inference.named_parameters()}
@@ -337,10 +346,10 @@ def test_router_update_gating_leaves_the_router_to_the_gating_step(
 
 
 def test_router_update_gating_needs_the_gating_step() -> None:
-    assert _cfg().train.router_update == "actor_and_gating"
-    with pytest.raises(ConfigError, match="train.router_update"):
+    assert _cfg().train.update.router_update == "actor_and_gating"
+    with pytest.raises(ConfigError, match="train.update.router_update"):
         _cfg("train.router_update=gating", "train.gating_step=0")
-    with pytest.raises(ConfigError, match="train.router_update"):
+    with pytest.raises(ConfigError, match="train.update.router_update"):
         _cfg("train.router_update=gating", "train.update_path=paper")
-    with pytest.raises(ConfigError, match="train.router_update"):
+    with pytest.raises(ConfigError, match="train.update.router_update"):
         _cfg("train.router_update=gating", "train.team.router=greedy_entropy")

@@ -110,7 +110,7 @@ def test_only_plans_within_d_max_are_candidates() -> None:
     assert [p.name for p in kept[1:]] == [p.name for p, d in zip(plans[1:], d_dev[1:]) if d <= 210.0]
     cfg = load_run_config(None, [*TINY_TRAIN, *PLANNED, "scenario.reward.d_max_m=210"])
     learner, w = build_learner(cfg)  # the planner a run builds holds the same selection
-    expected = within_duty(w, [FlightPlan.of(w, n, p) for n, p in plain_flights(w, cfg.train.plan_grid)])
+    expected = within_duty(w, [FlightPlan.of(w, n, p) for n, p in plain_flights(w, cfg.train.plan.plan_grid)])
     assert learner.policy.plan is not None and learner.policy.plan.names == tuple(p.name for p in expected)
     assert len(expected) < 1 + w.num_gds + 1
 
@@ -167,7 +167,7 @@ def test_plans_are_scored_by_the_deterministic_team_flying_them() -> None:
     planner = learner.policy.plan
     assert planner is not None
     seeds = plan_eval_seeds(cfg)
-    assert len(seeds) == cfg.train.plan_eval_episodes and seeds == plan_eval_seeds(cfg)
+    assert len(seeds) == cfg.train.plan.plan_eval_episodes and seeds == plan_eval_seeds(cfg)
     scores = score_plans(world, actors, planner, seeds)
     for i, plan in enumerate(planner.plans):
         team = dataclasses.replace(actors.frozen(), heading_part=plan).policy()
@@ -200,11 +200,11 @@ def test_a_planned_team_trains_deterministically_and_loads_its_chosen_plan(tmp_p
 @pytest.mark.parametrize(
     "over, message",
     [
-        (["train.plan_grid=0"], r"train.plan_grid: must be >= 1 \(hover points a side\), got 0"),
-        (["train.plan_explore=0"], r"train.plan_explore: must lie in \(0, 1\], got 0"),
+        (["train.plan_grid=0"], r"train.plan.plan_grid: must be >= 1 \(hover points a side\), got 0"),
+        (["train.plan_explore=0"], r"train.plan.plan_explore: must lie in \(0, 1\], got 0"),
         (["train.plan_explore=0.4"], "6 exploration episodes over 3 halving rounds give the first round fewer"),
-        (["train.episodes_per_collect=3"], "set train.episodes_per_collect=1, got 3"),
-        (["train.plan_eval_episodes=0"], "train.plan_eval_episodes: must be >= 1, got 0"),
+        (["train.episodes_per_collect=3"], "set train.loop.episodes_per_collect=1, got 3"),
+        (["train.plan_eval_episodes=0"], "train.plan.plan_eval_episodes: must be >= 1, got 0"),
         (["train.collector=aec"], "planned declares its flight plan to the batched collector"),
         (
             ["scenario.observation.outlook=false", "train.expert_mask=none"],

@@ -1,7 +1,8 @@
 """The house's import graph, read from the source (ast over marl_uav/ and agents/), nothing run.
 
-* No cycle among first-party modules, counting every runtime import — module level and inside
-  functions (an import under `if TYPE_CHECKING:` is not run and is not counted).
+* No cycle among first-party modules, counting every import — module level, inside functions,
+  and under `if TYPE_CHECKING:` (a type-only import is not run, but a circle it closes is a
+  circle of the design all the same: no type-only import may hide one).
 * No function-level first-party import except where a command-line module defers its work, the
   package's lazy public constructors, and the few pairs of `DEFERRED` (each with its reason:
   an optional heavy dependency a caller must not pay for). Anything else inside a function
@@ -49,6 +50,8 @@ class Edge:
     imported: str
     line: int
     in_function: bool
+    type_only: bool = False
+    """Under `if TYPE_CHECKING:` (never run)."""
 
 
 def module_name(path: Path) -> str:
@@ -73,9 +76,10 @@ def _is_type_checking(node: ast.If) -> bool:
     )
 
 
-def imports_of(module: str, path: Path, modules: set[str]) -> list[tuple[str, int, bool]]:
-    """(imported module, line, inside a function) of every runtime import in `path`: first-party
-    targets resolved to the deepest module that exists, third-party ones by their top name."""
+def imports_of(module: str, path: Path, modules: set[str], *, type_only: bool = False) -> list[tuple[str, int, bool]]:
+    """(imported module, line, inside a function) of every runtime import in `path` (with
+    `type_only`: of every import under `if TYPE_CHECKING:` instead): first-party targets resolved
+    to the deepest module that exists, third-party ones by their top name."""
     tree = ast.parse(path.read_text(), filename=str(path))
     is_pkg = path.name == "__init__.py"
     out: list[tuple[str, int, bool]] = []
@@ -85,43 +89,54 @@ def imports_of(module: str, path: Path, modules: set[str]) -> list[tuple[str, in
             name = name.rsplit(".", 1)[0]
         return name
 
-    def visit(node: ast.AST, in_function: bool) -> None:
+    def visit(node: ast.AST, in_function: bool, guarded: bool = False) -> None:
         for child in ast.iter_child_nodes(node):
             if isinstance(child, ast.If) and _is_type_checking(child):
+                for sub in child.body:
+                    visit_one(sub, in_function, True)
                 for sub in child.orelse:
-                    visit(sub, in_function)
+                    visit_one(sub, in_function, guarded)
                 continue
-            inner = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
-            if isinstance(child, ast.Import):
-                for a in child.names:
-                    target = resolve(a.name) if a.name.split(".")[0] in PACKAGES else a.name.split(".")[0]
-                    out.append((target, child.lineno, in_function))
-            elif isinstance(child, ast.ImportFrom):
-                if child.level:
-                    base = module.split(".") if is_pkg else module.split(".")[:-1]
-                    base = base[: len(base) - (child.level - 1)]
-                    src = ".".join([*base, *([child.module] if child.module else [])])
-                else:
-                    src = child.module or ""
-                if src.split(".")[0] in PACKAGES:
-                    for a in child.names:  # `from pkg import submodule` imports the submodule
-                        sub = f"{src}.{a.name}"
-                        out.append((sub if sub in modules else resolve(src), child.lineno, in_function))
-                else:
-                    out.append((src.split(".")[0], child.lineno, in_function))
-            visit(child, inner)
+            visit_one(child, in_function, guarded)
+
+    def visit_one(child: ast.AST, in_function: bool, guarded: bool) -> None:
+        inner = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+        wanted = guarded == type_only
+        if isinstance(child, ast.Import) and wanted:
+            for a in child.names:
+                target = resolve(a.name) if a.name.split(".")[0] in PACKAGES else a.name.split(".")[0]
+                out.append((target, child.lineno, in_function))
+        elif isinstance(child, ast.ImportFrom) and wanted:
+            if child.level:
+                base = module.split(".") if is_pkg else module.split(".")[:-1]
+                base = base[: len(base) - (child.level - 1)]
+                src = ".".join([*base, *([child.module] if child.module else [])])
+            else:
+                src = child.module or ""
+            if src.split(".")[0] in PACKAGES:
+                for a in child.names:  # `from pkg import submodule` imports the submodule
+                    sub = f"{src}.{a.name}"
+                    out.append((sub if sub in modules else resolve(src), child.lineno, in_function))
+            else:
+                out.append((src.split(".")[0], child.lineno, in_function))
+        visit(child, inner, guarded)
 
     visit(tree, False)
     return out
 
 
-def graph() -> tuple[dict[str, Path], list[Edge]]:
+def graph(*, with_type_only: bool = False) -> tuple[dict[str, Path], list[Edge]]:
+    """The first-party files and their runtime imports (and, `with_type_only`, the imports under
+    `if TYPE_CHECKING:` too, marked `type_only`)."""
     files = first_party_files()
     modules = set(files)
     edges = []
     for mod, path in files.items():
         for target, line, in_function in imports_of(mod, path, modules):
             edges.append(Edge(mod, target, line, in_function))
+        if with_type_only:
+            for target, line, in_function in imports_of(mod, path, modules, type_only=True):
+                edges.append(Edge(mod, target, line, in_function, type_only=True))
     return files, edges
 
 
@@ -191,8 +206,17 @@ def test_cycle_finder_finds_a_planted_cycle() -> None:
     assert cycles({"a", "b"}, [Edge("a", "b", 1, False)]) == []
 
 
+def test_graph_reader_sees_type_only_imports() -> None:
+    """A type-only import is an edge of the design: the reader finds it (and keeps it apart)."""
+    _, edges = graph(with_type_only=True)
+    assert ("marl_uav.inference.build", "marl_uav.inference.model") in {
+        (e.importer, e.imported) for e in edges if e.type_only
+    }
+    assert not any(e.type_only for e in graph()[1])
+
+
 def test_no_cycle_among_first_party_modules() -> None:
-    files, edges = graph()
+    files, edges = graph(with_type_only=True)
     found = cycles(set(files), edges)
     assert not found, "import cycles (module level and function level together): " + "; ".join(
         " <-> ".join(c) for c in found
@@ -255,31 +279,36 @@ def test_the_sim_stands_on_numpy_alone() -> None:
 
 
 LEARNER_ONLY = (
-    "marl_uav.training.critics",
-    "marl_uav.training.factorised_critic",
-    "marl_uav.training.qvalues",
-    "marl_uav.training.relax",
-    "marl_uav.training.slots",
-    "marl_uav.training.learner",
+    "marl_uav.hdrl.context",
+    "marl_uav.hdrl.paths",
+    "marl_uav.hdrl.critics",
+    "marl_uav.hdrl.factorised_critic",
+    "marl_uav.hdrl.qvalues",
+    "marl_uav.hdrl.relax",
+    "marl_uav.hdrl.slots",
+    "marl_uav.hdrl.learner",
 )
-"""What only the learner's floor (`marl_uav.training`) may import: critics, targets, relaxations."""
+"""What only the algorithm (`marl_uav.hdrl`) and the run around it (`marl_uav.training`) may
+import: the steps, critics, targets, relaxations."""
+LEARNING = ("marl_uav.hdrl.", "marl_uav.training.")
 
 
 def test_nothing_outside_training_imports_critics_or_optimisers() -> None:
     """The acting package (`agents`) and everything else take a `Policy`: no module outside
-    `marl_uav.training` imports a critic module or builds an optimiser (the CNN pipeline,
-    `marl_uav.inference`, trains its classifiers and is the one other trainer)."""
+    `marl_uav.hdrl` / `marl_uav.training` imports a critic module, and none outside
+    `marl_uav.hdrl` builds an optimiser (the CNN pipeline, `marl_uav.inference`, trains its
+    classifiers and is the one other trainer)."""
     files, edges = graph()
     wrong = [
         f"{e.importer} -> {e.imported}"
         for e in edges
-        if e.imported in LEARNER_ONLY and not e.importer.startswith("marl_uav.training.")
+        if e.imported in LEARNER_ONLY and not e.importer.startswith(LEARNING)
     ]
     assert not wrong, wrong
     optimisers = sorted(
         m
         for m, path in files.items()
-        if not m.startswith(("marl_uav.training.", "marl_uav.inference."))
+        if not m.startswith(("marl_uav.hdrl.", "marl_uav.inference."))
         and ("torch.optim" in path.read_text() or "optim.Adam" in path.read_text())
     )
     assert not optimisers, optimisers

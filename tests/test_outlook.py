@@ -17,12 +17,12 @@ import torch
 from agents.equivariant import EquivariantMoE, gd_feature_width, per_gd_observation
 from agents.heuristics import trajectory_capacity
 from marl_uav.config import ChannelConfig, ObservationConfig
+from marl_uav.hdrl.factorised_critic import GD_FEATURES, GDGeometry
 from marl_uav.sim.core import advance, reset
 from marl_uav.sim.observe import ObsLayout, duty_outlook, observation
 from marl_uav.sim.offload import max_feasible_ratio_index
 from marl_uav.sim.world import World
 from marl_uav.training.config import load_run_config
-from marl_uav.training.factorised_critic import GD_FEATURES, GDGeometry
 from marl_uav.training.trainer import train
 
 from .conftest import TINY_TRAIN, small_scenario
@@ -145,7 +145,7 @@ def test_expert_mask_needs_its_inputs_and_masks_what_does_not_fit() -> None:
     from marl_uav.schema import ConfigError
     from marl_uav.training.build import build_learner
 
-    with pytest.raises(ConfigError, match="train.expert_mask: outlook masks the equivariant experts"):
+    with pytest.raises(ConfigError, match="train.nets.expert_mask: outlook masks the equivariant experts"):
         load_run_config(None, ["train.expert_mask=outlook", "scenario.observation.outlook=true"])
     with pytest.raises(ConfigError, match="set scenario.observation.outlook=true"):
         load_run_config(None, ["train.expert_mask=outlook", "train.actor_arch=equivariant"])

@@ -47,7 +47,7 @@ def slow_train(cfg: Any, out_dir: Path, *, resume: bool = True, progress: bool =
 
 
 def failing_train(cfg: Any, out_dir: Path, *, resume: bool = True, progress: bool = False) -> Path:
-    if cfg.train.seed == 1 and cfg.method == "gi":
+    if cfg.train.loop.seed == 1 and cfg.method == "gi":
         raise RuntimeError("diverged: NaN loss at episode 7")
     return fake_train(cfg, out_dir, resume=resume, progress=progress)
 

@@ -181,7 +181,9 @@ def test_run_directories_from_before_the_team_spec_load(tmp_path: Path) -> None:
     loaded, _ = load_policy(out)
     assert loaded == cfg and loaded.method == "hdrl_ue"
     assert evaluate_run(out).record()["method"] == "hdrl_ue"
-    more = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, episodes=8))
+    more = dataclasses.replace(
+        cfg, train=dataclasses.replace(cfg.train, loop=dataclasses.replace(cfg.train.loop, episodes=8))
+    )
     assert train(more, out, resume=True, progress=False) == out  # the old checkpoint resumes
     # A config given today with train.method is refused with how to convert it, in one line.
     old_yaml = tmp_path / "old.yaml"
@@ -206,7 +208,9 @@ def test_config_command_lists_every_key_with_its_docstring(capsys: pytest.Captur
     for d in docs:
         assert d.doc, f"{d.key} has no docstring"
         assert d.doc.splitlines()[0] in text
-    assert {"train.team.router", "train.episodes", "scenario.offload.ratios", "eval.seed", "run.methods"} <= set(heads)
+    assert {"train.team.router", "train.loop.episodes", "scenario.offload.ratios", "eval.seed", "run.methods"} <= set(
+        heads
+    )
     assert main(["config", "train.team.router"]) == 0
     one = capsys.readouterr().out
     assert one.startswith("train.team.router  (one of learned | greedy_entropy | random or str; default: learned)")

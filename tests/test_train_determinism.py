@@ -74,7 +74,7 @@ def test_kill_and_resume_is_bit_identical(tmp_path: Path, monkeypatch: pytest.Mo
 def test_resume_refuses_a_different_config(tmp_path: Path) -> None:
     cfg = load_run_config(None, TINY)
     train(cfg, tmp_path / "r", progress=False)
-    with pytest.raises(ConfigError, match="train.lr_critic"):
+    with pytest.raises(ConfigError, match="train.optim.lr_critic"):
         train(load_run_config(None, [*TINY, "train.lr_critic=0.01"]), tmp_path / "r", resume=True, progress=False)
 
 

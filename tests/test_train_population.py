@@ -136,7 +136,7 @@ def test_a_member_is_a_single_run(tmp_path: Path) -> None:
     cfgs = _members([], SEEDS[:2])
     m = train_population(cfgs, [tmp_path / "m0", tmp_path / "m1"], progress=False)[1]
     cfg, team = load_policy(m)
-    assert cfg.train.seed == 1 and team is not None
+    assert cfg.train.loop.seed == 1 and team is not None
     longer = load_run_config(None, [*TINY, "train.seed=1", "train.episodes=13"])
     assert _hash(train(longer, m, resume=True, progress=False)) == _hash(train(longer, tmp_path / "s", progress=False))
 
@@ -184,17 +184,17 @@ def test_members_resumed_at_different_episodes(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("second", "named"),
     [
-        (["train.seed=1", "train.tau_critic=0.01"], "train.tau_critic"),
+        (["train.seed=1", "train.tau_critic=0.01"], "train.optim.tau_critic"),
         (["train.seed=1", "scenario.gds.count=4", "scenario.offload.max_offload=2"], "scenario.gds.count"),
         (["train.team.router=greedy_entropy"], "train.team.router"),
-        (["train.episodes=12"], "train.episodes"),
+        (["train.episodes=12"], "train.loop.episodes"),
     ],
 )
 def test_members_differing_elsewhere_are_refused_before_writing(tmp_path: Path, second: list[str], named: str) -> None:
     cfgs = [load_run_config(None, TINY), load_run_config(None, [*TINY, *second])]
     with pytest.raises(ConfigError, match=named) as err:
         train_population(cfgs, [tmp_path / "a", tmp_path / "b"], progress=False)
-    assert "\n" not in str(err.value) and "train.seed" in str(err.value)  # says what is allowed
+    assert "\n" not in str(err.value) and "train.loop.seed" in str(err.value)  # says what is allowed
     assert list(tmp_path.iterdir()) == []
 
 
@@ -220,14 +220,14 @@ def test_a_non_finite_member_stops_the_population_and_keeps_only_checkpoints(
     error; with no checkpoint yet nothing is left, else each member keeps its last good one."""
     import torch
 
-    from marl_uav.training.learner import Learner
+    from marl_uav.hdrl.learner import Learner
     from marl_uav.training.rundir import NonFiniteError
 
     original = Learner.update
 
     def blow_up(self: Learner, *args: Any, **kwargs: Any) -> Any:
         stats = original(self, *args, **kwargs)
-        if self.cfg.seed == 1 and self.updates >= 5:
+        if self.cfg.loop.seed == 1 and self.updates >= 5:
             with torch.no_grad():
                 next(self.critics.parameters()).view(-1)[0] = float("nan")
         return stats

@@ -14,8 +14,9 @@ import torch
 
 from marl_uav.cli import main
 from marl_uav.evaluation import evaluate_team, evaluation_world
+from marl_uav.hdrl.config import ExploreConfig, TrainConfig
 from marl_uav.schema import ConfigError
-from marl_uav.training.config import PRESETS, TrainConfig, load_run_config
+from marl_uav.training.config import PRESETS, load_run_config
 from marl_uav.training.evaluate import load_policy
 from marl_uav.training.trainer import train
 
@@ -56,7 +57,7 @@ def test_lagrangian_mode_adapts_lambda(tmp_path: Path) -> None:
     assert lams[0] == cfg.scenario.reward.deviation_weight
     assert lams[-1] > lams[0]
     assert all(b > a for a, b in zip(lams, lams[1:]))
-    assert lams[-1] < cfg.train.lagrange_max
+    assert lams[-1] < cfg.train.objective.lagrange_max
     training = json.loads((out / "metrics.json").read_text())["training"]
     assert training["final_lambda"] > lams[-1]
     # the hash is reproducible per CPU kind: the run records which kind it ran on
@@ -64,11 +65,11 @@ def test_lagrangian_mode_adapts_lambda(tmp_path: Path) -> None:
 
 
 def test_annealing_and_floor() -> None:
-    t = TrainConfig()
+    t = TrainConfig().explore
     assert t.temperatures(0) == (0.5, 0.5, 0.1)
     tx, to, var = t.temperatures(5000)
     assert tx == to == t.temperature_floor and var == pytest.approx(0.1 * 0.995**5000)
-    paper = TrainConfig(temperature_floor=0.0)
+    paper = ExploreConfig(temperature_floor=0.0)
     assert paper.temperatures(5000)[0] == pytest.approx(0.5 * 0.995**5000)
 
 
@@ -77,10 +78,10 @@ def test_annealing_and_floor() -> None:
     [
         ("train.method=gi", "train.method was replaced by train.team"),
         ("train.team.router=ppo", "train.team.router"),
-        ("train.batch_episodes=2000", "train.batch_episodes"),
+        ("train.batch_episodes=2000", "train.optim.batch_episodes"),
         ("train.no_such_key=1", "train.no_such_key"),
-        ("train.decay=1.5", "train.decay"),
-        ("train.tau_actor=0", "train.tau_actor"),
+        ("train.decay=1.5", "train.explore.decay"),
+        ("train.tau_actor=0", "train.optim.tau_actor"),
     ],
 )
 def test_bad_config_names_the_field(override: str, field: str) -> None:
@@ -92,12 +93,12 @@ def test_aec_collector_limits() -> None:
     with pytest.raises(ConfigError, match="episodes_per_collect"):
         load_run_config(None, ["train.collector=aec", "train.episodes_per_collect=4"])
     gi = load_run_config(None, ["train.collector=aec"]).with_method("gi")  # heuristic parts drive the AEC env too
-    assert gi.method == "gi" and gi.train.collector == "aec"
+    assert gi.method == "gi" and gi.train.loop.collector == "aec"
 
 
 def test_shipped_run_configs_load() -> None:
     default = load_run_config(REPO / "configs" / "default.yaml")
-    assert default.method == "hdrl_moe" and default.train.episodes == 5000
+    assert default.method == "hdrl_moe" and default.train.loop.episodes == 5000
     assert default.train == TrainConfig()  # the main job runs the documented defaults
     assert default == load_run_config(None)  # `marl-uav run` with or without --config: one scenario
     for path in sorted((REPO / "configs" / "train").glob("*.yaml")):

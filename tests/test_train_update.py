@@ -16,6 +16,17 @@ from agents.learned import LearnedHeading, relaxed_top_k_np
 from agents.networks import NumpyUAVActor
 from agents.team import build_team
 from marl_uav.evaluation.metrics import served_distances
+from marl_uav.hdrl import paths
+from marl_uav.hdrl.paths import (
+    PATHS,
+    consistent_target_decision,
+    extended_critic_input,
+    own_top_u_mask,
+    paper_target_decision,
+    stored_mask,
+)
+from marl_uav.hdrl.relax import hard_top_k, relaxed_top_k
+from marl_uav.hdrl.replay import ReplayBatch
 from marl_uav.schema import ConfigError, from_dict
 from marl_uav.sim import advance, reset
 from marl_uav.sim.core import local_inference_reward
@@ -24,16 +35,6 @@ from marl_uav.training.build import build_learner
 from marl_uav.training.collector import Exploration
 from marl_uav.training.config import RunConfig, load_run_config
 from marl_uav.training.diagnostics import DiagnosticStates, _row_corr, diagnose
-from marl_uav.training.learner import (
-    PATHS,
-    consistent_target_decision,
-    extended_critic_input,
-    own_top_u_mask,
-    paper_target_decision,
-    stored_mask,
-)
-from marl_uav.training.relax import hard_top_k, relaxed_top_k
-from marl_uav.training.replay import ReplayBatch
 
 from .conftest import PAPER_UPDATE, TINY_RUN_SCENARIO
 
@@ -65,9 +66,11 @@ def _batch(cfg: RunConfig, b: int = 3, seed: int = 0) -> ReplayBatch:
 
 def test_paper_update_preset_is_the_paper_path_and_every_step_is_the_papers() -> None:
     t = _cfg(paper=True).train
-    assert t.update_path == "paper" and t.gating_step is None and t.heading_residual_penalty is None
+    assert (
+        t.update.update_path == "paper" and t.update.gating_step is None and t.update.heading_residual_penalty is None
+    )
     learner, _ = build_learner(_cfg(paper=True))
-    path = learner.path
+    path = learner.ctx.path
     assert (path.relaxation, path.heading_encoding, path.residual_heading, path.bootstrap) == (
         "softmax",
         "angle",
@@ -75,10 +78,10 @@ def test_paper_update_preset_is_the_paper_path_and_every_step_is_the_papers() ->
         "one_step",
     )
     assert (path.target_decision, path.actor_mask, path.fingerprint) == (paper_target_decision, stored_mask, False)
-    assert learner.gating_weight == 0.0 and learner.residual_penalty == 0.0
+    assert learner.ctx.gating_weight == 0.0 and learner.ctx.residual_penalty == 0.0
     assert learner.policy.uav is not None and not learner.policy.uav.residual
     ours, _ = build_learner(_cfg())
-    assert (ours.gating_weight, ours.residual_penalty, ours.policy.relaxation) == (1.0, 0.05, "relaxed_topk")
+    assert (ours.ctx.gating_weight, ours.ctx.residual_penalty, ours.policy.relaxation) == (1.0, 0.05, "relaxed_topk")
 
 
 OLD_PAPER = {
@@ -127,14 +130,14 @@ def test_a_saved_config_with_the_retired_switches_loads_as_its_path(old: dict, p
     a_few = {k: old[k] for k in ("critic_target", "relaxation")}  # the rest at their old defaults (ours)
     f.write_text(yaml.safe_dump({"train": a_few}))
     if path == "ours":
-        assert load_run_config(f).train.update_path == "ours"
+        assert load_run_config(f).train.update.update_path == "ours"
     else:
         with pytest.raises(ConfigError, match="is not one update path"):
             load_run_config(f)
 
 
 def test_the_replay_loads_a_checkpoint_written_before_its_fields_carried_their_shapes() -> None:
-    from marl_uav.training.replay import EpisodeReplay, legacy_name
+    from marl_uav.hdrl.replay import EpisodeReplay, legacy_name
 
     batch = _batch(_cfg(), b=2)
     old = {legacy_name(name): t for name, t in batch.arrays().items()}
@@ -186,9 +189,9 @@ def test_actor_loss_masks_by_its_own_sample_on_our_path_and_by_the_stored_xi_on_
     batch = _batch(cfg, b=2)
     batch = ReplayBatch(**{**batch.arrays(), "xi_BPK": stored.view(2, 3, 3)})
     learner, _ = build_learner(cfg)
-    torch.testing.assert_close(stored_mask(learner, batch, zx, gx), stored)
+    torch.testing.assert_close(stored_mask(learner.ctx, batch, zx, gx), stored)
     own = torch.from_numpy(top_u((zx + gx).numpy(), 2).astype(np.float32))
-    torch.testing.assert_close(own_top_u_mask(learner, batch, zx, gx), own)
+    torch.testing.assert_close(own_top_u_mask(learner.ctx, batch, zx, gx), own)
     assert PATHS["ours"].actor_mask is own_top_u_mask and PATHS["paper"].actor_mask is stored_mask
 
 
@@ -198,9 +201,9 @@ def test_target_decides_at_decision_slots_and_holds_the_executed_decision_after(
     batch = _batch(cfg)
     sch = world.schedule
     js = torch.arange(1, sch.num_slots)
-    zx, zo, xi = consistent_target_decision(learner, batch, js, EXPL)
+    zx, zo, xi = consistent_target_decision(learner.ctx, batch, learner.nets.target_inference, js, EXPL)
     obs = batch.obs_BND
-    tzx, _ = learner.target_inference(obs[:, learner.index.decision_P].reshape(-1, obs.shape[-1]))
+    tzx, _ = learner.nets.target_inference(obs[:, learner.ctx.index.decision_P].reshape(-1, obs.shape[-1]))
     own = hard_top_k(tzx, 2).view(3, sch.num_periods, -1)
     for col, j in enumerate(js.tolist()):
         p = sch.period_of(j)
@@ -212,8 +215,8 @@ def test_target_decides_at_decision_slots_and_holds_the_executed_decision_after(
         else:  # held: the stored decision, relaxed vectors included
             torch.testing.assert_close(xi[:, col], batch.xi_BPK[:, p])
             torch.testing.assert_close(zx[:, col], batch.zxi_BPK[:, p])
-    _, _, xi_p = paper_target_decision(learner, batch, js, EXPL)
-    torch.testing.assert_close(xi_p, learner.index.spread(batch.xi_BPK)[:, js])
+    _, _, xi_p = paper_target_decision(learner.ctx, batch, learner.nets.target_inference, js, EXPL)
+    torch.testing.assert_close(xi_p, learner.ctx.index.spread(batch.xi_BPK)[:, js])
 
 
 def test_our_critic_sees_the_phase_of_the_slot_within_its_period_and_the_papers_only_o() -> None:
@@ -222,7 +225,7 @@ def test_our_critic_sees_the_phase_of_the_slot_within_its_period_and_the_papers_
     batch = _batch(cfg)
     d = batch.obs_BND.shape[-1]
     n_sync = world.cfg.timing.n_sync
-    phase = extended_critic_input(learner, batch, None)[..., d : d + n_sync]
+    phase = extended_critic_input(learner.ctx, batch, None)[..., d : d + n_sync]
     expected = torch.zeros(world.num_slots, n_sync)
     expected[torch.arange(world.num_slots), torch.arange(world.num_slots) % n_sync] = 1
     torch.testing.assert_close(phase[0], expected)
@@ -233,11 +236,11 @@ def test_our_critic_sees_the_phase_of_the_slot_within_its_period_and_the_papers_
 def test_period_target_sums_the_periods_rewards_and_bootstraps_at_the_next_period() -> None:
     cfg = _cfg()
     learner, world = build_learner(cfg)
-    for p_ in learner.target_critics.parameters():  # Q' ≡ 1: y = rewards to the period end + 1
+    for p_ in learner.nets.q.target_critics.parameters():  # Q' ≡ 1: y = rewards to the period end + 1
         torch.nn.init.zeros_(p_)
-    learner.target_critics.nets[0][-1].bias.data.fill_(1.0)
-    s = learner.inputs(_batch(cfg), 0.05, 0.25)
-    y = learner.targets(s, EXPL).view(3, -1)
+    learner.nets.q.target_critics.nets[0][-1].bias.data.fill_(1.0)
+    s = paths.update_inputs(learner.ctx, _batch(cfg), 0.05, 0.25)
+    y = paths.targets(learner.ctx, s, learner.nets, EXPL).view(3, -1)
     r = s.r_BN
     sch = world.schedule
     for n in range(world.num_slots):
@@ -273,9 +276,11 @@ def test_gating_step_pulls_toward_the_subset_the_critic_rates_best(monkeypatch: 
     k = world.num_gds
     value = torch.tensor([0.0, 3.0, 1.0])  # a linear critic: Q(S) = Σ_{k∈S} v_k → best {1, 2}
     monkeypatch.setattr(learner.critics, "score_subsets", lambda obs, head, om, cand, masked: (cand * value).sum(-1))
-    zx = torch.zeros(3, learner.index.num_periods, k, requires_grad=True)
-    zo = torch.zeros(3 * learner.index.num_periods, k, learner.w)
-    loss = learner.gating_step(learner.inputs(batch, 0.05, 0.25), zx, zo, EXPL)
+    zx = torch.zeros(3, learner.ctx.index.num_periods, k, requires_grad=True)
+    zo = torch.zeros(3 * learner.ctx.index.num_periods, k, learner.ctx.w)
+    loss = paths.gating_loss(
+        learner.ctx, paths.update_inputs(learner.ctx, batch, 0.05, 0.25), learner.nets, zx, zo, EXPL
+    )
     loss.backward()
     g = zx.grad.reshape(-1, k).mean(dim=0)
     assert g[1] < 0 and g[2] < 0 and g[0] > 0  # descent raises z_1, z_2 and lowers z_0

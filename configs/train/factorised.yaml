@@ -4,4 +4,5 @@
 #   marl-uav train --config configs/train/factorised.yaml --set scenario.gds.count=8 --set scenario.offload.max_offload=4 --out DIR
 # The flat critic (one MLP over [o, ã], the paper's) stays the default: train.critic_arch=flat.
 train:
-  critic_arch: factorised
+  nets:
+    critic_arch: factorised

@@ -3,5 +3,6 @@ scenario:
   reward:
     d_max_m: 600.0
 train:
-  constraint: lagrangian
-  lagrange_lr: 0.05
+  objective:
+    constraint: lagrangian
+    lagrange_lr: 0.05

@@ -2,4 +2,5 @@
 # docs/results: combine with any team, e.g.
 #   marl-uav train --config configs/train/paper_update.yaml --set train.team.heading=reference_follower --out DIR
 train:
-  update_path: paper
+  update:
+    update_path: paper

@@ -19,11 +19,13 @@ scenario:
   reward:
     inference: expected_errors
 train:
-  critic_arch: factorised
-  actor_arch: equivariant
-  expert_mask: outlook
   team:
     heading: planned
-  plan_grid: 5
-  plan_explore: 0.7
-  plan_eval_episodes: 300
+  nets:
+    critic_arch: factorised
+    actor_arch: equivariant
+    expert_mask: outlook
+  plan:
+    plan_grid: 5
+    plan_explore: 0.7
+    plan_eval_episodes: 300

@@ -14,6 +14,7 @@ scenario:
 # the actor step on 768 per-GD rows of the mini-batch; with it use router_update=gating at U >= 8
 # (docs/results/structured_reruns.md).
 train:
-  critic_arch: factorised
-  actor_arch: equivariant
-  expert_mask: outlook
+  nets:
+    critic_arch: factorised
+    actor_arch: equivariant
+    expert_mask: outlook

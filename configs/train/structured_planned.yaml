@@ -14,11 +14,13 @@ scenario:
     outlook: true
     outlook_of: plan
 train:
-  critic_arch: factorised
-  actor_arch: equivariant
-  expert_mask: outlook
   team:
     heading: planned
-  plan_grid: 5
-  plan_explore: 0.5
-  plan_eval_episodes: 300
+  nets:
+    critic_arch: factorised
+    actor_arch: equivariant
+    expert_mask: outlook
+  plan:
+    plan_grid: 5
+    plan_explore: 0.5
+    plan_eval_episodes: 300

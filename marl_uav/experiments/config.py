@@ -30,8 +30,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from marl_uav.hdrl.config import canonical_train_key
 from marl_uav.schema import ConfigError, load
 from marl_uav.training.config import PRESETS
+
+
+def _full(key: str) -> str:
+    """A dotted run-config key in its full form (`train.seed` → `train.loop.seed`)."""
+    return ".".join(canonical_train_key([p.strip() for p in key.split(".")]))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,7 +96,7 @@ class ExperimentConfig:
             raise ConfigError(f"methods: duplicates in {list(self.methods)}")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
             raise ConfigError(f"seeds: need distinct non-negative seeds, got {list(self.seeds)}")
-        keys = [a.key for a in self.grid]
+        keys = [_full(a.key) for a in self.grid]  # one spelling of each key (`train.x` is `train.<part>.x`)
         if len(set(keys)) != len(keys):
             raise ConfigError(f"grid: an axis key appears twice: {keys}")
         for o in self.overrides:
@@ -103,17 +109,17 @@ class ExperimentConfig:
                     f"variants[{i}]: expected a mapping of dotted run-config keys to values, e.g. "
                     f"{{scenario.gds.count: 8}}, got {v!r}"
                 )
-            clash = sorted(set(v) & set(keys))
+            clash = sorted({_full(k) for k in v} & set(keys))
             if clash:
                 raise ConfigError(f"variants[{i}]: {clash} also a grid axis; set a key in one place")
             label = repr(sorted(v.items(), key=lambda kv: kv[0]))
             if label in seen:
                 raise ConfigError(f"variants[{i}]: repeats an earlier variant {v!r}")
             seen.add(label)
-        keys = keys + [k for v in self.variants for k in v]
-        reserved = "train.seed"
-        if reserved in keys or any(o.split("=", 1)[0].strip() == reserved for o in self.overrides):
-            raise ConfigError(f"overrides/grid: {reserved} is set by seeds, not by overrides")
+        keys = keys + [_full(k) for v in self.variants for k in v]
+        reserved = "train.loop.seed"
+        if reserved in keys or any(_full(o.split("=", 1)[0]) == reserved for o in self.overrides):
+            raise ConfigError(f"overrides/grid: {reserved} (train.seed) is set by seeds, not by overrides")
 
     def grid_points(self) -> list[dict[str, Any]]:
         """Every grid point as {key: value}, in axis order, each crossed with every variant (one

@@ -49,21 +49,21 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
     """(median episodes/s, every timed run's, median ms collecting one episode, median ms of one
     `Learner.update`) in steady state: the replay pre-filled, each chunk collected then updated."""
     t = cfg.train
-    torch.set_num_threads(max(1, t.threads))
+    torch.set_num_threads(max(1, t.loop.threads))
     run = _Run(cfg)
     seeds = [int(s) for s in episode_seeds(cfg)]
-    expl = Exploration(*t.temperatures(0))
+    expl = Exploration(*t.explore.temperatures(0))
     batch, _ = collect_batched(
         run.world,
         run.actors.frozen(),
-        seeds[: t.batch_episodes],
+        seeds[: t.optim.batch_episodes],
         expl,
         run.noise,
-        critic_state=t.critic_input == "state",
+        critic_state=t.nets.reads_state,
     )
     run.replay.add(with_fingerprint(batch, 0, cfg))
-    e = t.batch_episodes
-    e_per = t.episodes_per_collect
+    e = t.optim.batch_episodes
+    e_per = t.loop.episodes_per_collect
 
     collect_ms: list[float] = []
     update_ms: list[float] = []
@@ -77,13 +77,15 @@ def _episodes_per_s(cfg: RunConfig, budget_s: float, repeats: int) -> tuple[floa
             seeds[e : e + e_per],
             expl,
             run.noise,
-            critic_state=t.critic_input == "state",
+            critic_state=t.nets.reads_state,
         )
         run.replay.add(with_fingerprint(b, e, cfg))
         t1 = time.perf_counter()
         collect_ms.append(1e3 * (t1 - t0) / e_per)
-        for _ in range(e_per * t.updates_per_episode):
-            run.learner.update(run.replay.sample(t.batch_episodes, run.replay_rng), run.lam, expl, fingerprint_of(e))
+        for _ in range(e_per * t.optim.updates_per_episode):
+            run.learner.update(
+                run.replay.sample(t.optim.batch_episodes, run.replay_rng), run.lam, expl, fingerprint_of(e)
+            )
             t2 = time.perf_counter()
             update_ms.append(1e3 * (t2 - t1))
             t1 = t2
@@ -149,7 +151,7 @@ def _steady_rate(run_dir: Path, after: int) -> float:
 
 def _population_pair(cfgs: list[RunConfig], tmp: Path, tag: str, steady_after: int, threads: int) -> list[Row]:
     """Three sequential single runs, then the same members as one population, back to back."""
-    total = sum(c.train.episodes for c in cfgs)
+    total = sum(c.train.loop.episodes for c in cfgs)
     t0 = time.perf_counter()
     singles = [train(c, tmp / f"{tag}-single{i}", progress=False) for i, c in enumerate(cfgs)]
     seq = time.perf_counter() - t0

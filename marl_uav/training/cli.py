@@ -99,11 +99,13 @@ def register(subparsers: Any) -> None:
 
 def config_text(key: str | None = None) -> str:
     """What `marl-uav config [KEY]` prints (see its help)."""
+    from marl_uav.hdrl.config import canonical_train_key
     from marl_uav.schema import ConfigError, describe_fields
     from marl_uav.training.config import RunConfig
 
     docs = describe_fields(RunConfig)
     if key is not None:
+        key = ".".join(canonical_train_key(key.split(".")))  # the short form `train.episodes` too
         picked = [d for d in docs if d.key == key or d.key.startswith(f"{key}.")]
         if not picked:
             near = sorted({d.key.rsplit(".", 1)[0] for d in docs if d.section or "." not in d.key})
@@ -143,7 +145,7 @@ def _train(args: argparse.Namespace) -> int:
         )
         return 0
     print(
-        f"trained {cfg.method} for {cfg.train.episodes} episodes → {out} "
+        f"trained {cfg.method} for {cfg.train.loop.episodes} episodes → {out} "
         f"({summary['episodes_per_s']:.1f} episodes/s this session)"
     )
     return 0
@@ -176,7 +178,7 @@ def _train_population(args: argparse.Namespace) -> int:
         threads=args.population_threads,
     )
     print(
-        f"trained {cfgs[0].method} × {len(seeds)} seeds for {cfgs[0].train.episodes} episodes → "
+        f"trained {cfgs[0].method} × {len(seeds)} seeds for {cfgs[0].train.loop.episodes} episodes → "
         + ", ".join(str(o) for o in outs)
     )
     return 0
@@ -280,7 +282,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     table = ComparisonTable(
         title=f"{ep} test episodes, K = {cfg.scenario.num_gds}, U = "
         f"{cfg.scenario.offload.max_offload}, d_max = {cfg.scenario.reward.d_max_m:.0f} m, "
-        f"{cfg.train.episodes} training episodes"
+        f"{cfg.train.loop.episodes} training episodes"
     )
     methods: dict[str, Any] = {}
     trajectories, labels, logs = [], [], {}

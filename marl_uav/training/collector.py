@@ -24,6 +24,7 @@ from agents.learned import Exploration, ExplorationNoise
 from agents.team import TeamParts
 from marl_uav.envs.coinference import raw_env
 from marl_uav.evaluation.metrics import served_distances
+from marl_uav.hdrl.replay import EpisodeBatch
 from marl_uav.sim import advance, decide, global_state, observation, reset, uav_observation
 from marl_uav.sim.core import M2_PER_KM2, local_inference_reward
 from marl_uav.sim.geometry import path_deviation
@@ -31,7 +32,6 @@ from marl_uav.sim.observe import declare_plan
 from marl_uav.sim.schedule import UAV
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
-from marl_uav.training.replay import EpisodeBatch
 
 __all__ = ["EpisodeStats", "Exploration", "collect_aec", "collect_batched"]
 

@@ -39,14 +39,14 @@ from agents.heuristics import ReferenceFollower, trajectory_capacity
 from agents.learned import ExplorationNoise
 from agents.team import build_team
 from agents.team_spec import TeamSpec
+from marl_uav.hdrl.critics import candidate_sets
+from marl_uav.hdrl.learner import Learner
+from marl_uav.hdrl.replay import ReplayBatch
 from marl_uav.sim.core import advance, reset
 from marl_uav.sim.feasibility import episode_shadowing
 from marl_uav.sim.rng import child_seeds, stream
 from marl_uav.sim.world import World
 from marl_uav.training.collector import Exploration, collect_batched
-from marl_uav.training.critics import candidate_sets
-from marl_uav.training.learner import Learner
-from marl_uav.training.replay import ReplayBatch
 
 DIAGNOSTIC_KEYS = ("critic_rank_corr", "gating_greedy_agreement", "gating_logit_spread")
 
@@ -81,7 +81,7 @@ class DiagnosticStates:
             ExplorationNoise(stream(seed, "diagnostics")),
             critic_state=critic_state,
         )
-        ix = learner.index
+        ix = learner.ctx.index
         t = ReplayBatch(**{name: torch.from_numpy(a) for name, a in batch.arrays().items()})
         valid = ix.has_decision_P.numpy()
         dec = ix.decision_P.numpy()[valid]
@@ -137,7 +137,11 @@ def diagnose(learner: Learner, states: DiagnosticStates, expl: Exploration, prog
         zx = None
         if learner.policy.inference is not None:
             zx, _ = learner.policy.inference(states.obs_DO)
-        q = learner.qv.score_subsets(cobs, states.obs_DO, states.theta_D, om, cand).T.numpy().astype(np.float64)
+        q = (
+            learner.nets.q.score_subsets(learner.ctx, cobs, states.obs_DO, states.theta_D, om, cand)
+            .T.numpy()
+            .astype(np.float64)
+        )
     corr = _row_corr(q, states.gain_DC)
     out = {"critic_rank_corr": corr, "gating_greedy_agreement": math.nan, "gating_logit_spread": math.nan}
     if zx is not None:
@@ -157,7 +161,7 @@ def probe_ratios(learner: Learner, obs_DO: torch.Tensor, num_gds: int) -> torch.
     forbids it at that state — there ratio 0, the only action of that GD the critic was trained
     on (its value is then what the gain says: no upload gain). Without a mask, every GD at the
     smallest upload ratio."""
-    w = learner.w
+    w = learner.ctx.w
     w1 = 1 if w > 1 else 0
     om = torch.zeros((obs_DO.shape[0], num_gds, w))
     inference = learner.policy.inference

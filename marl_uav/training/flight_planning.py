@@ -27,8 +27,8 @@ from marl_uav.training.config import RunConfig
 
 def plan_eval_seeds(cfg: RunConfig) -> list[int]:
     """The episode seeds every plan is scored on (fixed for the run)."""
-    n = cfg.train.plan_eval_episodes
-    return [int(s) for s in stream(cfg.train.seed, "flight-plans").integers(0, 2**63 - 1, size=n)]
+    n = cfg.train.plan.plan_eval_episodes
+    return [int(s) for s in stream(cfg.train.loop.seed, "flight-plans").integers(0, 2**63 - 1, size=n)]
 
 
 def score_plans(world: World, actors: TeamParts, planner: FlightPlanner, seeds: list[int]) -> np.ndarray:

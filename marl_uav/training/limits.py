@@ -37,11 +37,11 @@ def estimated_bytes(cfg: RunConfig) -> int:
     obs = 3 + sc.observation.per_gd_columns * k
     uav = obs + 2 * k
     state = uav + 2 * k
-    per_episode = n * (obs + uav + 4) + p * k * (2 + w) + (n * state if t.critic_input == "state" else 0) + 1
-    replay = 4 * t.replay_episodes * per_episode
-    seeds = 8 * t.episodes
-    hidden = max(t.actor_hidden, t.critic_hidden, t.expert_hidden)
-    critic_in = (state if t.critic_input == "state" else obs) + k * (1 + w) + 1
+    per_episode = n * (obs + uav + 4) + p * k * (2 + w) + (n * state if t.nets.reads_state else 0) + 1
+    replay = 4 * t.optim.replay_episodes * per_episode
+    seeds = 8 * t.loop.episodes
+    hidden = max(t.nets.actor_hidden, t.nets.critic_hidden, t.nets.expert_hidden)
+    critic_in = (state if t.nets.reads_state else obs) + k * (1 + w) + 1
     params = hidden * (uav + critic_in + k * obs + 2 * hidden) + hidden * (k + 2)
     nets = 4 * 4 * params  # float32 weights, two Adam moments, a target copy
     return int(replay + seeds + nets)
@@ -58,7 +58,7 @@ def check_fits(cfg: RunConfig) -> None:
         raise ConfigError(
             f"train: the run needs about {need / 2**30:.3g} GiB up front (replay, seeds, networks), over the "
             f"limit of {limit / 2**30:.3g} GiB ({MEMORY_SHARE:.0%} of this machine's memory); from "
-            f"train.replay_episodes={t.replay_episodes}, train.episodes={t.episodes}, scenario.gds.count="
-            f"{sc.num_gds}, scenario.flight.num_slots={sc.flight.num_slots}, hidden sizes "
-            f"{t.actor_hidden}/{t.expert_hidden}/{t.critic_hidden}; lower them"
+            f"train.optim.replay_episodes={t.optim.replay_episodes}, train.loop.episodes={t.loop.episodes}, "
+            f"scenario.gds.count={sc.num_gds}, scenario.flight.num_slots={sc.flight.num_slots}, hidden sizes "
+            f"{t.nets.actor_hidden}/{t.nets.expert_hidden}/{t.nets.critic_hidden}; lower them"
         )

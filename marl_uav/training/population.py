@@ -38,6 +38,7 @@ from tqdm import tqdm
 from agents.flight_plans import declared_paths
 from agents.learned import Exploration, ExplorationNoise
 from agents.team import Logits, TeamParts
+from marl_uav.hdrl.replay import EpisodeBatch
 from marl_uav.locks import dir_lock
 from marl_uav.schema import ConfigError, to_dict
 from marl_uav.sim.state import BatchState
@@ -45,16 +46,15 @@ from marl_uav.sim.world import World
 from marl_uav.training import rundir, trainer
 from marl_uav.training.collector import EpisodeStats, collect_batched
 from marl_uav.training.config import RunConfig
-from marl_uav.training.replay import EpisodeBatch
 
 MEMBER_FIELDS = (
-    "train.seed",
-    "train.tau_xi0",
-    "train.tau_omega0",
-    "train.heading_noise_var0",
-    "train.decay",
-    "train.lr_actor",
-    "train.lr_critic",
+    "train.loop.seed",
+    "train.explore.tau_xi0",
+    "train.explore.tau_omega0",
+    "train.explore.heading_noise_var0",
+    "train.explore.decay",
+    "train.optim.lr_actor",
+    "train.optim.lr_critic",
     "scenario.reward.d_max_m",
 )
 """The config fields population members may differ in: scalars that change no shape, no world
@@ -73,7 +73,7 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def flat_config(cfg: Any) -> dict[str, Any]:
-    """A config as dotted key → value (`train.seed` → 0)."""
+    """A config as dotted key → value (`train.loop.seed` → 0)."""
     return _flat(to_dict(cfg))
 
 
@@ -133,7 +133,7 @@ def _train_population(
         return [trainer.train(c, o, resume=resume, progress=False) for c, o in zip(cfgs, outs)]
     trainer.set_threads(cfgs[0])
     runs = [trainer.prepare_run(c, o, resume=resume) for c, o in zip(cfgs, outs)]  # writes nothing
-    total = sum(c.train.episodes for c in cfgs)
+    total = sum(c.train.loop.episodes for c in cfgs)
     with ExitStack() as stack:
         stages = [stack.enter_context(rundir.RunStaging(o)) for o in outs]
         loops: list[trainer.RunLoop] = []
@@ -193,7 +193,7 @@ def collect_population(
     cfg = runs[0].cfg
     spec = cfg.train.team
     own = "random" in (spec.heading, spec.router, spec.experts) or spec.user_parts  # may hold state / draw
-    if len(runs) == 1 or cfg.train.collector == "aec" or own:
+    if len(runs) == 1 or cfg.train.loop.aec or own:
         return [trainer.collect_chunk(r, ch) for r, ch in zip(runs, chunks)]
     team = _StackedTeam(chunks, [r.noise for r in runs])
     seeds = [s for ch in chunks for s in ch.seeds]
@@ -203,7 +203,7 @@ def collect_population(
         seeds,
         chunks[0].expl,
         runs[0].noise,
-        critic_state=cfg.train.critic_input == "state",
+        critic_state=cfg.train.nets.reads_state,
     )
     return [(_rows(batch, sl), _rows(st, sl)) for sl in team.slices]
 

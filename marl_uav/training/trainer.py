@@ -57,6 +57,8 @@ from agents.team import TeamParts, build_team
 from agents.team_spec import PartRef, with_parts
 from marl_uav.evaluation import evaluation_world
 from marl_uav.files import write_text_atomic
+from marl_uav.hdrl.paths import UpdateStats, path_of
+from marl_uav.hdrl.replay import EpisodeBatch, EpisodeReplay
 from marl_uav.locks import dir_lock
 from marl_uav.machine import machine
 from marl_uav.outputs import check_creatable
@@ -76,9 +78,7 @@ from marl_uav.training.collector import EpisodeStats, Exploration, collect_aec, 
 from marl_uav.training.config import RunConfig, upgrade_saved_config
 from marl_uav.training.diagnostics import DIAGNOSTIC_KEYS, DiagnosticStates, diagnose
 from marl_uav.training.flight_planning import close_due_rounds
-from marl_uav.training.learner import PATHS, UpdateStats
 from marl_uav.training.limits import check_fits
-from marl_uav.training.replay import EpisodeBatch, EpisodeReplay
 
 LOG = "log.csv"
 METRICS = "metrics.json"
@@ -140,7 +140,7 @@ CARRIED_COLUMNS = (*UPDATE_COLUMNS, *DIAGNOSTIC_KEYS)
 
 def episode_seeds(cfg: RunConfig) -> np.ndarray:
     """Episode seeds (the data stream of each training episode); prefix-stable in `episodes`."""
-    return stream(cfg.train.seed, "episodes").integers(0, 2**63 - 1, size=cfg.train.episodes)
+    return stream(cfg.train.loop.seed, "episodes").integers(0, 2**63 - 1, size=cfg.train.loop.episodes)
 
 
 FINGERPRINT_EPISODES = 5000
@@ -157,7 +157,7 @@ def fingerprint_of(episode: float) -> float:
 def with_fingerprint(batch: EpisodeBatch, first_episode: int, cfg: RunConfig) -> EpisodeBatch:
     """The batch stamped with its episodes' fingerprints (`fingerprint_of`) when the critic reads
     them (`UpdatePath.fingerprint`: ours), else unchanged."""
-    if not PATHS[cfg.train.update_path].fingerprint:
+    if not path_of(cfg.train).fingerprint:
         return batch
     fp = (first_episode + np.arange(batch.size, dtype=np.float32)[:, None]) / FINGERPRINT_EPISODES
     return dataclasses.replace(batch, fingerprint_B1=fp)
@@ -175,9 +175,9 @@ class _Run:
         self.cfg = cfg
         self.learner, self.world = build_learner(cfg)
         self.actors = build_team(t.team, self.learner.policy)
-        self.replay = EpisodeReplay(t.replay_episodes)
-        self.explore_rng = stream(t.seed, "explore")
-        self.replay_rng = stream(t.seed, "replay")
+        self.replay = EpisodeReplay(t.optim.replay_episodes)
+        self.explore_rng = stream(t.loop.seed, "explore")
+        self.replay_rng = stream(t.loop.seed, "replay")
         self.noise = ExplorationNoise(self.explore_rng)
         self.lam = float(cfg.scenario.reward.deviation_weight)
         self.done = 0
@@ -217,19 +217,17 @@ def _check_resumable(saved: dict[str, Any], cfg: RunConfig, path: Path) -> None:
         saved = to_dict(from_dict(RunConfig, saved))
     except ConfigError:
         pass
-    a, b = dict(saved), dict(now)
-    a["train"] = {k: v for k, v in a["train"].items() if k != "episodes"}
-    b["train"] = {k: v for k, v in b["train"].items() if k != "episodes"}
-    if a != b:
-        diff = [
-            f"{s}.{k}"
-            for s in b
-            for k in (b[s] if isinstance(b[s], dict) else {})
-            if isinstance(a.get(s), dict) and a[s].get(k) != b[s][k]
-        ]
-        raise ConfigError(
-            f"--resume: the config differs from the one {path} was trained with ({', '.join(diff) or 'sections'})"
-        )
+    diff = [key for key in _differing_keys(saved, now) if key != "train.loop.episodes"]  # a resume may extend a run
+    if diff:
+        raise ConfigError(f"--resume: the config differs from the one {path} was trained with ({', '.join(diff)})")
+
+
+def _differing_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """The dotted keys whose values differ between two config dicts (a section absent from one
+    differs as a whole)."""
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return [] if a == b else [prefix.rstrip(".") or "sections"]
+    return [d for k in {**a, **b} for d in _differing_keys(a.get(k), b.get(k), f"{prefix}{k}.")]
 
 
 def _read_log(path: Path, upto: int) -> list[dict[str, str]]:
@@ -288,8 +286,8 @@ def _train_locked(cfg: RunConfig, run: _Run, out: Path, progress: bool) -> Path:
 
 def set_threads(cfg: RunConfig) -> None:
     """torch's intra-op threads as `train.threads` says (0: leave torch's default)."""
-    if cfg.train.threads > 0:
-        torch.set_num_threads(cfg.train.threads)
+    if cfg.train.loop.threads > 0:
+        torch.set_num_threads(cfg.train.loop.threads)
 
 
 def prepare_run(cfg: RunConfig, out: Path, *, resume: bool) -> _Run:
@@ -339,10 +337,10 @@ def excursion_target(cfg: RunConfig, e0: int) -> tuple[float, float] | None:
     """The point the chunk starting at episode e0 flies an excursion to, or None (its actor
     flies): with probability `train.excursion_share`, uniform over the area, from the stream
     `excursion/<e0>` (stateless, so a resumed run draws the same)."""
-    share = cfg.train.excursion_share
+    share = cfg.train.explore.excursion_share
     if share <= 0:
         return None
-    rng = stream(cfg.train.seed, f"excursion/{e0}")
+    rng = stream(cfg.train.loop.seed, f"excursion/{e0}")
     if rng.random() >= share:
         return None
     a = cfg.scenario.area
@@ -351,8 +349,8 @@ def excursion_target(cfg: RunConfig, e0: int) -> tuple[float, float] | None:
 
 def collect_chunk(run: _Run, chunk: Chunk) -> tuple[EpisodeBatch, EpisodeStats]:
     """Roll out one chunk of `run` (batched sim, or the AEC env) with its own noise stream."""
-    critic_state = run.cfg.train.critic_input == "state"
-    if run.cfg.train.collector == "aec":
+    critic_state = run.cfg.train.nets.reads_state
+    if run.cfg.train.loop.aec:
         return collect_aec(run.world, chunk.actors, chunk.seeds[0], chunk.expl, run.noise, critic_state=critic_state)
     return collect_batched(run.world, chunk.actors, chunk.seeds, chunk.expl, run.noise, critic_state=critic_state)
 
@@ -373,9 +371,9 @@ class RunLoop:
         self.seeds = episode_seeds(cfg)
         self.log_fh = (work / LOG).open("a", newline="")
         self.writer = csv.DictWriter(self.log_fh, fieldnames=LOG_FIELDS)
-        self.tb = _tensorboard(work) if t.tensorboard else None
+        self.tb = _tensorboard(work) if t.loop.tensorboard else None
         self.bar = tqdm(
-            total=t.episodes,
+            total=t.loop.episodes,
             initial=run.done,
             disable=not progress,
             desc=f"train {cfg.method}",
@@ -388,21 +386,21 @@ class RunLoop:
         self.stats_u: dict[str, float] = {key: saved.get(key, float("nan")) for key in UPDATE_COLUMNS}
         self.diag: dict[str, float] = {key: saved.get(key, float("nan")) for key in DIAGNOSTIC_KEYS}
         self.diag_states = (
-            DiagnosticStates.build(run.world, run.learner, seed=t.seed, critic_state=t.critic_input == "state")
-            if t.diagnostics_every
+            DiagnosticStates.build(run.world, run.learner, seed=t.loop.seed, critic_state=t.nets.reads_state)
+            if t.loop.diagnostics_every
             else None
         )
         self.recent_acc: list[float] = []
 
     @property
     def finished(self) -> bool:
-        return self.run.done >= self.cfg.train.episodes
+        return self.run.done >= self.cfg.train.loop.episodes
 
     def plan(self) -> Chunk:
         t, run = self.cfg.train, self.run
         e0 = run.done
-        count = min(t.episodes_per_collect, t.episodes - e0)
-        tau_xi, tau_om, var = t.temperatures(e0)
+        count = min(t.loop.episodes_per_collect, t.loop.episodes - e0)
+        tau_xi, tau_om, var = t.explore.temperatures(e0)
         seeds = [int(s) for s in self.seeds[e0 : e0 + count]]
         actors = run.actors.frozen()
         target = excursion_target(self.cfg, e0)
@@ -439,9 +437,9 @@ class RunLoop:
         update's statistics must be finite. Whether any update ran."""
         t, run = self.cfg.train, self.run
         updated = False
-        for _ in range(chunk.count * t.updates_per_episode):
-            if len(run.replay) >= t.warmup_episodes:
-                batch = run.replay.sample(t.batch_episodes, run.replay_rng)
+        for _ in range(chunk.count * t.optim.updates_per_episode):
+            if len(run.replay) >= t.optim.warmup_episodes:
+                batch = run.replay.sample(t.optim.batch_episodes, run.replay_rng)
                 stats = run.learner.update(batch, run.lam, chunk.expl, fingerprint_of(chunk.e0 + chunk.count - 1))
                 rundir.check_finite_update(stats.as_dict(), run.lam, chunk.e0, guard.last_good, guard.scale)
                 self.stats_u = {key: getattr(stats, key) for key in UPDATE_COLUMNS}
@@ -451,15 +449,15 @@ class RunLoop:
     def dual_step(self, st: EpisodeStats) -> None:
         """The Lagrangian mode's λ ← clip(λ + lr·(d_dev − d_max)/d_max, 0, λ_max) (mean d_dev of the chunk)."""
         t, run = self.cfg.train, self.run
-        if t.constraint == "lagrangian":
+        if t.objective.lagrangian:
             d_max = self.cfg.scenario.reward.d_max_m
             viol = (float(np.mean(st.d_dev_m_B)) - d_max) / d_max
-            run.lam = float(np.clip(run.lam + t.lagrange_lr * viol, 0.0, t.lagrange_max))
+            run.lam = float(np.clip(run.lam + t.objective.lagrange_lr * viol, 0.0, t.objective.lagrange_max))
 
     def check_actors(self, updated: bool, chunk: Chunk, guard: _Guard) -> None:
         """The actors collect next: after a change, λ and every actor parameter must be finite."""
         run = self.run
-        if updated or self.cfg.train.constraint == "lagrangian":
+        if updated or self.cfg.train.objective.lagrangian:
             rundir.check_finite_update({}, run.lam, chunk.e0, guard.last_good, guard.scale)
             actors = {"uav": run.learner.policy.uav, "inference": run.learner.policy.inference}
             rundir.check_finite_parameters(actors, chunk.e0, guard.last_good, guard.scale)
@@ -467,7 +465,7 @@ class RunLoop:
     def diagnose(self, chunk: Chunk) -> None:
         """The learning diagnostics every `diagnostics_every` episodes (and before any training)."""
         t, run = self.cfg.train, self.run
-        if self.diag_states is not None and (chunk.e0 % t.diagnostics_every < chunk.count or run.done == 0):
+        if self.diag_states is not None and (chunk.e0 % t.loop.diagnostics_every < chunk.count or run.done == 0):
             self.diag = diagnose(run.learner, self.diag_states, chunk.expl, fingerprint_of(chunk.e0))
 
     def log(self, chunk: Chunk, st: EpisodeStats) -> None:
@@ -476,7 +474,7 @@ class RunLoop:
         wall = time.perf_counter() - self.t0
         for i in range(chunk.count):
             e = chunk.e0 + i
-            if e % t.log_every == 0 or e == t.episodes - 1:
+            if e % t.loop.log_every == 0 or e == t.loop.episodes - 1:
                 row = self.row(chunk, st, i, wall).as_csv()
                 self.writer.writerow(row)
                 if self.tb is not None:
@@ -528,7 +526,9 @@ class RunLoop:
         """Every `checkpoint_every` episodes and at the end: the log flushed, every parameter
         checked finite (never checkpoint a NaN), the checkpoint written."""
         t, run = self.cfg.train, self.run
-        if (t.checkpoint_every and run.done % t.checkpoint_every < chunk.count) or run.done == t.episodes:
+        if (
+            t.loop.checkpoint_every and run.done % t.loop.checkpoint_every < chunk.count
+        ) or run.done == t.loop.episodes:
             self.log_fh.flush()
             rundir.check_finite_parameters(run.learner.modules(), chunk.e0, guard.last_good, guard.scale)
             run.log_values = {**self.stats_u, **self.diag}
@@ -552,7 +552,7 @@ class RunLoop:
         summary = {
             "method": cfg.method,
             "trained": True,
-            "episodes": t.episodes,
+            "episodes": t.loop.episodes,
             "episodes_this_session": trained,
             "wall_s_this_session": wall,
             "episodes_per_s": trained / wall if wall > 0 else float("nan"),

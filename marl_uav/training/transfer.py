@@ -28,9 +28,10 @@ from marl_uav.training.evaluate import LoadFn, load_run_dir_config
 def transferred_config(cfg: RunConfig, num_gds: int, max_offload: int, heading: str | None = None) -> RunConfig:
     """The run's config at K' = num_gds, U' = max_offload (and with `heading`, that heuristic
     heading in place of the run's); refuses a team that cannot transfer."""
-    if cfg.train.actor_arch != "equivariant":
+    if not cfg.train.nets.equivariant:
         raise ConfigError(
-            f"train.actor_arch: {cfg.train.actor_arch} has K-sized layers; only equivariant actors run at another K"
+            f"train.nets.actor_arch: {cfg.train.nets.actor_arch} has K-sized layers; "
+            "only equivariant actors run at another K"
         )
     if heading == "learned":
         raise ConfigError("transfer heading: expected a heuristic heading (e.g. reference_follower), got learned")

@@ -20,12 +20,8 @@ class SlotIndex:
         n, p = schedule.num_slots, schedule.num_periods
         per = np.array([schedule.period_of(i) for i in range(n)])
         dec = np.array([schedule.decision_slot(j) if schedule.decision_slot(j) is not None else 0 for j in range(p)])
-        active = np.array(
-            [
-                schedule.decision_slot(per[i]) is not None and i >= schedule.decision_slot(per[i])  # type: ignore[operator]
-                for i in range(n)
-            ]
-        )
+        decides = [schedule.decision_slot(per[i]) for i in range(n)]
+        active = np.array([d is not None and i >= d for i, d in enumerate(decides)])
         self.period_N = torch.from_numpy(per).long()
         self.active_N = torch.from_numpy(active.astype(np.float32))
         self.decision_P = torch.from_numpy(dec).long()

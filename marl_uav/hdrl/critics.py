@@ -3,14 +3,16 @@
 The joint relaxed action the critic sees is ã = [θ, ẑ_ξ, ξ ⊙ ẑ_ω] ∈ R^{H + K + K·W}
 (`action_dim`); before a period's decision its inference part is zero. The learner's alone:
 nothing that acts imports this module (the acting networks are `agents.networks`). The per-GD
-factorised critic (ours) is `marl_uav.training.factorised_critic`.
+factorised critic (ours) is `marl_uav.hdrl.factorised_critic`.
 """
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from collections.abc import Sequence
+from typing import TypeVar
 
 import torch
 from torch import nn
@@ -122,6 +124,16 @@ class Critics(nn.Module):
             h = base.unsqueeze(0) + torch.einsum("cdk,dkh->cdh", cand_CDK, per_gd)
             total = total + net[1:](h).squeeze(-1)
         return total
+
+
+M = TypeVar("M", bound=nn.Module)
+
+
+def frozen_copy(net: M) -> M:
+    """A target network: a copy of `net` that no optimiser steps (no gradient)."""
+    target = copy.deepcopy(net)
+    target.requires_grad_(False)
+    return target
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:

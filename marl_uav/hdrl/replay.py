@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import torch
@@ -118,7 +118,7 @@ class EpisodeReplay:
         return self.get(self.sample_indices(count, rng))
 
     # -- checkpointing ------------------------------------------------------------------------------
-    def state_dict(self) -> dict[str, object]:
+    def state_dict(self) -> dict[str, Any]:
         n = self.size
         return {
             "ptr": self.ptr,
@@ -127,10 +127,10 @@ class EpisodeReplay:
             "data": {name: torch.from_numpy(arr[:n].copy()) for name, arr in self.data.items()},
         }
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
-        if int(state["capacity"]) != self.capacity:  # type: ignore[call-overload]
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if int(state["capacity"]) != self.capacity:
             raise ValueError(f"replay capacity {state['capacity']} in the checkpoint, {self.capacity} configured")
-        n = int(state["size"])  # type: ignore[call-overload]
+        n = int(state["size"])
         data = state["data"]
         assert isinstance(data, dict)
         names = {f.name for f in dataclasses.fields(Episodes)}
@@ -139,5 +139,5 @@ class EpisodeReplay:
         self._allocate(rows)
         for name, arr in self.data.items():
             arr[:n] = rows[name]
-        self.ptr = int(state["ptr"])  # type: ignore[call-overload]
+        self.ptr = int(state["ptr"])
         self.size = n
