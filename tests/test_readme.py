@@ -29,10 +29,18 @@ def test_ci_runs_the_readme_test_command() -> None:
     assert '.venv/bin/pip install -q -e ".[dev]"' in ci and "\n.venv/bin/pytest\n" in ci
 
 
+MAX_LINES, MAX_WIDTH = 120, 100
+"""The README's size: lines, and characters a line (tables and links included)."""
+
+
 def test_readme_is_a_front_page() -> None:
     """What it is, the two commands, the env snippet, a headline table, the commands, the docs
-    map: at most 120 lines; the results live in docs/results/ and the README links them."""
-    assert len(README.splitlines()) <= 120, len(README.splitlines())
+    map: at most 120 lines of at most 100 characters (so results are a table, not one long line);
+    the results live in docs/results/ and the README links them."""
+    lines = README.splitlines()
+    assert len(lines) <= MAX_LINES, len(lines)
+    wide = [(i, len(line)) for i, line in enumerate(lines, 1) if len(line) > MAX_WIDTH]
+    assert not wide, f"README lines over {MAX_WIDTH} characters (line, length): {wide}"
     assert "docs/results/summary.md" in README and (ROOT / "docs" / "results" / "summary.md").is_file()
     for link in re.findall(r"\]\((docs/[^)#]+)", README):
         assert (ROOT / link).exists(), link
@@ -48,3 +56,4 @@ def test_readme_command_table_lists_real_subcommands() -> None:
     assert listed, "the README should list the commands"
     assert listed <= set(sub.choices), listed - set(sub.choices)
     assert "probe-ratios" in listed
+
