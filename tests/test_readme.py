@@ -57,3 +57,18 @@ def test_readme_command_table_lists_real_subcommands() -> None:
     assert listed <= set(sub.choices), listed - set(sub.choices)
     assert "probe-ratios" in listed
 
+
+def test_the_docs_type_no_test_counts() -> None:
+    """A test count typed into prose goes stale with the next test; the README's CI line (the
+    last fresh-clone run, dated) is the one place that records one."""
+    import re
+
+    count = re.compile(r"\b\d[\d,]* (passed|failed|skipped|xfailed|tests)\b")
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    typed = [
+        f"{p.relative_to(ROOT)}:{i}"
+        for p in pages
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if count.search(line) and not (p.name == "README.md" and line.startswith("CI: "))
+    ]
+    assert not typed, typed
