@@ -18,6 +18,7 @@ from marl_uav.cli import build_parser
 from marl_uav.experiments import section_v
 from marl_uav.files import TEMP_PREFIX
 from marl_uav.progress import Steps, bars_wanted, is_terminal
+from marl_uav.schema import read_yaml
 from marl_uav.torchio import torch_save_atomic
 from marl_uav.training.config import METHODS, PRESETS, RunConfig
 from marl_uav.training.rundir import log_columns, read_log
@@ -28,8 +29,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_the_methods_are_listed_once() -> None:
-    assert METHODS == ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
+    """`METHODS` is the one list of the paper's methods: distinct, the default team first, one
+    preset each in its order, and the only names the shipped experiment files use."""
+    assert len(set(METHODS)) == len(METHODS) and METHODS[0] == RunConfig().method
     assert tuple(PRESETS) == METHODS  # one preset per method, in the same order
+    experiments = sorted((REPO / "configs" / "experiments").glob("*.yaml"))
+    assert experiments
+    for path in experiments:
+        named = read_yaml(path).get("methods", [])
+        assert set(named) <= set(METHODS), (path.name, sorted(set(named) - set(METHODS)))
     report = {"experiment_config": {"methods": list(reversed(METHODS))}}
     assert section_v._methods(report) == list(METHODS)  # the §V figures list them in that order
     for m in METHODS:
@@ -210,3 +218,4 @@ def test_training_doc_says_what_is() -> None:
     for pattern in (r"\b20\d\d-\d\d-\d\d\b", r"\bused to\b", r"\bAn earlier run\b", r"default since", r", was 0\."):
         assert not re.search(pattern, text), pattern
     assert not re.search(r"\b\d+(\.\d+)? ep/s\b", text)  # throughput figures live in results/perf.md
+

@@ -262,6 +262,7 @@ def test_local_inference_reward_is_the_reward_of_a_period_without_offloading(sce
         res = advance(world, st_, np.zeros(2))  # no decide: nobody offloads
         if res.period_end:
             got.append((res.reward_inference_B, local_inference_reward(world, st_, world.schedule.period_of(res.slot))))
+    assert len(got) == world.schedule.num_periods  # every period ended once: the loop compared something
     for r, b in got:
         np.testing.assert_array_equal(r, b)
 
