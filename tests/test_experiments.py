@@ -117,6 +117,7 @@ def test_sweep_runs_aggregates_and_resumes(tmp_path: Path) -> None:
         run_sweep(exp, out, extra_overrides=["eval.episodes=7"], train_fn=fake_train, load_fn=fake_load, progress=False)
 
 
+@pytest.mark.slow
 def test_sweep_on_a_process_pool_matches_in_process(tmp_path: Path) -> None:
     exp = _exp(methods=("gi",), seeds=(3,), grid=())
     a = run_sweep(exp, tmp_path / "a", train_fn=fake_train, load_fn=fake_load, progress=False)

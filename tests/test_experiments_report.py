@@ -28,6 +28,7 @@ def test_convergence_episode_finds_the_95_percent_point() -> None:
     assert convergence_episode(step) == 1000 + 95 - 1
 
 
+@pytest.mark.slow
 def test_report_adds_the_flight_references_and_the_paper(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     exp = _exp(
         name="paper_fig3",

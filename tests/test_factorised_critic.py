@@ -252,6 +252,7 @@ def _metrics(run: Path) -> dict[str, object]:
     return json.loads((run / "metrics.json").read_text())["training"]  # type: ignore[no-any-return]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "team", [[], ["train.team.inference_net=monolithic"], ["train.team.heading=reference_follower"]]
 )

@@ -78,6 +78,7 @@ def _every_flight(world: World, d_max: float, seeds: list[int]) -> np.ndarray:
     return np.concatenate([ok, _random_flights(world, d_max, 24, 7), found])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("channel", "k", "d_max"),
     [

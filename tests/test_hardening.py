@@ -27,12 +27,18 @@ from .hardening_cases import SCEN, TINY, _nan_critic_loss, aec_snapshot, all_cas
 
 CASES = all_cases()
 CLASSES = sorted({c.cls for c in CASES})
+SLOW_CLASSES = {"limits"}
+"""The classes whose cases train end to end (about a minute): marked `slow`."""
 
 
-@pytest.mark.parametrize("cls", CLASSES)
+@pytest.mark.parametrize("cls", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CLASSES else c for c in CLASSES])
 def test_every_case_of_the_class_gives_its_expected_result(cls: str) -> None:
     wrong = [(c.name, got, c.expect) for c in CASES if c.cls == cls and (got := classify(c)) != c.expect]
     assert not wrong, "\n".join(f"{name}: got {got}, expected {exp}" for name, got, exp in wrong)
+
+
+def test_the_slow_classes_are_case_classes() -> None:
+    assert SLOW_CLASSES <= set(CLASSES), SLOW_CLASSES - set(CLASSES)
 
 
 def _play(env, actions: list) -> list[float]:

@@ -175,6 +175,7 @@ def test_bars_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
     assert bars_wanted(True) is True and bars_wanted(False) is False
 
 
+@pytest.mark.slow
 def test_piped_train_and_evaluate_leave_no_carriage_returns(tmp_path: Path) -> None:
     """The commands as a user pipes them (`… > log 2>&1`): no tqdm redraws in the file, and
     `evaluate` says it is working."""
@@ -219,3 +220,14 @@ def test_training_doc_says_what_is() -> None:
         assert not re.search(pattern, text), pattern
     assert not re.search(r"\b\d+(\.\d+)? ep/s\b", text)  # throughput figures live in results/perf.md
 
+
+def test_the_slow_marker_marks_tests_and_the_quick_loop_is_documented() -> None:
+    """`slow` (declared in pyproject.toml) marks the long end-to-end tests, and docs/training.md
+    shows the quick loop that leaves them out."""
+    import tomllib
+
+    markers = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]["markers"]
+    assert any(m.startswith("slow:") for m in markers)
+    marked = [p.name for p in sorted((REPO / "tests").glob("test_*.py")) if "@pytest.mark.slow" in p.read_text()]
+    assert len(marked) >= 5, marked
+    assert '.venv/bin/pytest -m "not slow"' in " ".join((REPO / "docs" / "training.md").read_text().split())

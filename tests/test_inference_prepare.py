@@ -187,6 +187,7 @@ def test_stem_narrower_than_onednn_handles_trains_without_onednn() -> None:
     assert torch.backends.mkldnn.enabled  # restored
 
 
+@pytest.mark.slow
 def test_narrow_stem_prepare_does_not_crash(tmp_path: Path) -> None:
     """The AVX2 crash's own reproducer (a 4-wide stem, augmented 1-channel batches), in a child
     process under glibc's malloc checker where it exists, so a regression fails this test (by

@@ -92,6 +92,7 @@ def _cli(argv: list[str]) -> tuple[int, str]:
     return rc, err.getvalue()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["train", "train --resume", "run", "sweep", "evaluate"])
 def test_item3_a_second_writer_gets_one_line_at_once_and_a_killed_one_leaves_no_lock(
     tmp_path: Path, command: str
@@ -126,6 +127,7 @@ def test_item3_a_second_writer_gets_one_line_at_once_and_a_killed_one_leaves_no_
     assert not list(tmp_path.rglob("*.lock"))
 
 
+@pytest.mark.slow
 def test_item3_two_trains_started_together_one_wins_the_other_fails_before_any_work(tmp_path: Path) -> None:
     out = tmp_path / "d"
     argv = [sys.executable, "-m", "marl_uav.cli", "train", "--out", str(out), "--no-progress"]
@@ -161,6 +163,7 @@ train(load_run_config(None, sys.argv[2:]), sys.argv[1], progress=False)
 """
 
 
+@pytest.mark.slow
 def test_item5_temp_files_of_killed_checkpoint_writes_are_removed_on_resume_and_only_ours(tmp_path: Path) -> None:
     from marl_uav.files import TEMP_PREFIX
 
@@ -208,6 +211,7 @@ def _alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process tree from /proc")
 def test_item4_killing_the_sweep_kills_its_pool_workers_within_a_second(tmp_path: Path) -> None:
     exp = tmp_path / "exp.yaml"

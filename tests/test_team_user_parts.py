@@ -81,6 +81,7 @@ def test_a_user_router_trains_beside_learned_heading_and_experts_from_python(tmp
     assert _metrics(out3)["training"]["parameter_hash"] != training["parameter_hash"]
 
 
+@pytest.mark.slow
 def test_a_user_router_trains_and_evaluates_from_the_cli(tmp_path: Path) -> None:
     out = tmp_path / "cli"
     sets = [a for s in [*TINY, *_team(PATH, offset=2)] for a in ("--set", s)]

@@ -13,6 +13,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import pytest
+
 from marl_uav.evaluation import evaluate_team, evaluation_world, reference_points
 from marl_uav.evaluation.compare import heuristic_teams
 from marl_uav.training.config import load_run_config
@@ -45,6 +47,7 @@ BUDGET = [
 ]
 
 
+@pytest.mark.slow
 def test_hdrl_moe_learns_to_beat_local_only_and_random(tmp_path: Path) -> None:
     cfg = load_run_config(None, [*SCENARIO, *BUDGET])
     t0 = time.perf_counter()

@@ -81,6 +81,7 @@ def _cfgs(case: str) -> list[Any]:
     return _members(extra, per)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_members_are_bit_identical_to_their_single_runs(tmp_path: Path, case: str) -> None:
     cfgs = _cfgs(case)
@@ -111,6 +112,7 @@ print(json.dumps({k: [[_hash(d), _log(d)] for d in v] for k, v in (("threaded", 
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["hdrl_moe", "lagrangian_dmax_schedule"])
 def test_members_updated_on_threads_are_bit_identical(tmp_path: Path, case: str) -> None:
     """In a fresh process, as `marl-uav sweep --population` runs: inside a long test process on an
@@ -145,6 +147,7 @@ class _Killed(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_killed_population_resumes_bit_identical(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     cfgs = _members(["train.constraint=lagrangian"], SEEDS)
     whole = [_hash(d) for d in train_population(cfgs, [tmp_path / f"w{i}" for i in range(3)], progress=False)]
@@ -171,6 +174,7 @@ def test_killed_population_resumes_bit_identical(tmp_path: Path, monkeypatch: py
         assert [int(r[0]) for r in _log(d)[1:]] == list(range(10))
 
 
+@pytest.mark.slow
 def test_members_resumed_at_different_episodes(tmp_path: Path) -> None:
     """One member already done, one half-way, one new: each ends as its single run."""
     cfgs = _members([], SEEDS)
@@ -293,6 +297,7 @@ def test_population_groups() -> None:
         population_groups(specs, max_members=0)
 
 
+@pytest.mark.slow
 def test_sweep_population_writes_the_single_runs_records(tmp_path: Path) -> None:
     exp = _exp()
     run_sweep(exp, tmp_path / "plain", progress=False)
