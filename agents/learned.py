@@ -72,7 +72,7 @@ def _softmax(x: np.ndarray, tau: float) -> np.ndarray:
 
 def relaxed_top_k_np(scores: np.ndarray, k: int, tau: float) -> np.ndarray:
     """numpy spelling of `marl_uav.training.relax.relaxed_top_k` (successive softmax; the collector's
-    relaxed ẑ_ξ under `train.relaxation = relaxed_topk`), float64."""
+    relaxed ẑ_ξ where the run's `Policy.relaxation` is `relaxed_topk`: our update path), float64."""
     s = np.asarray(scores, dtype=np.float64)
     alpha = np.zeros_like(s)
     out = np.zeros_like(s)
