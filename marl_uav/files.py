@@ -4,10 +4,16 @@ so a crash or a kill never leaves half a file (the rename is atomic on one files
 A temporary file is named `.marl_uav-tmp.<target name>.<random><suffix>` (`TEMP_PREFIX`): a
 `kill -9` between the write and the rename leaves it behind, and `remove_temp_files(folder)` —
 which `train --resume` runs under the run directory's lock — removes exactly those names, never
-a file this project did not write."""
+a file this project did not write.
+
+JSON is written one way, `write_json` (text: `json_text`), with one rule for what JSON cannot
+hold: a NaN or infinite float is written as `null` (not measured), so every file parses with any
+JSON reader; numpy and torch scalars are written as the numbers they hold."""
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import tempfile
 from collections.abc import Callable
@@ -53,3 +59,31 @@ def remove_temp_files(folder: str | Path) -> list[Path]:
     for p in gone:
         p.unlink(missing_ok=True)
     return gone
+
+
+def json_value(value: Any) -> Any:
+    """`value` with the JSON rule applied: a non-finite float → None, a scalar with `.item()`
+    (numpy, torch) → the Python number it holds, tuples → lists; mappings and lists recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, (str, int)):
+        return value
+    if isinstance(value, dict):
+        return {k: json_value(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_value(v) for v in value]
+    if hasattr(value, "item"):
+        return json_value(value.item())
+    raise TypeError(f"cannot write a {type(value).__name__} as JSON")
+
+
+def json_text(data: Any, *, compact: bool = False) -> str:
+    """`data` as JSON text ending in a newline (`json_value`'s rule), indented by 2, or with no
+    white space at all if `compact` (the committed reports: read by the notebook, not people)."""
+    layout: dict[str, Any] = {"separators": (",", ":")} if compact else {"indent": 2}
+    return json.dumps(json_value(data), allow_nan=False, **layout) + "\n"
+
+
+def write_json(path: str | Path, data: Any, *, compact: bool = False) -> Path:
+    """`json_text(data)` into `path`, atomically: the one JSON writer."""
+    return write_text_atomic(path, json_text(data, compact=compact))

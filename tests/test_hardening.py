@@ -17,10 +17,10 @@ import torch
 import marl_uav
 from marl_uav.cli import main
 from marl_uav.training import trainer as trainer_mod
-from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS, load_checkpoint
+from marl_uav.training.checkpoint import load_checkpoint
 from marl_uav.training.config import load_run_config
 from marl_uav.training.learner import Learner
-from marl_uav.training.rundir import NonFiniteError, staging_path
+from marl_uav.training.rundir import CHECKPOINT, PREVIOUS, NonFiniteError, staging_path
 from marl_uav.training.trainer import train
 
 from .hardening_cases import SCEN, TINY, _nan_critic_loss, aec_snapshot, all_cases, classify, sets

@@ -231,3 +231,128 @@ def test_the_slow_marker_marks_tests_and_the_quick_loop_is_documented() -> None:
     marked = [p.name for p in sorted((REPO / "tests").glob("test_*.py")) if "@pytest.mark.slow" in p.read_text()]
     assert len(marked) >= 5, marked
     assert '.venv/bin/pytest -m "not slow"' in " ".join((REPO / "docs" / "training.md").read_text().split())
+
+
+RUN_DIR_NAMES = ("config.yaml", "log.csv", "metrics.json", "checkpoint.pt", "checkpoint.prev.pt", "policy.pt")
+"""The files of a training run directory, as they stand on disk (a test pins the format)."""
+OTHER_DIRECTORIES = {
+    "marl_uav/inference/train.py": {"checkpoint.pt"},  # `marl-uav prepare`'s work directory, not a run's
+}
+
+
+def _source_files() -> list[Path]:
+    return sorted(p for pkg in ("marl_uav", "agents") for p in (REPO / pkg).rglob("*.py"))
+
+
+def test_the_run_directory_names_are_spelled_once() -> None:
+    """Every run-directory file name stands as a string in `marl_uav.training.rundir` only; the
+    rest of the house imports it from there (docstrings may name the files)."""
+    import ast
+
+    from marl_uav.training import rundir
+
+    assert {rundir.CONFIG, rundir.LOG, rundir.METRICS, rundir.CHECKPOINT, rundir.PREVIOUS, rundir.POLICY} == set(
+        RUN_DIR_NAMES
+    )
+    spelled = []
+    for path in _source_files():
+        rel = path.relative_to(REPO).as_posix()
+        if rel == "marl_uav/training/rundir.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and node.value in RUN_DIR_NAMES:
+                if node.value not in OTHER_DIRECTORIES.get(rel, set()):
+                    spelled.append(f"{rel}:{node.lineno} {node.value!r}")
+    assert not spelled, spelled
+
+
+def test_json_is_written_one_way() -> None:
+    """No module writes `json.dumps(...)` text to a file itself, passes its own NaN rule
+    (`allow_nan`, `default=float`) or calls the older `schema.write_json_atomic`: every JSON file
+    goes through `marl_uav.files.write_json`."""
+    import ast
+
+    def name(func: ast.expr) -> str:
+        return func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+
+    found = []
+    for path in _source_files():
+        rel = path.relative_to(REPO).as_posix()
+        if rel in ("marl_uav/files.py", "marl_uav/schema.py"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Call):
+                continue
+            fn = name(node.func)
+            if fn == "write_json_atomic":
+                found.append(f"{rel}:{node.lineno} write_json_atomic")
+            if fn in ("dump", "dumps") and any(k.arg in ("allow_nan", "default") for k in node.keywords):
+                if not any(k.arg == "default" and name(k.value) == "str" for k in node.keywords):  # a hash key
+                    found.append(f"{rel}:{node.lineno} json.{fn} with its own NaN rule")
+            if fn in ("write_text_atomic", "write_text") and any(
+                isinstance(sub, ast.Call) and name(sub.func) == "dumps" for arg in node.args for sub in ast.walk(arg)
+            ):
+                found.append(f"{rel}:{node.lineno} JSON text written by hand")
+    assert not found, found
+
+
+def test_write_json_writes_nan_as_null_and_numbers_as_they_are(tmp_path: Path) -> None:
+    import json
+
+    from marl_uav.files import json_text, write_json
+
+    data = {
+        "nan": float("nan"),
+        "inf": [float("-inf")],
+        "f32": np.float32(0.5),
+        "i64": np.int64(3),
+        "t": torch.tensor(2.0),
+    }
+    path = write_json(tmp_path / "sub" / "x.json", data)
+    assert json.loads(path.read_text()) == {"nan": None, "inf": [None], "f32": 0.5, "i64": 3, "t": 2.0}
+    assert path.read_text().endswith("}\n") and "NaN" not in path.read_text()
+    assert json_text({"a": [1, 2]}, compact=True) == '{"a":[1,2]}\n'
+    with pytest.raises(TypeError):
+        write_json(path, {"bad": object()})
+    assert json.loads(path.read_text())["i64"] == 3  # the failed write left the file as it was
+
+
+def test_rewriting_the_committed_results_changes_no_byte() -> None:
+    """The reports (`marl-uav report`: compact) and the bench figures (`marl-uav bench --json`)
+    committed under docs/results are exactly what `write_json` writes of what they hold."""
+    import json
+
+    from marl_uav.files import json_text
+
+    results = REPO / "docs" / "results"
+    reports = [p for p in sorted(results.glob("*.json")) if '"groups":' in p.read_text()[:100_000]]
+    assert reports
+    for path in reports:
+        text = path.read_text()
+        if text.startswith("{\n"):  # written before the reports were compact: indented
+            assert json_text(json.loads(text)) == text, path.name
+        else:
+            assert json_text(json.loads(text), compact=True) == text, path.name
+    bench = results / "bench.json"
+    assert json_text(json.loads(bench.read_text())) == bench.read_text()
+
+
+def test_metrics_json_has_one_reader(tmp_path: Path) -> None:
+    """`rundir.read_metrics`: {} for a run without the file, the training summary typed (null → NaN),
+    a torn file a ConfigError naming it."""
+    from marl_uav.files import write_json
+    from marl_uav.schema import ConfigError
+    from marl_uav.training.rundir import METRICS, read_metrics
+
+    assert read_metrics(tmp_path).data == {} and not read_metrics(tmp_path).trained
+    summary = {"trained": True, "episodes_per_s": float("nan"), "last100_reward": -1.5, "parameter_hash": "ab"}
+    write_json(tmp_path / METRICS, {"training": summary, "evaluation": {"episodes": 4}})
+    metrics = read_metrics(tmp_path)
+    assert metrics.trained and np.isnan(metrics.episodes_per_s)
+    assert metrics.last100 == {"last100_reward": -1.5} and metrics.data["evaluation"] == {"episodes": 4}
+    (tmp_path / METRICS).write_text('{"training": {"trai')
+    with pytest.raises(ConfigError, match="metrics.json: not valid JSON"):
+        read_metrics(tmp_path)
+    (tmp_path / METRICS).write_text("[1, 2]")
+    with pytest.raises(ConfigError, match="expected a JSON object"):
+        read_metrics(tmp_path)

@@ -15,9 +15,9 @@ from agents.learned import ExplorationNoise
 from marl_uav.schema import ConfigError
 from marl_uav.sim.rng import stream
 from marl_uav.training import trainer as trainer_mod
-from marl_uav.training.checkpoint import CHECKPOINT
 from marl_uav.training.collector import Exploration, collect_batched
 from marl_uav.training.config import load_run_config
+from marl_uav.training.rundir import CHECKPOINT
 from marl_uav.training.trainer import _Run, train
 
 from .conftest import TINY_RUN_SCENARIO

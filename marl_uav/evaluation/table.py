@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeGuard
 
 from marl_uav.evaluation.bounds import headroom
-from marl_uav.schema import write_json_atomic
+from marl_uav.files import write_json
 
 RowKind = Literal["method", "bound"]
 
@@ -162,4 +162,4 @@ class ComparisonTable:
 
     def write_json(self, path: str | Path) -> Path:
         """Write `to_dict()` as JSON (write-then-rename: a crash never leaves half a file)."""
-        return write_json_atomic(Path(path), self.to_dict())
+        return write_json(Path(path), self.to_dict())

@@ -10,6 +10,7 @@ from typing import Any
 from marl_uav.envs.render import gd_label
 from marl_uav.schema import ConfigError
 from marl_uav.training.plots import plot_training_curve
+from marl_uav.training.rundir import LOG, METRICS
 
 
 def _pyplot() -> Any:
@@ -25,7 +26,7 @@ def load_results(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if path.is_dir():
         path = path / "results.json"
-    if path.name == "metrics.json" or (path.parent / "log.csv").is_file():
+    if path.name == METRICS or (path.parent / LOG).is_file():
         raise ConfigError(
             f"{path}: this is a training run's file, not a sweep's results.json; "
             f"plot the run directory instead: marl-uav plot {path.parent}"
@@ -121,9 +122,9 @@ def success_per_gd(data: dict[str, Any], out: Path, group: str | None = None) ->
 def run_logs(path: Path) -> dict[str, Path]:
     """The training logs a directory holds: a run's own `log.csv`, or (a `marl-uav run`
     directory) each method subdirectory's, by method name; empty for anything else."""
-    if (path / "log.csv").is_file():
-        return {path.name: path / "log.csv"}
-    return {d.name: d / "log.csv" for d in sorted(path.iterdir()) if (d / "log.csv").is_file()} if path.is_dir() else {}
+    if (path / LOG).is_file():
+        return {path.name: path / LOG}
+    return {d.name: d / LOG for d in sorted(path.iterdir()) if (d / LOG).is_file()} if path.is_dir() else {}
 
 
 def plot(

@@ -53,9 +53,9 @@ from marl_uav.experiments.runner import (
     grid_label,
     group_tables,
 )
-from marl_uav.files import write_text_atomic
-from marl_uav.schema import from_dict, read_yaml, to_dict, write_json_atomic
-from marl_uav.training.rundir import log_columns
+from marl_uav.files import write_json, write_text_atomic
+from marl_uav.schema import from_dict, read_yaml, to_dict
+from marl_uav.training.rundir import LOG, log_columns, read_metrics
 
 CACHE = "report_cache.json"
 AGGREGATE_KEYS = (
@@ -86,7 +86,7 @@ _GROUP_KEYS = ("fixed_flights", "expected_accuracy", "wall_s")
 
 
 def _log(train_dir: Path) -> dict[str, np.ndarray] | None:
-    return log_columns(train_dir / "log.csv", ("episode", "reward", "accuracy")) or None
+    return log_columns(train_dir / LOG, ("episode", "reward", "accuracy")) or None
 
 
 def _binned(x: np.ndarray) -> list[float]:
@@ -102,11 +102,10 @@ def run_extras(run_dir: Path, seed: int) -> dict[str, Any]:
     if log is not None and len(log["episode"]) == int(log["episode"][-1]) + 1:  # one row per episode
         out["curve"] = {"bin": BIN, "reward": _binned(log["reward"]), "accuracy": _binned(log["accuracy"])}
         out["convergence_episode"] = convergence_episode(log["reward"])
-    summary = run_dir / "train" / "metrics.json"
-    if summary.is_file():  # the learning diagnostics over the last 100 training episodes
-        training = json.loads(summary.read_text()).get("training", {})
+    metrics = read_metrics(run_dir / "train")
+    if metrics.data:  # the learning diagnostics over the last 100 training episodes
         keep = ("wall_s_this_session", "parameter_hash")
-        out["training"] = {k: v for k, v in training.items() if k.startswith("last100_") or k in keep}
+        out["training"] = {k: v for k, v in metrics.training.items() if k in metrics.last100 or k in keep}
     traj = run_dir / TRAJECTORIES
     if seed == 0 and traj.is_file():
         with np.load(traj) as z:
@@ -171,7 +170,7 @@ def flight_references_of(records: list[dict[str, Any]], sweep_dir: Path, *, comp
         label = rec["group"]
         if label not in out:
             out[label] = _cached_rows(cache, rec["config"]["scenario"], rec["config"]["eval"], compute)
-            write_json_atomic(cache_path, cache)
+            write_json(cache_path, cache)
     return out
 
 
@@ -489,7 +488,7 @@ def write_report(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{data['experiment']}.json"  # compact: the notebook reads it, people read the .md
-    write_text_atomic(path, json.dumps(data, separators=(",", ":"), allow_nan=False) + "\n")
+    write_json(path, data, compact=True)
     write_text_atomic(out / f"{data['experiment']}.md", report_markdown(data))
     return path
 
@@ -525,7 +524,7 @@ def refresh_flight_references(
         plain = to_dict(cfg)
         refs = _cached_rows(cache, plain["scenario"], plain["eval"], True)
         if cache_file is not None:
-            write_json_atomic(cache_file, cache)
+            write_json(cache_file, cache)
         g.pop("trajectory_bound", None)
         rows = [r for r in g["table"]["rows"] if r["name"] not in old]
         md = g["markdown"]
@@ -543,6 +542,6 @@ def refresh_flight_references(
             lines += [ln for ln in table.to_markdown().split("\n")[2:] if ln]
         g["table"]["rows"] = rows
         g["markdown"] = "\n".join(lines) + md[len(md.rstrip("\n")) :]
-    write_text_atomic(path, json.dumps(data, separators=(",", ":"), allow_nan=False) + "\n")
+    write_json(path, data, compact=True)
     write_text_atomic(path.with_suffix(".md"), report_markdown(data))
     return path

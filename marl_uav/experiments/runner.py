@@ -45,14 +45,15 @@ from marl_uav.evaluation.bounds import with_headroom
 from marl_uav.evaluation.table import ComparisonTable
 from marl_uav.experiments.config import ExperimentConfig
 from marl_uav.experiments.ray_backend import SweepFailed, run_ray
-from marl_uav.files import atomic_write, remove_temp_files, write_text_atomic
+from marl_uav.files import atomic_write, remove_temp_files, write_json, write_text_atomic
 from marl_uav.locks import dir_lock
 from marl_uav.machine import machine
 from marl_uav.outputs import check_creatable, removed_on_failure
-from marl_uav.schema import ConfigError, dump_yaml, to_dict, write_json_atomic
+from marl_uav.schema import ConfigError, dump_yaml, to_dict
 from marl_uav.training.config import PRESETS, load_run_config
 from marl_uav.training.evaluate import LoadFn, evaluate_run, load_policy
 from marl_uav.training.population import MEMBER_FIELDS, flat_config, train_population
+from marl_uav.training.rundir import CHECKPOINT, PREVIOUS
 from marl_uav.training.trainer import train
 
 RESULT = "result.json"
@@ -60,7 +61,7 @@ RESULTS_JSON = "results.json"
 RESULTS_MD = "results.md"
 TRAJECTORIES = "trajectories.npz"
 BOUND_ROWS = ("local_only", "genie_reference_path", "greedy_reference_path", "bayes_foresight", "genie", "ceiling")
-KEEP = (RESULT, "checkpoint.pt", "checkpoint.prev.pt")
+KEEP = (RESULT, CHECKPOINT, PREVIOUS)
 """Files that make a failed sweep's directory worth keeping: a finished run, a resumable training."""
 
 TrainFn = Callable[..., Path]
@@ -207,7 +208,7 @@ def _run_one(
             tmp, policy=ev.result.trajectories_BN2, reference=world.ref_xy_N2, gd_xy=world.gd_xy_K2
         ),
     )
-    write_json_atomic(done, record)
+    write_json(done, record)
     return record
 
 
@@ -478,7 +479,7 @@ def write_results(
             {k: r[k] for k in ("run_id", "method", "seed", "group", "grid", "metrics", "bounds")} for r in records
         ],
     }
-    path = write_json_atomic(sweep_dir / RESULTS_JSON, data)
+    path = write_json(sweep_dir / RESULTS_JSON, data)
     md = [f"# {exp.name}", "", exp.description, ""]
     if command:
         md += ["Reproduce with:", "", f"    {command}", ""]

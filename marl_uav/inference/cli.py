@@ -215,8 +215,8 @@ def _ratio_list(text: str, what: str) -> list[float]:
 
 
 def _probe(args: argparse.Namespace) -> int:
+    from marl_uav.files import write_json
     from marl_uav.inference.probe import DEFAULT_GRID, format_report, probe_ratios
-    from marl_uav.schema import write_json_atomic
 
     grid = _ratio_list(args.grid, "--grid") if args.grid else list(DEFAULT_GRID)
     retrain = [_ratio_list(r, "--retrain") for r in args.retrain]
@@ -226,6 +226,6 @@ def _probe(args: argparse.Namespace) -> int:
         print(f"marl-uav probe-ratios: error: {exc}", file=sys.stderr)
         return 2
     if args.out:
-        write_json_atomic(Path(args.out), report)
+        write_json(Path(args.out), report)
     print(json.dumps(report, indent=2) if args.json else format_report(report))
     return 0

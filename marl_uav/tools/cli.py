@@ -7,7 +7,6 @@ runs.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 from datetime import datetime, timezone
@@ -133,7 +132,7 @@ def _bench_command(args: argparse.Namespace) -> str:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from marl_uav.files import write_text_atomic
+    from marl_uav.files import write_json, write_text_atomic
     from marl_uav.timing import DEFAULT_OVERRIDES, BenchOptions, format_rows
     from marl_uav.tools.bench import bench_payload, load_average, perf_markdown, run
 
@@ -157,7 +156,7 @@ def _bench(args: argparse.Namespace) -> int:
         options, rows, command=_bench_command(args), note=args.note, started_utc=started, load_before=before
     )
     if args.json:
-        write_text_atomic(Path(args.json), json.dumps(payload, indent=2) + "\n")
+        write_json(Path(args.json), payload)
     if args.markdown:
         md = Path(args.markdown)
         link = os.path.relpath(Path(args.json).resolve(), md.resolve().parent)

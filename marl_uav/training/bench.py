@@ -33,7 +33,7 @@ from marl_uav.timing import BenchOptions, Row
 from marl_uav.training.collector import Exploration, collect_batched
 from marl_uav.training.config import RunConfig, load_run_config
 from marl_uav.training.population import train_population
-from marl_uav.training.rundir import read_log
+from marl_uav.training.rundir import LOG, read_log
 from marl_uav.training.trainer import _Run, episode_seeds, fingerprint_of, train, with_fingerprint
 
 
@@ -139,7 +139,7 @@ def train_full_section(options: BenchOptions, extra: tuple[str, ...] = ()) -> li
 
 def _steady_rate(run_dir: Path, after: int) -> float:
     """Episodes/s of one run after episode `after` (from log.csv's wall_s column)."""
-    rows = [r for r in read_log(run_dir / "log.csv") if int(float(r["episode"])) >= after]
+    rows = [r for r in read_log(run_dir / LOG) if int(float(r["episode"])) >= after]
     if len(rows) < 2:
         return float("nan")
     de = float(rows[-1]["episode"]) - float(rows[0]["episode"])

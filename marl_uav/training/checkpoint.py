@@ -4,7 +4,7 @@ A checkpoint is everything needed to continue bit-identically (CPU): networks, t
 optimisers, the replay, the RNG streams (numpy exploration and replay generators, the torch
 actor-noise generator), the episode counter (annealing is a function of it) and λ. It holds only
 tensors and plain Python values, so `torch.load(path, weights_only=True)` reads it. Files are
-written atomically (`marl_uav.torchio.torch_save_atomic`), so a kill never leaves half a checkpoint; the
+written atomically (`rundir.save_checkpoint`), so a kill never leaves half a checkpoint; the
 previous checkpoint is kept beside the latest (`checkpoint.prev.pt`), and a latest that cannot be
 read (truncated, damaged) falls back to it.
 
@@ -16,7 +16,6 @@ unpickler raises `CheckpointError` naming the file (never torch's advice to load
 
 from __future__ import annotations
 
-import os
 import pickle
 import sys
 import warnings
@@ -25,13 +24,8 @@ from typing import Any
 
 import torch
 
-from marl_uav.torchio import torch_save_atomic
+from marl_uav.training.rundir import CHECKPOINT, PREVIOUS
 
-CHECKPOINT = "checkpoint.pt"
-PREVIOUS = "checkpoint.prev.pt"
-"""The checkpoint before the latest (the fallback when the latest cannot be read)."""
-POLICY = "policy.pt"
-CONFIG = "config.yaml"
 FORMAT_VERSION = 1
 
 
@@ -68,15 +62,6 @@ def read_torch_file(path: Path, what: str) -> dict[str, Any]:
     if not isinstance(state, dict):
         raise CheckpointError(f"{what} {path}: expected a dict of tensors, got {type(state).__name__}")
     return state
-
-
-def save_checkpoint(state: dict[str, Any], run_dir: Path) -> None:
-    """Write the latest checkpoint, keeping the one before it as `checkpoint.prev.pt` (a kill
-    between the two steps leaves only the previous one, which `load_latest_checkpoint` uses)."""
-    latest = run_dir / CHECKPOINT
-    if latest.is_file():
-        os.replace(latest, run_dir / PREVIOUS)
-    torch_save_atomic(state, latest)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -17,7 +17,6 @@ Each subcommand returns an exit code; ConfigError / TableError become clean erro
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -130,21 +129,22 @@ def _config(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     from marl_uav.training.config import load_run_config
-    from marl_uav.training.trainer import METRICS, train
+    from marl_uav.training.rundir import read_metrics
+    from marl_uav.training.trainer import train
 
     if args.seeds is not None:
         return _train_population(args)
     cfg = load_run_config(args.config, args.overrides)
     out = train(cfg, args.out, resume=args.resume, progress=bars_wanted(not args.no_progress))
-    summary = json.loads((out / METRICS).read_text())["training"]
-    if not summary["trained"]:
+    summary = read_metrics(out)
+    if not summary.trained:
         print(
             f"{cfg.method} has no learned part: nothing to train → {out} (evaluate it with `marl-uav evaluate {out}`)"
         )
         return 0
     print(
         f"trained {cfg.method} for {cfg.train.episodes} episodes → {out} "
-        f"({summary['episodes_per_s']:.1f} episodes/s this session)"
+        f"({summary.episodes_per_s:.1f} episodes/s this session)"
     )
     return 0
 
@@ -184,11 +184,13 @@ def _train_population(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from marl_uav.evaluation import ComparisonTable
+    from marl_uav.files import json_text
     from marl_uav.locks import dir_lock
     from marl_uav.schema import ConfigError
     from marl_uav.training.evaluate import EVALUATE_STEPS, evaluate_run
     from marl_uav.training.part_swap import part_report
-    from marl_uav.training.trainer import METRICS, merge_metrics
+    from marl_uav.training.rundir import METRICS
+    from marl_uav.training.trainer import merge_metrics
 
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
@@ -204,7 +206,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     finally:
         steps.close()
     if args.json:
-        print(json.dumps(ev, indent=2, default=float))
+        print(json_text(ev), end="")
         return 0
     table = ComparisonTable(title=f"{args.run_dir} on {ev['episodes']} test episodes")
     table.add(ev["method"], ev["metrics"])
@@ -240,8 +242,8 @@ def parts_text(parts: dict[str, Any]) -> str:
 def _run(args: argparse.Namespace) -> int:
     from marl_uav.locks import dir_lock
     from marl_uav.outputs import removed_on_failure
-    from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS
     from marl_uav.training.config import load_run_config
+    from marl_uav.training.rundir import CHECKPOINT, COMPARISON, METRICS, PREVIOUS, TRAINING_CURVE, TRAJECTORIES
 
     cfg = load_run_config(args.config, args.overrides)
     out = args.out or Path("runs") / time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
@@ -251,7 +253,7 @@ def _run(args: argparse.Namespace) -> int:
     ):  # a failed run leaves only resumable trainings
         result = main_job(cfg, out, resume=args.resume, progress=bars_wanted(not args.no_progress))
     print(result["markdown"])
-    print(f"results in {out}: metrics.json, comparison.md, trajectories.png, training_curve.png")
+    print(f"results in {out}: {METRICS}, {COMPARISON}, {TRAJECTORIES}, {TRAINING_CURVE}")
     return 0
 
 
@@ -261,12 +263,12 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     episodes, write the table and the plots."""
     from marl_uav.evaluation import ComparisonTable, evaluate_team, evaluation_world, reference_points, with_headroom
     from marl_uav.evaluation.compare import heuristic_teams
-    from marl_uav.files import write_text_atomic
+    from marl_uav.files import write_json, write_text_atomic
     from marl_uav.outputs import check_creatable
-    from marl_uav.schema import write_json_atomic
     from marl_uav.training.evaluate import evaluate_run
     from marl_uav.training.plots import plot_training_curve, plot_trajectories
-    from marl_uav.training.trainer import LOG, METRICS, train
+    from marl_uav.training.rundir import COMPARISON, CONFIG, LOG, METRICS, TRAINING_CURVE, TRAJECTORIES, read_metrics
+    from marl_uav.training.trainer import train
 
     out = Path(out)
     check_creatable(out)
@@ -276,7 +278,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
         evaluation_world(cfg.with_method(method).scenario, cfg.eval)
     bounds = reference_points(base_world, episodes=ep, seed=seed)
     out.mkdir(parents=True, exist_ok=True)
-    dump_yaml(cfg, out / "config.yaml")
+    dump_yaml(cfg, out / CONFIG)
     table = ComparisonTable(
         title=f"{ep} test episodes, K = {cfg.scenario.num_gds}, U = "
         f"{cfg.scenario.offload.max_offload}, d_max = {cfg.scenario.reward.d_max_m:.0f} m, "
@@ -291,7 +293,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
         own = ev.bounds["genie_policy_path"]
         table.add(method, ev.metrics)
         table.add(f"genie_policy_path:{method}", with_headroom(own.metrics, bounds), kind="bound")
-        training = json.loads((run_dir / METRICS).read_text()).get("training", {})
+        training = read_metrics(run_dir).training
         methods[method] = {
             "metrics": ev.metrics,
             "genie_policy_path": own.metrics,
@@ -308,8 +310,8 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     for name in ("local_only", "genie_reference_path", "genie", "ceiling"):
         table.add(name, with_headroom(bounds[name].metrics, bounds), kind="bound")
     markdown = table.to_markdown()
-    write_text_atomic(out / "comparison.md", markdown)
-    write_json_atomic(
+    write_text_atomic(out / COMPARISON, markdown)
+    write_json(
         out / METRICS,
         {
             "table": table.to_dict(),
@@ -321,8 +323,8 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
         base_world,
         trajectories,
         labels,
-        out / "trajectories.png",
+        out / TRAJECTORIES,
         title="first test episode: flown paths vs the reference path",
     )
-    plot_training_curve(out / "unused", out / "training_curve.png", logs=logs, title="training curves")
+    plot_training_curve(out / "unused", out / TRAINING_CURVE, logs=logs, title="training curves")
     return {"markdown": markdown, "out": out}

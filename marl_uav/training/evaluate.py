@@ -15,7 +15,6 @@ run` and `marl-uav sweep`.
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,18 +27,9 @@ from marl_uav.evaluation.metrics import EvalResult, eval_episode_seeds, evaluate
 from marl_uav.schema import ConfigError, from_dict, read_yaml
 from marl_uav.sim.world import World
 from marl_uav.training.build import build_policy_for
-from marl_uav.training.checkpoint import (
-    CHECKPOINT,
-    CONFIG,
-    POLICY,
-    PREVIOUS,
-    CheckpointError,
-    first_line,
-    load_latest_checkpoint,
-    read_torch_file,
-)
+from marl_uav.training.checkpoint import CheckpointError, first_line, load_latest_checkpoint, read_torch_file
 from marl_uav.training.config import RunConfig, upgrade_saved_config
-from marl_uav.training.trainer import METRICS
+from marl_uav.training.rundir import CHECKPOINT, CONFIG, POLICY, PREVIOUS, RunMetrics, read_metrics
 
 LoadFn = Callable[[Path], tuple[Any, Any]]
 """`load_policy(run_dir) -> (RunConfig, TeamPolicy)`."""
@@ -108,8 +98,8 @@ class RunEvaluation:
     """The scenario's reference points and `genie_policy_path` (the genie on this team's paths)."""
     episodes: int
     seed: int
-    training: dict[str, Any] = field(default_factory=dict)
-    """The run's `training` summary from metrics.json (empty when there is none)."""
+    run_metrics: RunMetrics = field(default_factory=RunMetrics)
+    """The run's metrics.json (empty when there is none or it cannot be read)."""
 
     @property
     def metrics(self) -> dict[str, Any]:
@@ -125,7 +115,7 @@ class RunEvaluation:
             "metrics": self.metrics,
             "bounds": {name: b.metrics for name, b in self.bounds.items()},
             # The learning diagnostics over the run's last 100 training episodes (docs/training.md).
-            "learning_diagnostics": {k: v for k, v in self.training.items() if k.startswith("last100_")},
+            "learning_diagnostics": self.run_metrics.last100,
         }
 
 
@@ -157,15 +147,13 @@ def evaluate_run(
         shared = reference_points(world, episodes=n, seed=seed, on_row=step)
     own = genie_on_paths(world, res.trajectories_BN2, eval_episode_seeds(seed, n), seed)
     step("genie_policy_path")
-    return RunEvaluation(cfg, world, res, {**shared, "genie_policy_path": own}, n, seed, _training(Path(run_dir)))
+    return RunEvaluation(cfg, world, res, {**shared, "genie_policy_path": own}, n, seed, _run_metrics(Path(run_dir)))
 
 
-def _training(run_dir: Path) -> dict[str, Any]:
-    """The `training` summary of run_dir/metrics.json; {} when it is missing or unreadable (a torn
-    file is reported by the write that follows an evaluation, `trainer.merge_metrics`)."""
+def _run_metrics(run_dir: Path) -> RunMetrics:
+    """run_dir/metrics.json; empty when it is missing or unreadable (a torn file is reported by the
+    write that follows an evaluation, `trainer.merge_metrics`)."""
     try:
-        data = json.loads((run_dir / METRICS).read_text())
-    except (OSError, ValueError):
-        return {}
-    training = data.get("training", {}) if isinstance(data, dict) else {}
-    return training if isinstance(training, dict) else {}
+        return read_metrics(run_dir)
+    except ConfigError:
+        return RunMetrics()

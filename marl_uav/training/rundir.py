@@ -13,16 +13,22 @@ the guard that stops a run whose numbers turned non-finite.
 * `check_finite_update` / `check_finite_parameters`: a non-finite loss, λ or network parameter
   raises `NonFiniteError` naming what and where, before it reaches a checkpoint or the sim.
 
+* The names of a run directory's files (`CONFIG`, `LOG`, `METRICS`, `CHECKPOINT`, `PREVIOUS`,
+  `POLICY`, `TRAINING_CURVE`; a `marl-uav run` directory's `COMPARISON`, `TRAJECTORIES`): spelled
+  here only; `read_metrics(run_dir)` is the one reader of `metrics.json`, `read_log` of `log.csv`.
+
 This module holds no training logic; `trainer.train` calls these hooks.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import shutil
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -33,8 +39,26 @@ import torch
 from marl_uav.files import atomic_write, remove_temp_files
 from marl_uav.outputs import check_creatable
 from marl_uav.schema import ConfigError
-from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS, save_checkpoint
+from marl_uav.torchio import torch_save_atomic
 
+CONFIG = "config.yaml"
+"""The resolved `RunConfig` (values only; `load_run_config` reads it back)."""
+LOG = "log.csv"
+"""One row per training episode (`trainer.LogRow`; `read_log` reads it)."""
+METRICS = "metrics.json"
+"""The training summary, and the evaluation once `marl-uav evaluate` ran (`read_metrics`)."""
+CHECKPOINT = "checkpoint.pt"
+"""The latest checkpoint (`marl_uav.training.checkpoint`)."""
+PREVIOUS = "checkpoint.prev.pt"
+"""The checkpoint before the latest (the fallback when the latest cannot be read)."""
+POLICY = "policy.pt"
+"""The final actors (what `load_policy` loads)."""
+TRAINING_CURVE = "training_curve.png"
+"""The training curve (a `marl-uav run` directory's: its methods overlaid)."""
+COMPARISON = "comparison.md"
+"""A `marl-uav run` directory's table."""
+TRAJECTORIES = "trajectories.png"
+"""A `marl-uav run` directory's flown paths."""
 PARTIAL = ".partial"
 
 
@@ -60,6 +84,15 @@ def check_out_dir(out: Path) -> None:
         raise ConfigError(
             f"--out {out} exists and is not a training run (no {CHECKPOINT}); choose a new or empty --out"
         )
+
+
+def save_checkpoint(state: dict[str, Any], run_dir: Path) -> None:
+    """Write the latest checkpoint, keeping the one before it as `PREVIOUS` (a kill between the two
+    steps leaves only the previous one, which `checkpoint.load_latest_checkpoint` uses)."""
+    latest = run_dir / CHECKPOINT
+    if latest.is_file():
+        os.replace(latest, run_dir / PREVIOUS)
+    torch_save_atomic(state, latest)
 
 
 class RunStaging:
@@ -117,6 +150,53 @@ def read_log(path: Path, upto: int | None = None) -> list[dict[str, str]]:
         if upto is None or values[0] < upto:
             out.append(dict(zip(header, row)))
     return out
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """A run directory's `metrics.json`, as `read_metrics` found it: `data` is the whole file ({}
+    when there is none); the properties read the training summary the trainer writes at the end of
+    every session (NaN for a value written as null: the JSON rule, `marl_uav.files.write_json`)."""
+
+    data: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def training(self) -> dict[str, Any]:
+        """The training summary ({} before the first session ended)."""
+        summary = self.data.get("training", {})
+        return summary if isinstance(summary, dict) else {}
+
+    @property
+    def trained(self) -> bool:
+        """The run trained a learned part (False for a team without one: nothing to train)."""
+        return bool(self.training.get("trained", False))
+
+    @property
+    def episodes_per_s(self) -> float:
+        """Episodes per second of the last session."""
+        value = self.training.get("episodes_per_s")
+        return math.nan if value is None else float(value)
+
+    @property
+    def last100(self) -> dict[str, Any]:
+        """The learning diagnostics over the last 100 training episodes (`last100_*`)."""
+        return {k: v for k, v in self.training.items() if k.startswith("last100_")}
+
+
+def read_metrics(run_dir: Path) -> RunMetrics:
+    """`run_dir/metrics.json` (`RunMetrics({})` when there is none): the one reader of it. A file
+    that cannot be read or is not a JSON object (torn, edited by hand) raises ConfigError naming
+    it."""
+    path = Path(run_dir) / METRICS
+    if not path.is_file():
+        return RunMetrics()
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc}); delete it to have it rewritten") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a JSON object, got {type(data).__name__}; delete it to have it rewritten")
+    return RunMetrics(data)
 
 
 def log_columns(path: Path, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import os
 import time
 from collections.abc import Iterator, Mapping
@@ -56,7 +55,7 @@ from agents.learned import ExplorationNoise
 from agents.team import TeamParts, build_team
 from agents.team_spec import PartRef, with_parts
 from marl_uav.evaluation import evaluation_world
-from marl_uav.files import write_text_atomic
+from marl_uav.files import write_json
 from marl_uav.locks import dir_lock
 from marl_uav.machine import machine
 from marl_uav.outputs import check_creatable
@@ -65,13 +64,7 @@ from marl_uav.sim.rng import stream
 from marl_uav.torchio import torch_save_atomic
 from marl_uav.training import rundir
 from marl_uav.training.build import build_learner
-from marl_uav.training.checkpoint import (
-    CONFIG,
-    FORMAT_VERSION,
-    POLICY,
-    CheckpointError,
-    load_latest_checkpoint,
-)
+from marl_uav.training.checkpoint import FORMAT_VERSION, CheckpointError, load_latest_checkpoint
 from marl_uav.training.collector import EpisodeStats, Exploration, collect_aec, collect_batched
 from marl_uav.training.config import RunConfig, upgrade_saved_config
 from marl_uav.training.diagnostics import DIAGNOSTIC_KEYS, DiagnosticStates, diagnose
@@ -79,9 +72,7 @@ from marl_uav.training.flight_planning import close_due_rounds
 from marl_uav.training.learner import PATHS, UpdateStats
 from marl_uav.training.limits import check_fits
 from marl_uav.training.replay import EpisodeBatch, EpisodeReplay
-
-LOG = "log.csv"
-METRICS = "metrics.json"
+from marl_uav.training.rundir import CONFIG, LOG, METRICS, POLICY, TRAINING_CURVE
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -230,10 +221,6 @@ def _check_resumable(saved: dict[str, Any], cfg: RunConfig, path: Path) -> None:
         raise ConfigError(
             f"--resume: the config differs from the one {path} was trained with ({', '.join(diff) or 'sections'})"
         )
-
-
-def _read_log(path: Path, upto: int) -> list[dict[str, str]]:
-    return rundir.read_log(path, upto)
 
 
 @contextmanager
@@ -568,7 +555,7 @@ class RunLoop:
         try:
             from marl_uav.training.plots import plot_training_curve
 
-            plot_training_curve(out / LOG, out / "training_curve.png", title=cfg.method)
+            plot_training_curve(out / LOG, out / TRAINING_CURVE, title=cfg.method)
         except Exception as exc:  # a plot must never lose a finished run
             print(f"warning: training curve not plotted: {exc}")
         return out
@@ -607,7 +594,7 @@ def _last_good(stage: rundir.RunStaging, episode: int) -> str:
 
 
 def _last_means(log_path: Path, last: int = 100) -> dict[str, float]:
-    rows = _read_log(log_path, 1 << 62)[-last:]
+    rows = rundir.read_log(log_path)[-last:]
     if not rows:
         return {}
     keys = (
@@ -630,13 +617,8 @@ def _last_means(log_path: Path, last: int = 100) -> dict[str, float]:
 
 
 def merge_metrics(out: Path, update: dict[str, Any]) -> None:
-    path = out / METRICS
-    try:
-        data = json.loads(path.read_text()) if path.is_file() else {}
-    except ValueError as exc:  # torn or edited by hand: say so instead of a JSON traceback
-        raise ConfigError(f"{path}: not valid JSON ({exc}); delete it to have it rewritten") from None
-    data.update(update)
-    write_text_atomic(path, json.dumps(data, indent=2, default=float))
+    data = rundir.read_metrics(out).data  # torn or edited by hand: a ConfigError naming it
+    write_json(out / METRICS, {**data, **update})
 
 
 def _tensorboard(out: Path) -> Any:
