@@ -356,3 +356,26 @@ def test_metrics_json_has_one_reader(tmp_path: Path) -> None:
     (tmp_path / METRICS).write_text("[1, 2]")
     with pytest.raises(ConfigError, match="expected a JSON object"):
         read_metrics(tmp_path)
+
+
+@pytest.mark.parametrize("critic_input", ["observation", "state"])
+def test_the_memory_estimate_counts_the_fields_the_collector_records(critic_input: str) -> None:
+    """The replay fields are declared once (`replay.Episodes`, shapes in their names): what the
+    collector records, stamped by the trainer, is what `limits.estimated_bytes` counts an episode."""
+    import dataclasses
+
+    from agents.learned import Exploration
+    from marl_uav.training.config import load_run_config
+    from marl_uav.training.limits import estimated_bytes
+    from marl_uav.training.trainer import Chunk, _Run, collect_chunk, with_fingerprint
+
+    cfg = load_run_config(None, [*TINY_TRAIN, f"train.critic_input={critic_input}"])
+    run = _Run(cfg)
+    chunk = Chunk(e0=0, count=2, seeds=[3, 4], expl=Exploration(0.5, 0.5, 0.1), lam=0.0, actors=run.actors.frozen())
+    stamped = with_fingerprint(collect_chunk(run, chunk)[0], 0, cfg)
+    arrays = stamped.arrays()
+    assert ("critic_obs_BNC" in arrays) == (critic_input == "state")
+    assert all(a.dtype == np.float32 and a.shape[0] == 2 for a in arrays.values())
+    floats = sum(a[0].size for a in arrays.values()) + (stamped.fingerprint_B1 is None)  # the estimate counts it
+    more = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, replay_episodes=cfg.train.replay_episodes + 1))
+    assert estimated_bytes(more) - estimated_bytes(cfg) == 4 * floats

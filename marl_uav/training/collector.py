@@ -14,6 +14,7 @@ numpy generator in a fixed order (see `agents.team`).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -31,7 +32,7 @@ from marl_uav.sim.observe import declare_plan
 from marl_uav.sim.schedule import UAV
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
-from marl_uav.training.replay import EpisodeBatch
+from marl_uav.training.replay import EpisodeBatch, Episodes, field_shape
 
 __all__ = ["EpisodeStats", "Exploration", "collect_aec", "collect_batched"]
 
@@ -61,21 +62,17 @@ class EpisodeStats:
 
 
 class _Recorder:
+    """The episodes being collected and the counts behind their statistics. `episodes` holds every
+    field of `replay.Episodes` whose sizes the collection knows, zeros to start with (the critic's
+    observation only with its width `dims[2]`; the fingerprint, size 1, is the trainer's)."""
+
     def __init__(self, world: World, b: int, dims: tuple[int, int, int | None]) -> None:
         n, p = world.num_slots, world.schedule.num_periods
         k, w = world.num_gds, len(world.ratios_W)
         d, u, c = dims
-        f = np.float32
-        self.obs = np.zeros((b, n, d), f)
-        self.uav_obs = np.zeros((b, n, u), f)
-        self.critic_obs = np.zeros((b, n, c), f) if c is not None else None
-        self.theta = np.zeros((b, n), f)
-        self.r_inf = np.zeros((b, n), f)
-        self.r_local = np.zeros((b, n), f)
-        self.dev_km2 = np.zeros((b, n), f)
-        self.zxi = np.zeros((b, p, k), f)
-        self.zom = np.zeros((b, p, k, w), f)
-        self.xi = np.zeros((b, p, k), f)
+        sizes = {"B": b, "N": n, "P": p, "K": k, "W": w, "D": d, "U": u, **({} if c is None else {"C": c})}
+        shapes = {f.name: field_shape(f.name, sizes) for f in dataclasses.fields(Episodes)}
+        self.episodes = EpisodeBatch(**{name: np.zeros(s, np.float32) for name, s in shapes.items() if s is not None})
         self.correct = np.zeros(b)
         self.attempts = np.zeros(b)
         self.ok = np.zeros(b)
@@ -99,20 +96,8 @@ class _Recorder:
         self.attempts_BK[row] += att
         self.attempt_BPK[row, period] = att
         r_local = local_inference_reward(world, st, period)
-        self.r_local[row, world.schedule.period_end(period)] = r_local[0] if isinstance(row, int) else r_local
-
-    def batch(self) -> EpisodeBatch:
-        return EpisodeBatch(
-            obs_BND=self.obs,
-            uav_obs_BNU=self.uav_obs,
-            critic_obs_BNC=self.critic_obs,
-            theta_BN=self.theta,
-            r_inf_BN=self.r_inf,
-            r_local_BN=self.r_local,
-            dev_km2_BN=self.dev_km2,
-            zxi_BPK=self.zxi,
-            zom_BPKW=self.zom,
-            xi_BPK=self.xi,
+        self.episodes.r_local_BN[row, world.schedule.period_end(period)] = (
+            r_local[0] if isinstance(row, int) else r_local
         )
 
     def stats(self, world: World, traj_BN2: np.ndarray) -> EpisodeStats:
@@ -121,8 +106,8 @@ class _Recorder:
         return EpisodeStats(
             d_dev_m_B=path_deviation(traj_BN2, world.ref_xy_N2),
             accuracy_B=self.correct / tasks,
-            r_inf_B=self.r_inf.astype(np.float64).sum(axis=1),
-            dev_km2_B=self.dev_km2.astype(np.float64).sum(axis=1),
+            r_inf_B=self.episodes.r_inf_BN.astype(np.float64).sum(axis=1),
+            dev_km2_B=self.episodes.dev_km2_BN.astype(np.float64).sum(axis=1),
             offload_share_B=self.attempts / tasks,
             upload_ok_share_B=np.divide(self.ok, self.attempts, out=np.zeros_like(self.ok), where=self.attempts > 0),
             attempts_BK=self.attempts_BK,
@@ -152,26 +137,27 @@ def collect_batched(
     o0 = observation(world, st)
     dims = (o0.shape[1], o0.shape[1] + 2 * k, global_state(world, st).shape[1] if critic_state else None)
     rec = _Recorder(world, b, dims)
+    ep = rec.episodes
     for n in range(world.num_slots):
         o = o0 if n == 0 else observation(world, st)
         if sch.is_decision_N[n]:
             p = sch.period_of(n)
             logits = team.logits(o)
-            sel, rec.zxi[:, p] = team.explore_selection(world, st, logits, noise, expl)
-            idx, rec.zom[:, p] = team.explore_ratios(world, st, logits, sel, noise, expl)
-            rec.xi[:, p] = sel
+            sel, ep.zxi_BPK[:, p] = team.explore_selection(world, st, logits, noise, expl)
+            idx, ep.zom_BPKW[:, p] = team.explore_ratios(world, st, logits, sel, noise, expl)
+            ep.xi_BPK[:, p] = sel
             decide(world, st, sel, idx)
         uo = uav_observation(world, st, o)
         th = team.explore_heading(world, st, uo, noise, expl)
-        if rec.critic_obs is not None:
-            rec.critic_obs[:, n] = global_state(world, st)
+        if ep.critic_obs_BNC is not None:
+            ep.critic_obs_BNC[:, n] = global_state(world, st)
         res = advance(world, st, th)
-        rec.obs[:, n], rec.uav_obs[:, n], rec.theta[:, n] = o, uo, th
-        rec.r_inf[:, n] = res.reward_inference_B
-        rec.dev_km2[:, n] = res.deviation_sq_B / M2_PER_KM2
+        ep.obs_BND[:, n], ep.uav_obs_BNU[:, n], ep.theta_BN[:, n] = o, uo, th
+        ep.r_inf_BN[:, n] = res.reward_inference_B
+        ep.dev_km2_BN[:, n] = res.deviation_sq_B / M2_PER_KM2
         if res.period_end:
             rec.period_end(world, st, sch.period_of(n), res.correct_BK, res.offloaded_BK, res.upload_ok_BK)
-    return rec.batch(), rec.stats(world, st.traj_BN2)
+    return ep, rec.stats(world, st.traj_BN2)
 
 
 def collect_aec(
@@ -195,6 +181,7 @@ def collect_aec(
     o0 = uw.observe("router")
     dims = (o0.shape[0], o0.shape[0] + 2 * k, uw.state().shape[0] if critic_state else None)
     rec = _Recorder(world, 1, dims)
+    ep = rec.episodes
     sch = world.schedule
     n = 0
     for agent in env.agent_iter():
@@ -204,21 +191,25 @@ def collect_aec(
             continue
         action = agents[agent].act(obs, explore=True)
         if agent == UAV:
-            rec.obs[0, n] = uw.observe("router")
-            rec.uav_obs[0, n] = obs
-            rec.theta[0, n] = action[0]
-            if rec.critic_obs is not None:
-                rec.critic_obs[0, n] = uw.state()
+            ep.obs_BND[0, n] = uw.observe("router")
+            ep.uav_obs_BNU[0, n] = obs
+            ep.theta_BN[0, n] = action[0]
+            if ep.critic_obs_BNC is not None:
+                ep.critic_obs_BNC[0, n] = uw.state()
             if sch.is_decision_N[n]:
                 p = sch.period_of(n)
                 assert stash.slot == n and stash.zxi_BK is not None and stash.zom_BKW is not None
                 assert stash.selected_BK is not None
-                rec.zxi[0, p], rec.zom[0, p], rec.xi[0, p] = stash.zxi_BK[0], stash.zom_BKW[0], stash.selected_BK[0]
+                ep.zxi_BPK[0, p], ep.zom_BPKW[0, p], ep.xi_BPK[0, p] = (
+                    stash.zxi_BK[0],
+                    stash.zom_BKW[0],
+                    stash.selected_BK[0],
+                )
         env.step(action)
         if agent == UAV:
             info = uw.infos[UAV]
-            rec.r_inf[0, n] = info["reward_inference"]
-            rec.dev_km2[0, n] = info["deviation_sq"] / M2_PER_KM2
+            ep.r_inf_BN[0, n] = info["reward_inference"]
+            ep.dev_km2_BN[0, n] = info["deviation_sq"] / M2_PER_KM2
             if sch.is_period_end_N[n]:
                 rec.period_end(
                     world,
@@ -232,4 +223,4 @@ def collect_aec(
             n += 1
     traj = uw.sim_state.traj_BN2.copy()
     env.close()
-    return rec.batch(), rec.stats(world, traj)
+    return ep, rec.stats(world, traj)

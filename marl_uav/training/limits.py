@@ -12,10 +12,13 @@ drive it. (Per-field maxima that do not depend on the machine are documented on 
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import RunConfig
+from marl_uav.training.replay import Episodes, field_shape
 
 MEMORY_SHARE = 0.8
 """A run may plan to use at most this share of the machine's physical memory."""
@@ -37,7 +40,9 @@ def estimated_bytes(cfg: RunConfig) -> int:
     obs = 3 + sc.observation.per_gd_columns * k
     uav = obs + 2 * k
     state = uav + 2 * k
-    per_episode = n * (obs + uav + 4) + p * k * (2 + w) + (n * state if t.critic_input == "state" else 0) + 1
+    sizes = {"B": 1, "N": n, "P": p, "K": k, "W": w, "D": obs, "U": uav, "C": state if t.critic_input == "state" else 0}
+    shapes = [field_shape(f.name, {**sizes, "1": 1}) for f in dataclasses.fields(Episodes)]
+    per_episode = sum(math.prod(s) for s in shapes if s is not None)  # every field; the fingerprint's 1 included
     replay = 4 * t.replay_episodes * per_episode
     seeds = 8 * t.episodes
     hidden = max(t.actor_hidden, t.critic_hidden, t.expert_hidden)

@@ -15,6 +15,7 @@ tensors (checkpoints load with `weights_only=True`).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
@@ -70,6 +71,13 @@ EpisodeBatch = Episodes[np.ndarray]
 """Episodes as the collector records them (numpy float32)."""
 ReplayBatch = Episodes[torch.Tensor]
 """Episodes as the learner updates on them (torch float32; `EpisodeReplay.sample`)."""
+
+
+def field_shape(name: str, sizes: Mapping[str, int]) -> tuple[int, ...] | None:
+    """The shape of the `Episodes` field `name`, read from the letters of its name (`zom_BPKW` →
+    (B, P, K, W) from `sizes`); None where `sizes` lacks one of them (a field not recorded)."""
+    letters = name.rsplit("_", 1)[1]
+    return tuple(sizes[c] for c in letters) if all(c in sizes for c in letters) else None
 
 
 def legacy_name(name: str) -> str:
