@@ -1,9 +1,10 @@
 """One agent learns, the rest act by given parts: a Gymnasium env for training one part of the
 team with any single-agent library (SB3, CleanRL, …) — the ablation "swap one part, learn it".
 
-`SingleAgentEnv(agent, others, scenario=None, *, config_path=None, overrides=None, split=None,
-table=None)`; `marl_uav.single_agent_env(agent=…, others=…)` also takes a run directory as
-`others` (its deterministic team, `load_policy`). `others` is a `ComposedTeam`; its part for the
+`SingleAgentEnv(agent, others, scenario=None, **source)` (`source`: the keywords every view
+takes, `marl_uav.envs.episode.EnvSource`: `config_path`, `overrides`, `split`, `table`);
+`marl_uav.single_agent_env(agent=…, others=…)` also takes a run directory as `others` (its
+deterministic team, `load_policy`). `others` is a `ComposedTeam`; its part for the
 learning agent is not used. Default `others`: GI's parts (reference-path heading, greedy-entropy
 router, max-feasible-ratio experts).
 
@@ -29,7 +30,7 @@ team: wrap it as a part (`agents.base.RouterPart` & co.) in a `ComposedTeam` and
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -38,9 +39,11 @@ from gymnasium import spaces
 from agents.base import ComposedTeam
 from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import Episode, resolve_scenario
-from marl_uav.logits.table import LogitTable
+from marl_uav.envs.episode import EnvSource, check_source, open_episode
 from marl_uav.sim.offload import top_u
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 AGENTS = ("router", "experts", "uav")
 
@@ -60,12 +63,9 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
         agent: str = "router",
         others: ComposedTeam | None = None,
         scenario: ScenarioConfig | None = None,
-        *,
-        config_path: str | None = None,
-        overrides: list[str] | None = None,
-        split: str | None = None,
-        table: LogitTable | None = None,
+        **source: Unpack[EnvSource],
     ) -> None:
+        check_source(type(self).__name__, source)
         if agent not in AGENTS:
             raise ValueError(f"agent: expected one of {list(AGENTS)}, got {agent!r}")
         if others is None:
@@ -76,7 +76,7 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"got {type(others).__name__}"
             )
         self.agent, self.others = agent, others
-        self.ep = Episode(resolve_scenario(scenario, config_path, overrides), table=table, split=split)
+        self.ep = open_episode(type(self).__name__, scenario, source)
         lay, k = self.ep.layout, self.ep.num_gds
         w = len(self.ep.world.ratios_W)
         f32 = np.float32

@@ -379,3 +379,34 @@ def test_the_memory_estimate_counts_the_fields_the_collector_records(critic_inpu
     floats = sum(a[0].size for a in arrays.values()) + (stamped.fingerprint_B1 is None)  # the estimate counts it
     more = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, replay_episodes=cfg.train.replay_episodes + 1))
     assert estimated_bytes(more) - estimated_bytes(cfg) == 4 * floats
+
+
+def test_every_view_takes_the_one_env_source() -> None:
+    """The source keywords are declared once (`EnvSource`): no view spells them in its signature,
+    each takes them all through `**source`, and a misspelt one is a TypeError naming the view."""
+    import inspect
+
+    import marl_uav
+    from agents.single_agent import SingleAgentEnv
+    from marl_uav.envs.episode import SOURCE_KEYS, EpisodeViews
+
+    pytest.importorskip("torchrl")
+    from marl_uav.envs.torchrl_batched import CoInferenceTorchRLEnv
+
+    assert SOURCE_KEYS == {"config_path", "overrides", "split", "table"}
+    for view in (EpisodeViews, CoInferenceTorchRLEnv, SingleAgentEnv):
+        params = inspect.signature(view.__init__).parameters
+        assert not SOURCE_KEYS & set(params), view.__name__
+        assert [p.name for p in params.values() if p.kind is p.VAR_KEYWORD] == ["source"], view.__name__
+    makers = {  # view → (constructor, its world)
+        "CoInferenceEnv": (marl_uav.env, lambda env: env.unwrapped.world),
+        "CoInferenceParallelEnv": (marl_uav.parallel_env, lambda env: env.unwrapped.world),
+        "CoInferenceJointEnv": (marl_uav.joint_env, lambda env: env.unwrapped.world),
+        "CoInferenceTorchRLEnv": (lambda **kw: CoInferenceTorchRLEnv(num_envs=2, **kw), lambda env: env.world),
+        "SingleAgentEnv": (lambda **kw: SingleAgentEnv("router", **kw), lambda env: env.ep.world),
+    }
+    for name, (make, world_of) in makers.items():
+        world = world_of(make(overrides=["data.table=synthetic", "gds.count=3"], split="test"))
+        assert (world.split, world.num_gds) == ("test", 3), name
+        with pytest.raises(TypeError, match=rf"^{name}\(\) got an unexpected keyword argument 'overide'$"):
+            make(overide=["gds.count=3"])

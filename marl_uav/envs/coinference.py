@@ -89,7 +89,8 @@ The lead trainer's `collect_aec` reads `reward_inference`, `deviation_sq`, `corr
 
 ## Arguments
 One signature for the AEC, parallel and joint views (`marl_uav.envs.episode.EpisodeViews`;
-a view refuses a switch it does not have, e.g. `due_only` outside the parallel view):
+a view refuses a switch it does not have, e.g. `due_only` outside the parallel view; the source
+keywords `config_path` … `table` are `marl_uav.envs.episode.EnvSource`, every view's):
 `raw_env(scenario=None, *, config_path=None, overrides=None, split=None, table=None,
 box_actions=False, render_mode=None, observe_entropy=None, reward_at_turn=True,
 action_mask=False, due_only=False, max_cycles=None)`:

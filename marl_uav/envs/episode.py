@@ -9,7 +9,7 @@ the info record of the last slot. It holds no physics: every transition is `marl
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from marl_uav.sim.offload import top_u
 from marl_uav.sim.rng import check_seed, stream
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 INFO_KEYS = (
     "slot",
@@ -94,6 +97,43 @@ def resolve_scenario(
             cfg, observation=dataclasses.replace(cfg.observation, observe_entropy=bool(observe_entropy))
         )
     return cfg
+
+
+class EnvSource(TypedDict, total=False):
+    """Where a view's episodes come from: the keywords every view takes beside `scenario` (the
+    AEC, parallel and joint views, the TorchRL env, `SingleAgentEnv`), declared once; a view
+    takes them as `**source: Unpack[EnvSource]` and opens its episode with `open_episode`."""
+
+    config_path: str | None
+    """A scenario YAML file (values only) instead of `scenario`; none = the paper's defaults."""
+    overrides: list[str] | None
+    """`--set` overrides of that file (`["offload.max_offload=1", ...]`)."""
+    split: str | None
+    """The logit-table split episodes draw from (default `data.split`)."""
+    table: LogitTable | None
+    """A `LogitTable` to use instead of resolving `data.table`."""
+
+
+SOURCE_KEYS = EnvSource.__optional_keys__
+"""The keywords of `EnvSource`."""
+
+
+def check_source(view: str, source: dict[str, Any] | EnvSource) -> None:
+    """A keyword that is not a source's is a TypeError naming it and the view, as Python says of
+    a keyword a function does not take."""
+    unknown = sorted(set(source) - SOURCE_KEYS)
+    if unknown:
+        raise TypeError(f"{view}() got an unexpected keyword argument {unknown[0]!r}")
+
+
+def open_episode(
+    view: str, scenario: ScenarioConfig | None, source: EnvSource, observe_entropy: bool | None = None
+) -> Episode:
+    """The `Episode` of a view built from `scenario` or `source` (`resolve_scenario`; the keys
+    checked first, `check_source`)."""
+    check_source(view, source)
+    cfg = resolve_scenario(scenario, source.get("config_path"), source.get("overrides"), observe_entropy)
+    return Episode(cfg, table=source.get("table"), split=source.get("split"))
 
 
 class Episode:
@@ -231,10 +271,6 @@ class EpisodeViews:
         self,
         scenario: ScenarioConfig | None = None,
         *,
-        config_path: str | None = None,
-        overrides: list[str] | None = None,
-        split: str | None = None,
-        table: LogitTable | None = None,
         box_actions: bool = False,
         render_mode: str | None = None,
         observe_entropy: bool | None = None,
@@ -242,12 +278,14 @@ class EpisodeViews:
         action_mask: bool = False,
         due_only: bool = False,
         max_cycles: int | None = None,
+        **source: Unpack[EnvSource],
     ) -> None:
-        given = dict(locals())
+        check_source(type(self).__name__, source)
+        given = {**locals(), **source}
         self._kwargs = {
             k: v
             for k, v in given.items()
-            if k not in ("self", "__class__")
+            if k not in ("self", "__class__", "source")
             and v is not None
             and not (k in OPTION_DEFAULTS and v == OPTION_DEFAULTS[k])
         }
@@ -261,9 +299,8 @@ class EpisodeViews:
                 raise ValueError(f"{name}={value!r}: the {self.VIEW} view has no such switch (it takes {takes})")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}")
-        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
-        self._ep = Episode(cfg, table=table, split=split)
-        self.end_slot = check_max_cycles(max_cycles, cfg.flight.num_slots)
+        self._ep = open_episode(type(self).__name__, scenario, source, observe_entropy)
+        self.end_slot = check_max_cycles(max_cycles, self._ep.num_slots)
         """The slot the episode ends at (N, or `max_cycles` slots: then truncated)."""
         self.max_cycles = max_cycles
         self.box_actions = bool(box_actions)

@@ -52,7 +52,7 @@ numpy call per slot for all B episodes (`marl-uav bench --section env` measures 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -61,13 +61,14 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import resolve_scenario
-from marl_uav.logits.table import LogitTable
-from marl_uav.sim import World, advance, decide, observation, reset, uav_observation
-from marl_uav.sim.observe import ObsLayout
+from marl_uav.envs.episode import EnvSource, check_source, open_episode
+from marl_uav.sim import advance, decide, observation, reset, uav_observation
 from marl_uav.sim.offload import top_u
 from marl_uav.sim.rng import check_seed, stream
 from marl_uav.sim.schedule import expert_name
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 GROUPS = ("uav", "router", "experts")
 
@@ -81,20 +82,17 @@ class CoInferenceTorchRLEnv(EnvBase):
         self,
         scenario: ScenarioConfig | None = None,
         *,
-        config_path: str | None = None,
-        overrides: list[str] | None = None,
-        split: str | None = None,
-        table: LogitTable | None = None,
         num_envs: int = 8,
         seed: int | None = None,
         observe_entropy: bool | None = None,
         device: str | torch.device = "cpu",
+        **source: Unpack[EnvSource],
     ) -> None:
+        check_source(type(self).__name__, source)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive integer (episodes in lockstep), got {num_envs!r}")
-        cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
-        self.world = World.build(cfg, table=table, split=split)
-        self.layout = ObsLayout.of(self.world)
+        ep = open_episode(type(self).__name__, scenario, source, observe_entropy)
+        self.world, self.layout, cfg = ep.world, ep.layout, ep.scenario
         super().__init__(batch_size=torch.Size([int(num_envs)]), device=device)
         k = self.world.num_gds
         self.num_gds, self.max_offload = k, cfg.offload.max_offload
