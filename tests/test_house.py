@@ -235,6 +235,8 @@ def test_the_slow_marker_marks_tests_and_the_quick_loop_is_documented() -> None:
 
 RUN_DIR_NAMES = ("config.yaml", "log.csv", "metrics.json", "checkpoint.pt", "checkpoint.prev.pt", "policy.pt")
 """The files of a training run directory, as they stand on disk (a test pins the format)."""
+OTHER_RUN_NAMES = ("training_curve.png", "tensorboard", "comparison.md", "trajectories.png")
+"""The figures and logs beside them (a `marl-uav run` directory's table and paths)."""
 OTHER_DIRECTORIES = {
     "marl_uav/inference/train.py": {"checkpoint.pt"},  # `marl-uav prepare`'s work directory, not a run's
 }
@@ -254,13 +256,14 @@ def test_the_run_directory_names_are_spelled_once() -> None:
     assert {rundir.CONFIG, rundir.LOG, rundir.METRICS, rundir.CHECKPOINT, rundir.PREVIOUS, rundir.POLICY} == set(
         RUN_DIR_NAMES
     )
+    assert {rundir.TRAINING_CURVE, rundir.TENSORBOARD, rundir.COMPARISON, rundir.TRAJECTORIES} == set(OTHER_RUN_NAMES)
     spelled = []
     for path in _source_files():
         rel = path.relative_to(REPO).as_posix()
         if rel == "marl_uav/training/rundir.py":
             continue
         for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Constant) and node.value in RUN_DIR_NAMES:
+            if isinstance(node, ast.Constant) and node.value in (*RUN_DIR_NAMES, *OTHER_RUN_NAMES):
                 if node.value not in OTHER_DIRECTORIES.get(rel, set()):
                     spelled.append(f"{rel}:{node.lineno} {node.value!r}")
     assert not spelled, spelled

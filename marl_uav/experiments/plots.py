@@ -10,7 +10,7 @@ from typing import Any
 from marl_uav.envs.render import gd_label
 from marl_uav.schema import ConfigError
 from marl_uav.training.plots import plot_training_curve
-from marl_uav.training.rundir import LOG, METRICS
+from marl_uav.training.rundir import LOG, METRICS, TRAINING_CURVE
 
 
 def _pyplot() -> Any:
@@ -140,7 +140,7 @@ def plot(
     out = Path(out_dir) if out_dir is not None else path
     out.mkdir(parents=True, exist_ok=True)
     first = next(iter(logs.values()))
-    return [plot_training_curve(first, out / "training_curve.png", title=path.name, logs=dict(logs))]
+    return [plot_training_curve(first, out / TRAINING_CURVE, title=path.name, logs=dict(logs))]
 
 
 def plot_results(

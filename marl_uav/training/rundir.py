@@ -14,7 +14,8 @@ the guard that stops a run whose numbers turned non-finite.
   raises `NonFiniteError` naming what and where, before it reaches a checkpoint or the sim.
 
 * The names of a run directory's files (`CONFIG`, `LOG`, `METRICS`, `CHECKPOINT`, `PREVIOUS`,
-  `POLICY`, `TRAINING_CURVE`; a `marl-uav run` directory's `COMPARISON`, `TRAJECTORIES`): spelled
+  `POLICY`, `TRAINING_CURVE`, `TENSORBOARD`; a `marl-uav run` directory's `COMPARISON`,
+  `TRAJECTORIES`): spelled
   here only; `read_metrics(run_dir)` is the one reader of `metrics.json`, `read_log` of `log.csv`.
 
 This module holds no training logic; `trainer.train` calls these hooks.
@@ -55,6 +56,8 @@ POLICY = "policy.pt"
 """The final actors (what `load_policy` loads)."""
 TRAINING_CURVE = "training_curve.png"
 """The training curve (a `marl-uav run` directory's: its methods overlaid)."""
+TENSORBOARD = "tensorboard"
+"""TensorBoard's event files (`train.tensorboard`)."""
 COMPARISON = "comparison.md"
 """A `marl-uav run` directory's table."""
 TRAJECTORIES = "trajectories.png"

@@ -72,7 +72,7 @@ from marl_uav.training.flight_planning import close_due_rounds
 from marl_uav.training.learner import PATHS, UpdateStats
 from marl_uav.training.limits import check_fits
 from marl_uav.training.replay import EpisodeBatch, EpisodeReplay
-from marl_uav.training.rundir import CONFIG, LOG, METRICS, POLICY, TRAINING_CURVE
+from marl_uav.training.rundir import CONFIG, LOG, METRICS, POLICY, TENSORBOARD, TRAINING_CURVE
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -626,4 +626,4 @@ def _tensorboard(out: Path) -> Any:
         from torch.utils.tensorboard import SummaryWriter
     except Exception:  # tensorboard not installed: the CSV log is the record
         return None
-    return SummaryWriter(str(out / "tensorboard"))
+    return SummaryWriter(str(out / TENSORBOARD))
