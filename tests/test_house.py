@@ -18,6 +18,7 @@ from marl_uav.cli import build_parser
 from marl_uav.experiments import section_v
 from marl_uav.files import TEMP_PREFIX
 from marl_uav.progress import Steps, bars_wanted, is_terminal
+from marl_uav.schema import read_yaml
 from marl_uav.torchio import torch_save_atomic
 from marl_uav.training.config import METHODS, PRESETS, RunConfig
 from marl_uav.training.rundir import log_columns, read_log
@@ -28,8 +29,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_the_methods_are_listed_once() -> None:
-    assert METHODS == ("hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised")
+    """`METHODS` is the one list of the paper's methods: distinct, the default team first, one
+    preset each in its order, and the only names the shipped experiment files use."""
+    assert len(set(METHODS)) == len(METHODS) and METHODS[0] == RunConfig().method
     assert tuple(PRESETS) == METHODS  # one preset per method, in the same order
+    experiments = sorted((REPO / "configs" / "experiments").glob("*.yaml"))
+    assert experiments
+    for path in experiments:
+        named = read_yaml(path).get("methods", [])
+        assert set(named) <= set(METHODS), (path.name, sorted(set(named) - set(METHODS)))
     report = {"experiment_config": {"methods": list(reversed(METHODS))}}
     assert section_v._methods(report) == list(METHODS)  # the §V figures list them in that order
     for m in METHODS:
@@ -167,6 +175,7 @@ def test_bars_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
     assert bars_wanted(True) is True and bars_wanted(False) is False
 
 
+@pytest.mark.slow
 def test_piped_train_and_evaluate_leave_no_carriage_returns(tmp_path: Path) -> None:
     """The commands as a user pipes them (`… > log 2>&1`): no tqdm redraws in the file, and
     `evaluate` says it is working."""
@@ -210,3 +219,198 @@ def test_training_doc_says_what_is() -> None:
     for pattern in (r"\b20\d\d-\d\d-\d\d\b", r"\bused to\b", r"\bAn earlier run\b", r"default since", r", was 0\."):
         assert not re.search(pattern, text), pattern
     assert not re.search(r"\b\d+(\.\d+)? ep/s\b", text)  # throughput figures live in results/perf.md
+
+
+def test_the_slow_marker_marks_tests_and_the_quick_loop_is_documented() -> None:
+    """`slow` (declared in pyproject.toml) marks the long end-to-end tests, and docs/training.md
+    shows the quick loop that leaves them out."""
+    import tomllib
+
+    markers = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]["markers"]
+    assert any(m.startswith("slow:") for m in markers)
+    marked = [p.name for p in sorted((REPO / "tests").glob("test_*.py")) if "@pytest.mark.slow" in p.read_text()]
+    assert len(marked) >= 5, marked
+    assert '.venv/bin/pytest -m "not slow"' in " ".join((REPO / "docs" / "training.md").read_text().split())
+
+
+RUN_DIR_NAMES = ("config.yaml", "log.csv", "metrics.json", "checkpoint.pt", "checkpoint.prev.pt", "policy.pt")
+"""The files of a training run directory, as they stand on disk (a test pins the format)."""
+OTHER_RUN_NAMES = ("training_curve.png", "tensorboard", "comparison.md", "trajectories.png")
+"""The figures and logs beside them (a `marl-uav run` directory's table and paths)."""
+OTHER_DIRECTORIES = {
+    "marl_uav/inference/train.py": {"checkpoint.pt"},  # `marl-uav prepare`'s work directory, not a run's
+}
+
+
+def _source_files() -> list[Path]:
+    return sorted(p for pkg in ("marl_uav", "agents") for p in (REPO / pkg).rglob("*.py"))
+
+
+def test_the_run_directory_names_are_spelled_once() -> None:
+    """Every run-directory file name stands as a string in `marl_uav.training.rundir` only; the
+    rest of the house imports it from there (docstrings may name the files)."""
+    import ast
+
+    from marl_uav.training import rundir
+
+    assert {rundir.CONFIG, rundir.LOG, rundir.METRICS, rundir.CHECKPOINT, rundir.PREVIOUS, rundir.POLICY} == set(
+        RUN_DIR_NAMES
+    )
+    assert {rundir.TRAINING_CURVE, rundir.TENSORBOARD, rundir.COMPARISON, rundir.TRAJECTORIES} == set(OTHER_RUN_NAMES)
+    spelled = []
+    for path in _source_files():
+        rel = path.relative_to(REPO).as_posix()
+        if rel == "marl_uav/training/rundir.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and node.value in (*RUN_DIR_NAMES, *OTHER_RUN_NAMES):
+                if node.value not in OTHER_DIRECTORIES.get(rel, set()):
+                    spelled.append(f"{rel}:{node.lineno} {node.value!r}")
+    assert not spelled, spelled
+
+
+def test_json_is_written_one_way() -> None:
+    """No module writes `json.dumps(...)` text to a file itself, passes its own NaN rule
+    (`allow_nan`, `default=float`) or calls the older `schema.write_json_atomic`: every JSON file
+    goes through `marl_uav.files.write_json`."""
+    import ast
+
+    def name(func: ast.expr) -> str:
+        return func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+
+    found = []
+    for path in _source_files():
+        rel = path.relative_to(REPO).as_posix()
+        if rel in ("marl_uav/files.py", "marl_uav/schema.py"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Call):
+                continue
+            fn = name(node.func)
+            if fn == "write_json_atomic":
+                found.append(f"{rel}:{node.lineno} write_json_atomic")
+            if fn in ("dump", "dumps") and any(k.arg in ("allow_nan", "default") for k in node.keywords):
+                if not any(k.arg == "default" and name(k.value) == "str" for k in node.keywords):  # a hash key
+                    found.append(f"{rel}:{node.lineno} json.{fn} with its own NaN rule")
+            if fn in ("write_text_atomic", "write_text") and any(
+                isinstance(sub, ast.Call) and name(sub.func) == "dumps" for arg in node.args for sub in ast.walk(arg)
+            ):
+                found.append(f"{rel}:{node.lineno} JSON text written by hand")
+    assert not found, found
+
+
+def test_write_json_writes_nan_as_null_and_numbers_as_they_are(tmp_path: Path) -> None:
+    import json
+
+    from marl_uav.files import json_text, write_json
+
+    data = {
+        "nan": float("nan"),
+        "inf": [float("-inf")],
+        "f32": np.float32(0.5),
+        "i64": np.int64(3),
+        "t": torch.tensor(2.0),
+    }
+    path = write_json(tmp_path / "sub" / "x.json", data)
+    assert json.loads(path.read_text()) == {"nan": None, "inf": [None], "f32": 0.5, "i64": 3, "t": 2.0}
+    assert path.read_text().endswith("}\n") and "NaN" not in path.read_text()
+    assert json_text({"a": [1, 2]}, compact=True) == '{"a":[1,2]}\n'
+    with pytest.raises(TypeError):
+        write_json(path, {"bad": object()})
+    assert json.loads(path.read_text())["i64"] == 3  # the failed write left the file as it was
+
+
+def test_rewriting_the_committed_results_changes_no_byte() -> None:
+    """The reports (`marl-uav report`: compact) and the bench figures (`marl-uav bench --json`)
+    committed under docs/results are exactly what `write_json` writes of what they hold."""
+    import json
+
+    from marl_uav.files import json_text
+
+    results = REPO / "docs" / "results"
+    reports = [p for p in sorted(results.glob("*.json")) if '"groups":' in p.read_text()[:100_000]]
+    assert reports
+    for path in reports:
+        text = path.read_text()
+        if text.startswith("{\n"):  # written before the reports were compact: indented
+            assert json_text(json.loads(text)) == text, path.name
+        else:
+            assert json_text(json.loads(text), compact=True) == text, path.name
+    bench = results / "bench.json"
+    assert json_text(json.loads(bench.read_text())) == bench.read_text()
+
+
+def test_metrics_json_has_one_reader(tmp_path: Path) -> None:
+    """`rundir.read_metrics`: {} for a run without the file, the training summary typed (null → NaN),
+    a torn file a ConfigError naming it."""
+    from marl_uav.files import write_json
+    from marl_uav.schema import ConfigError
+    from marl_uav.training.rundir import METRICS, read_metrics
+
+    assert read_metrics(tmp_path).data == {} and not read_metrics(tmp_path).trained
+    summary = {"trained": True, "episodes_per_s": float("nan"), "last100_reward": -1.5, "parameter_hash": "ab"}
+    write_json(tmp_path / METRICS, {"training": summary, "evaluation": {"episodes": 4}})
+    metrics = read_metrics(tmp_path)
+    assert metrics.trained and np.isnan(metrics.episodes_per_s)
+    assert metrics.last100 == {"last100_reward": -1.5} and metrics.data["evaluation"] == {"episodes": 4}
+    (tmp_path / METRICS).write_text('{"training": {"trai')
+    with pytest.raises(ConfigError, match="metrics.json: not valid JSON"):
+        read_metrics(tmp_path)
+    (tmp_path / METRICS).write_text("[1, 2]")
+    with pytest.raises(ConfigError, match="expected a JSON object"):
+        read_metrics(tmp_path)
+
+
+@pytest.mark.parametrize("critic_input", ["observation", "state"])
+def test_the_memory_estimate_counts_the_fields_the_collector_records(critic_input: str) -> None:
+    """The replay fields are declared once (`replay.Episodes`, shapes in their names): what the
+    collector records, stamped by the trainer, is what `limits.estimated_bytes` counts an episode."""
+    import dataclasses
+
+    from agents.learned import Exploration
+    from marl_uav.training.config import load_run_config
+    from marl_uav.training.limits import estimated_bytes
+    from marl_uav.training.trainer import Chunk, _Run, collect_chunk, with_fingerprint
+
+    cfg = load_run_config(None, [*TINY_TRAIN, f"train.critic_input={critic_input}"])
+    run = _Run(cfg)
+    chunk = Chunk(e0=0, count=2, seeds=[3, 4], expl=Exploration(0.5, 0.5, 0.1), lam=0.0, actors=run.actors.frozen())
+    stamped = with_fingerprint(collect_chunk(run, chunk)[0], 0, cfg)
+    arrays = stamped.arrays()
+    assert ("critic_obs_BNC" in arrays) == (critic_input == "state")
+    assert all(a.dtype == np.float32 and a.shape[0] == 2 for a in arrays.values())
+    floats = sum(a[0].size for a in arrays.values()) + (stamped.fingerprint_B1 is None)  # the estimate counts it
+    optim = dataclasses.replace(cfg.train.optim, replay_episodes=cfg.train.optim.replay_episodes + 1)
+    more = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, optim=optim))
+    assert estimated_bytes(more) - estimated_bytes(cfg) == 4 * floats
+
+
+def test_every_view_takes_the_one_env_source() -> None:
+    """The source keywords are declared once (`EnvSource`): no view spells them in its signature,
+    each takes them all through `**source`, and a misspelt one is a TypeError naming the view."""
+    import inspect
+
+    import marl_uav
+    from agents.single_agent import SingleAgentEnv
+    from marl_uav.envs.episode import SOURCE_KEYS, EpisodeViews
+
+    pytest.importorskip("torchrl")
+    from marl_uav.envs.torchrl_batched import CoInferenceTorchRLEnv
+
+    assert SOURCE_KEYS == {"config_path", "overrides", "split", "table"}
+    for view in (EpisodeViews, CoInferenceTorchRLEnv, SingleAgentEnv):
+        params = inspect.signature(view.__init__).parameters
+        assert not SOURCE_KEYS & set(params), view.__name__
+        assert [p.name for p in params.values() if p.kind is p.VAR_KEYWORD] == ["source"], view.__name__
+    makers = {  # view → (constructor, its world)
+        "CoInferenceEnv": (marl_uav.env, lambda env: env.unwrapped.world),
+        "CoInferenceParallelEnv": (marl_uav.parallel_env, lambda env: env.unwrapped.world),
+        "CoInferenceJointEnv": (marl_uav.joint_env, lambda env: env.unwrapped.world),
+        "CoInferenceTorchRLEnv": (lambda **kw: CoInferenceTorchRLEnv(num_envs=2, **kw), lambda env: env.world),
+        "SingleAgentEnv": (lambda **kw: SingleAgentEnv("router", **kw), lambda env: env.ep.world),
+    }
+    for name, (make, world_of) in makers.items():
+        world = world_of(make(overrides=["data.table=synthetic", "gds.count=3"], split="test"))
+        assert (world.split, world.num_gds) == ("test", 3), name
+        with pytest.raises(TypeError, match=rf"^{name}\(\) got an unexpected keyword argument 'overide'$"):
+            make(overide=["gds.count=3"])

@@ -12,8 +12,11 @@ drive it. (Per-field maxima that do not depend on the machine are documented on 
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 
+from marl_uav.hdrl.replay import Episodes, field_shape
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import RunConfig
 
@@ -37,7 +40,9 @@ def estimated_bytes(cfg: RunConfig) -> int:
     obs = 3 + sc.observation.per_gd_columns * k
     uav = obs + 2 * k
     state = uav + 2 * k
-    per_episode = n * (obs + uav + 4) + p * k * (2 + w) + (n * state if t.nets.reads_state else 0) + 1
+    sizes = {"B": 1, "N": n, "P": p, "K": k, "W": w, "D": obs, "U": uav, "C": state if t.nets.reads_state else 0}
+    shapes = [field_shape(f.name, {**sizes, "1": 1}) for f in dataclasses.fields(Episodes)]
+    per_episode = sum(math.prod(s) for s in shapes if s is not None)  # every field; the fingerprint's 1 included
     replay = 4 * t.optim.replay_episodes * per_episode
     seeds = 8 * t.loop.episodes
     hidden = max(t.nets.actor_hidden, t.nets.critic_hidden, t.nets.expert_hidden)
