@@ -15,10 +15,35 @@ from matplotlib.figure import Figure
 
 from marl_uav.envs.render import GD_COLOUR, gd_label
 from marl_uav.experiments import section_v
+from marl_uav.palette import method_colour
 from marl_uav.sim import World
-from marl_uav.training.plots import plot_training_curve, plot_trajectories, training_curve_figure, trajectories_figure
+from marl_uav.training.plots import (
+    PANELS,
+    plot_training_curve,
+    plot_trajectories,
+    reference_accuracies,
+    training_curve_figure,
+    trajectories_figure,
+)
 
 from .conftest import small_scenario
+
+
+def _panels(fig: Figure) -> list:
+    """The data panels (the caption's axes are drawn without axis lines)."""
+    return [ax for ax in fig.axes if ax.axison]
+
+
+def _caption(fig: Figure):
+    (cap,) = [ax for ax in fig.axes if not ax.axison]
+    return cap
+
+
+def _legend(fig: Figure):
+    assert not fig.legends and all(ax.get_legend() is None for ax in _panels(fig))
+    legend = _caption(fig).get_legend()
+    assert legend is not None
+    return legend
 
 
 def _lines_by_label(ax) -> dict[str, object]:
@@ -72,15 +97,15 @@ def _log(path: Path, episodes: int, *, lam: float | None = 0.0, diagnostics: boo
 def test_training_curve_a_few_readable_panels(tmp_path: Path) -> None:
     log = _log(tmp_path / "log.csv", 120)
     fig = training_curve_figure({"hdrl_moe": log}, title="hdrl_moe", window=10)
-    shown = [ax for ax in fig.axes if ax.get_visible()]
+    shown = _panels(fig)
     titles = [ax.get_title() for ax in shown]
     # λ fixed at 0, upload success constant, diagnostics not logged: only the three outcomes.
     assert titles == ["accuracy (%)", "UAV path deviation d_dev (m)", "episode reward"]
     acc = shown[0].get_lines()[0].get_ydata()
     assert 60 < float(np.min(acc)) and float(np.max(acc)) < 100  # in %, as the tables
-    assert all(ax.get_legend() is None for ax in fig.axes) and len(fig.legends) == 1
-    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["hdrl_moe"]
-    assert all(_below(fig, fig.legends[0], ax) for ax in shown)
+    legend = _legend(fig)
+    assert [t.get_text() for t in legend.get_texts()] == ["hdrl_moe"]
+    assert all(_below(fig, legend, ax) for ax in shown)  # a row of its own under full rows
     out = plot_training_curve(log, tmp_path / "curve.png", title="hdrl_moe")
     assert out.read_bytes()[:4] == b"\x89PNG"
 
@@ -89,7 +114,7 @@ def test_training_curve_shows_lambda_and_diagnostics_when_they_move(tmp_path: Pa
     a = _log(tmp_path / "a.csv", 60, lam=None, diagnostics=True)
     b = _log(tmp_path / "b.csv", 60)
     fig = training_curve_figure({"lagrangian": a, "fixed": b}, window=5)
-    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
+    titles = [ax.get_title() for ax in _panels(fig)]
     assert titles[:4] == [
         "accuracy (%)",
         "UAV path deviation d_dev (m)",
@@ -101,7 +126,7 @@ def test_training_curve_shows_lambda_and_diagnostics_when_they_move(tmp_path: Pa
     assert "upload success (%)" not in titles  # constant 1.0 in both logs
     q = next(ax for ax in fig.axes if ax.get_title().startswith("Q at slot 0"))
     assert [ln.get_linestyle() for ln in q.get_lines()] == ["-", "--"]  # Q and its MC return (one run logs them)
-    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["lagrangian", "fixed"]
+    assert [t.get_text() for t in _legend(fig).get_texts()] == ["lagrangian", "fixed"]
 
 
 def _report() -> dict:
@@ -130,3 +155,134 @@ def test_section_v_legend_outside_the_data() -> None:
 @pytest.mark.parametrize("k", [3, 5])
 def test_gd_numbering_is_one_based_everywhere(k: int) -> None:
     assert [gd_label(i) for i in range(k)] == [f"GD {i}" for i in range(1, k + 1)]
+
+
+def _run_dir(root: Path, method: str, *, router: str = "learned", gamma: float = 1.0, episodes: int = 120) -> Path:
+    """A run directory as `marl-uav train` leaves it: log.csv (diagnostics measured every 50
+    episodes, repeated between) and the config.yaml lines the caption reads."""
+    d = root / method
+    d.mkdir()
+    _log(d / "log.csv", episodes, diagnostics=True)
+    # the log repeats a diagnostic until the next measurement: three measurements (0, 50, 100)
+    lines = (d / "log.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    rows = [r.split(",") for r in lines[1:]]
+    for col in ("critic_rank_corr", "gating_greedy_agreement"):
+        j = head.index(col)
+        for i, r in enumerate(rows):
+            r[j] = rows[i - i % 50][j] if i % 50 else r[j]
+            if router != "learned" and col == "gating_greedy_agreement":
+                r[j] = "nan"
+    (d / "log.csv").write_text("\n".join([lines[0], *(",".join(r) for r in rows)]) + "\n")
+    (d / "config.yaml").write_text(
+        f"train:\n  team:\n    router: {router}\n  gamma: {gamma}\n  update_path: ours\n  tau_critic: 0.001\n"
+    )
+    return d / "log.csv"
+
+
+def _run_logs(tmp_path: Path) -> dict[str, Path]:
+    return {
+        m: _run_dir(tmp_path, m, router="greedy_entropy" if m == "gi" else "learned") for m in ("hdrl_moe", "ft", "gi")
+    }
+
+
+def _colours(ax, labels) -> dict[str, tuple]:
+    return {ln.get_label(): to_rgba(ln.get_color()) for ln in ax.get_lines() if ln.get_label() in labels}
+
+
+def test_one_colour_per_method_across_a_runs_figures(tmp_path: Path) -> None:
+    """HDRL-MoE, FT and GI keep their colour in the overlaid curve, a method's own curve, the map of
+    flown paths and a sweep's figures — whatever order or company they are drawn in."""
+    logs = _run_logs(tmp_path)
+    methods = list(logs)
+    want = {m: to_rgba(method_colour(m)) for m in methods}
+    assert len(set(want.values())) == 3
+    overlaid = training_curve_figure(logs)
+    for ax in _panels(overlaid):
+        got = _colours(ax, methods)
+        assert got and all(got[m] == want[m] for m in got), ax.get_title()
+    alone = training_curve_figure({"ft": logs["ft"]})
+    assert _colours(_panels(alone)[0], ["ft"]) == {"ft": want["ft"]}  # not the cycle's first colour
+    world = World.build(small_scenario())
+    ref = world.ref_xy_N2
+    flights = trajectories_figure(world, [ref + 10.0, ref - 10.0, ref], ["gi", "hdrl_moe", "ft"])
+    assert _colours(flights.axes[0], methods) == want
+    fig3 = section_v.fig3([_report()])
+    bars = {c.get_label(): to_rgba(c.lines[0].get_color()) for c in fig3.axes[0].containers}
+    assert {m: bars[m] for m in ("hdrl_moe", "gi")} == {m: want[m] for m in ("hdrl_moe", "gi")}
+    assert method_colour("my_team") == method_colour("my_team") != method_colour("hdrl_moe")
+
+
+def test_training_curve_has_no_empty_panel_and_explains_each(tmp_path: Path) -> None:
+    """Every axes of the figure holds data or the legend and caption; the caption explains every
+    panel shown, the return's baseline and why Q sits below its return; GI (router greedy-entropy)
+    is left out of the router-agreement panel, and the caption says why."""
+    fig = training_curve_figure(_run_logs(tmp_path), window=10)
+    panels = _panels(fig)
+    assert all(ax.get_lines() for ax in panels)
+    assert all(ax.get_visible() for ax in fig.axes)  # no hidden (blank) cell in the grid
+    cap = _caption(fig)
+    text = " ".join(t.get_text() for t in cap.texts)
+    for p in PANELS:
+        if p.title in [ax.get_title() for ax in panels]:
+            assert p.caption.split(":")[0] in text.replace("\n", " "), p.key
+    flat = text.replace("\n", " ")
+    assert "gain over local-only" in flat and "not converged" in flat and "γ = 1" in flat
+    assert "not drawn for gi" in flat
+    router = next(ax for ax in panels if ax.get_title().startswith("router"))
+    assert sorted(ln.get_label() for ln in router.get_lines()) == ["ft", "hdrl_moe"]
+    legend_box = cap.get_legend()
+    assert legend_box is not None and not any(_overlap(fig, legend_box, ax) for ax in panels)
+
+
+def test_discounted_critic_is_said_so(tmp_path: Path) -> None:
+    fig = training_curve_figure({"hdrl_moe": _run_dir(tmp_path, "hdrl_moe", gamma=0.95)})
+    flat = " ".join(t.get_text() for t in _caption(fig).texts).replace("\n", " ")
+    assert "γ = 0.95" in flat and "discounted" in flat and "not converged" not in flat
+
+
+def test_short_series_are_points_and_references_are_drawn(tmp_path: Path) -> None:
+    logs = _run_logs(tmp_path)
+    fig = training_curve_figure(logs, references={"greedy_reference_path": 0.8741, "local_only": 0.792})
+    panels = {ax.get_title(): ax for ax in _panels(fig)}
+    critic = panels["critic: rank correlation over candidate selections"]
+    for line in critic.get_lines():  # measured at episodes 0, 50, 100: three points, each marked
+        assert list(line.get_xdata()) == [0, 50, 100] and line.get_marker() == "o"
+    acc = _lines_by_label(panels["accuracy (%)"])
+    greedy, local = acc["greedy on the reference path (test)"], acc["local-only (test)"]
+    assert list(greedy.get_ydata()) == [pytest.approx(87.41)] * 2 and local.get_linestyle() == ":"
+    assert all(line.get_marker() in (None, "None", "") for line in panels["accuracy (%)"].get_lines())
+
+
+def test_reference_lines_come_from_the_run_metrics(tmp_path: Path) -> None:
+    logs = _run_logs(tmp_path)
+    (tmp_path / "metrics.json").write_text(
+        '{"bounds": {"greedy_reference_path": {"accuracy": 0.87}, "local_only": {"accuracy": 0.79}, '
+        '"genie": {"accuracy": 0.93}, "ceiling": {"accuracy": 0.9}}}'
+    )
+    assert reference_accuracies(tmp_path) == {"greedy_reference_path": 0.87, "local_only": 0.79, "genie": 0.93}
+    out = plot_training_curve(tmp_path / "unused", tmp_path / "curve.png", logs=dict(logs))
+    assert out.is_file()
+
+
+def _overlap(fig: Figure, a, b) -> bool:
+    FigureCanvasAgg(fig).draw()
+    r = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    x, y = a.get_window_extent(r), b.get_window_extent(r)
+    return x.x0 < y.x1 and y.x0 < x.x1 and x.y0 < y.y1 and y.y0 < x.y1
+
+
+def test_gd_labels_stay_off_the_flown_paths() -> None:
+    world = World.build(small_scenario())
+    ref = world.ref_xy_N2
+    # a flight through every GD's label corner of old (up and right of the GD)
+    near = np.vstack([ref, world.gd_xy_K2 + 15.0])
+    fig = trajectories_figure(world, [near], ["hdrl_moe"])
+    ax = fig.axes[0]
+    FigureCanvasAgg(fig).draw()
+    r = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    pts = ax.transData.transform(np.vstack([ref, near]))
+    for t in ax.texts:
+        box = t.get_window_extent(r)
+        inside = (pts[:, 0] > box.x0) & (pts[:, 0] < box.x1) & (pts[:, 1] > box.y0) & (pts[:, 1] < box.y1)
+        assert not inside.any(), t.get_text()

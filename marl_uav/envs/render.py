@@ -20,6 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from marl_uav.palette import method_colour
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 
@@ -95,7 +96,8 @@ def draw_scenario(
         ax.set_ylim(y0 - pad, y1 + pad)
     labels = list(trajectory_labels) if trajectory_labels is not None else ["flown"] * len(trajs)
     for t, lab in zip(trajs, labels):
-        ax.plot(t[:, 0], t[:, 1], lw=1.8, marker="o", ms=2.5, alpha=0.85, zorder=Z_FLIGHT, label=lab)
+        colour = method_colour(lab)
+        ax.plot(t[:, 0], t[:, 1], lw=1.8, marker="o", ms=2.5, alpha=0.85, color=colour, zorder=Z_FLIGHT, label=lab)
     # Above the flights, thin and black: the path a flight is measured against stays visible.
     ax.plot(ref[:, 0], ref[:, 1], **REFERENCE_STYLE, label="reference path")
     style: dict[str, Any] = {"s": 70, "marker": "s", "edgecolors": "k", "zorder": Z_GD, "label": "GDs"}
@@ -116,8 +118,18 @@ def draw_scenario(
         for j in np.flatnonzero(off):
             ax.plot([q[0], gd[j, 0]], [q[1], gd[j, 1]], color="tab:red", lw=1.0, alpha=0.8)
         ax.scatter([q[0]], [q[1]], marker="^", s=110, color="tab:blue", edgecolors="k", zorder=5, label="UAV")
-    for k, (x, y) in enumerate(gd):
-        ax.annotate(gd_label(k), (x, y), textcoords="offset points", xytext=(6, 6), fontsize=7, zorder=Z_GD)
+    away = label_directions(gd, np.vstack([ref, *trajs]))
+    for k, ((x, y), (dx, dy)) in enumerate(zip(gd, away)):
+        ax.annotate(
+            gd_label(k),
+            (x, y),
+            textcoords="offset points",
+            xytext=(9 * dx, 9 * dy),
+            ha="left" if dx > 0.3 else "right" if dx < -0.3 else "center",
+            va="bottom" if dy > 0.3 else "top" if dy < -0.3 else "center",
+            fontsize=7,
+            zorder=Z_GD,
+        )
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -126,6 +138,23 @@ def draw_scenario(
     if legend:  # below the map: it never covers a GD or a flight
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=7, frameon=False)
     return ax
+
+
+def label_directions(gd_xy: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
+    """(K, 2) unit directions to write each GD's label in: away from the nearest point of the
+    drawn paths (the reference path and the flights), so no label sits on a flown path."""
+    out = np.tile(np.array([[1.0, 1.0]]) / np.sqrt(2.0), (len(gd_xy), 1))
+    if len(path_xy) == 0:
+        return out
+    for k, g in enumerate(gd_xy):
+        diff = g - path_xy
+        near = path_xy[int(np.argmin(np.hypot(diff[:, 0], diff[:, 1])))]
+        d = g - near
+        if np.hypot(*d) < 1e-9:  # on the path: away from the path's centre instead
+            d = g - path_xy.mean(axis=0)
+        if np.hypot(*d) > 1e-9:
+            out[k] = d / np.hypot(*d)
+    return out
 
 
 def _rect(x: float, y: float, w: float, h: float) -> Any:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from marl_uav.envs.render import gd_label
+from marl_uav.palette import REFERENCE_LINES, method_colour, method_zorder
 from marl_uav.schema import ConfigError
 from marl_uav.training.plots import plot_training_curve
 
@@ -68,7 +69,11 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
         if not pts:
             continue
         x, m, s = zip(*pts)
-        style = {"linestyle": "--", "marker": None} if name in ("genie", "local_only") else {"marker": "o"}
+        if name in ("genie", "local_only"):
+            ref = REFERENCE_LINES[name]
+            style = {"linestyle": ref["ls"], "color": ref["color"], "marker": None}
+        else:
+            style = {"marker": "o", "color": method_colour(name), "zorder": method_zorder(name)}
         ax.errorbar(x, [100 * v for v in m], yerr=[100 * (v or 0.0) for v in s], label=name, capsize=3, **style)
     short = axis.rsplit(".", 1)[-1]
     ax.set_xlabel(short + (" (m)" if short.endswith("_m") else ""))
@@ -104,7 +109,15 @@ def success_per_gd(data: dict[str, Any], out: Path, group: str | None = None) ->
         stds = [100 * (c["std"] or 0.0) for c in per]
         lo = [min(s, m) if m == m else 0.0 for s, m in zip(stds, means)]  # keep the bars inside [0, 100]
         hi = [min(s, 100 - m) if m == m else 0.0 for s, m in zip(stds, means)]
-        ax.bar([j + i * width for j in range(len(per))], means, width, yerr=[lo, hi], capsize=2, label=name)
+        ax.bar(
+            [j + i * width for j in range(len(per))],
+            means,
+            width,
+            yerr=[lo, hi],
+            capsize=2,
+            label=name,
+            color=method_colour(name),
+        )
     ax.set_xticks([j + 0.4 - width / 2 for j in range(k)], [gd_label(j) for j in range(k)])
     ax.set_ylabel("successful offloading ratio (%)")
     ax.set_title(f"{data['experiment']} ({group}): per-GD offloading success (no bar: never attempted)")

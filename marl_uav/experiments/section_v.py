@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 
 from marl_uav.envs.render import GD_COLOUR, REFERENCE_STYLE, Z_FLIGHT, Z_GD, gd_label
 from marl_uav.experiments.paper_values import TABLE_III, TABLE_IV, TABLE_V
+from marl_uav.palette import method_colour
 from marl_uav.training.config import METHODS
 
 BOUND_STYLE: dict[str, tuple[str, str | tuple[int, tuple[int, ...]]]] = {  # row: (label, line style)
@@ -84,7 +85,7 @@ def fig3(reports: list[dict[str, Any]]) -> Any:
             pts = [(x, *a) for x, g in zip(xs, groups) if (a := _acc(g, m)) is not None]
             if pts:
                 x, mu, sd = zip(*pts)
-                ax.errorbar(x, mu, yerr=sd, marker="o", capsize=3, label=m)
+                ax.errorbar(x, mu, yerr=sd, marker="o", capsize=3, label=m, color=method_colour(m))
         for name, (label, style) in BOUND_STYLE.items():
             line = [(x, a[0]) for x, g in zip(xs, groups) if (a := _acc(g, name)) is not None]
             if line and name not in ("genie", "local_only"):
@@ -134,7 +135,7 @@ def fig4(report: dict[str, Any]) -> Any:
     for m in methods:
         r = next(r for r in report["runs"] if r["method"] == m and "flights" in r)
         f = np.asarray(r["flights"][0])
-        a.plot(f[:, 0], f[:, 1], zorder=Z_FLIGHT, label=m)
+        a.plot(f[:, 0], f[:, 1], zorder=Z_FLIGHT, label=m, color=method_colour(m))
         ref, gd = np.asarray(r["reference"]), np.asarray(r["gd_xy"])
     if ref is not None and gd is not None:
         a.plot(ref[:, 0], ref[:, 1], **REFERENCE_STYLE, label="reference path")
@@ -153,7 +154,7 @@ def fig4(report: dict[str, Any]) -> Any:
         share = [100 * (c["mean"] or 0.0) for c in row["aggregate"]["offload_share_per_gd"]]
         x = np.arange(len(share)) + j * width
         acc = _acc(g, m)
-        b.bar(x, share, width, label=f"{m} ({acc[0]:.2f} %)" if acc else m)
+        b.bar(x, share, width, label=f"{m} ({acc[0]:.2f} %)" if acc else m, color=method_colour(m))
     b.set_xticks(np.arange(len(share)) + 0.4 - width / 2, [gd_label(i) for i in range(len(share))])
     b.set_ylabel("offloaded share of periods (%)")
     b.set_title("(b) offload share per GD (legend: accuracy)")
@@ -214,8 +215,8 @@ def fig5(report: dict[str, Any], ks: tuple[int, ...] = (2, 4, 8, 16)) -> Any:
             c = np.asarray([cv[:n] for cv in curves])
             x = (np.arange(n) + 0.5) * report["runs"][0]["curve"]["bin"]
             mu, sd = c.mean(axis=0), c.std(axis=0)
-            ax.plot(x, mu, label=f"{m} ({len(curves)} seeds)")
-            ax.fill_between(x, mu - sd, mu + sd, alpha=0.25)
+            ax.plot(x, mu, label=f"{m} ({len(curves)} seeds)", color=method_colour(m))
+            ax.fill_between(x, mu - sd, mu + sd, alpha=0.25, color=method_colour(m))
             eps = [
                 r["convergence_episode"]
                 for r in report["runs"]

@@ -265,7 +265,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     from marl_uav.outputs import check_creatable
     from marl_uav.schema import write_json_atomic
     from marl_uav.training.evaluate import evaluate_run
-    from marl_uav.training.plots import plot_training_curve, plot_trajectories
+    from marl_uav.training.plots import plot_training_curve, plot_trajectories, reference_accuracies
     from marl_uav.training.trainer import LOG, METRICS, train
 
     out = Path(out)
@@ -325,4 +325,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
         title="first test episode: flown paths vs the reference path",
     )
     plot_training_curve(out / "unused", out / "training_curve.png", logs=logs, title="training curves")
+    refs = reference_accuracies(out)
+    for method, log in logs.items():  # each method's own curve, now with the reference lines
+        plot_training_curve(log, log.parent / "training_curve.png", title=method, references=refs)
     return {"markdown": markdown, "out": out}

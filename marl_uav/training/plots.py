@@ -2,15 +2,23 @@
 path (drawn by the env's `draw_scenario`). Plain matplotlib Figures on the Agg canvas (no
 pyplot, no display); `*_figure` builds the figure, `plot_*` writes it.
 
-The training curve shows what a reader needs first — accuracy in %, the UAV's path deviation,
-the episode reward — then λ only when it moves (a fixed λ is a constant line) and the learning
-diagnostics only when the log holds values that change (`diagnostics_every = 0` logs none).
-One legend, below the panels, so it never covers a curve.
+The training curve shows what a reader needs first — accuracy in %, with the reference rows of
+the run's `metrics.json` (greedy on the reference path, local-only, genie) as horizontal lines,
+the UAV's path deviation, the episode reward — then λ only when it moves (a fixed λ is a
+constant line) and the learning diagnostics only when the log holds values that change
+(`diagnostics_every = 0` logs none): a sampled diagnostic at the episodes it was measured, a
+short series as points, the router's agreement with greedy-entropy only for a learned router.
+Each method has its `marl_uav.palette` colour in every figure. The legend and a caption that
+explains every panel (and why the Monte-Carlo return is not the episode reward, and why Q sits
+below it) fill the last row's free cells, so no cell of the grid is empty and nothing covers a
+curve.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +28,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from marl_uav.envs.render import draw_scenario
+from marl_uav.palette import REFERENCE_LINES, method_colour, method_zorder
+from marl_uav.schema import read_yaml
 from marl_uav.training.rundir import log_columns
 
 
@@ -44,11 +54,17 @@ def _fill(x: np.ndarray) -> np.ndarray:
     return out
 
 
+SHORT_SERIES = 12
+"""A series of at most this many points is drawn with a marker at each point."""
+
+
 @dataclass(frozen=True)
 class Panel:
     key: str
     """The log.csv column."""
     title: str
+    caption: str
+    """What the panel shows, for the figure's caption."""
     scale: float = 1.0
     """Multiplies the column (100: a share shown in %)."""
     partner: str | None = None
@@ -57,19 +73,88 @@ class Panel:
     """Shown whenever the column exists; otherwise only when it holds values that change."""
     raw: bool = False
     """Drawn as logged (a state such as λ), not as a rolling mean."""
+    sampled: bool = False
+    """Measured every `train.diagnostics_every` episodes, the last value repeated on the rows
+    between: drawn at the episodes it was measured (where it changes), as points."""
+    learned_router: bool = False
+    """Means something only for a learned router (`train.team.router: learned`)."""
 
 
 PANELS = (
-    Panel("accuracy", "accuracy (%)", scale=100.0, always=True),
-    Panel("d_dev_m", "UAV path deviation d_dev (m)", always=True),
-    Panel("reward", "episode reward", always=True),
-    Panel("lambda", "λ (Lagrange multiplier of the d_max constraint)", raw=True),
-    Panel("upload_ok_share", "upload success (%)", scale=100.0),
-    Panel("critic_rank_corr", "critic: rank correlation over candidate selections"),
-    Panel("gating_greedy_agreement", "router: agreement with greedy-entropy (%)", scale=100.0),
-    Panel("q0_mean", "Q at slot 0 (solid) vs Monte-Carlo return (dashed)", partner="return0_mean"),
+    Panel(
+        "accuracy",
+        "accuracy (%)",
+        "accuracy: of the training episodes (exploration noise on).",
+        scale=100.0,
+        always=True,
+    ),
+    Panel(
+        "d_dev_m",
+        "UAV path deviation d_dev (m)",
+        "d_dev: RMS distance of the flight from the reference path.",
+        always=True,
+    ),
+    Panel(
+        "reward",
+        "episode reward",
+        "episode reward: the env's, Σ_n r_inf − λ·dev (r_inf = −CE of the answers: negative).",
+        always=True,
+    ),
+    Panel("lambda", "λ (Lagrange multiplier of the d_max constraint)", "λ: as logged.", raw=True),
+    Panel(
+        "upload_ok_share",
+        "upload success (%)",
+        "upload success: share of the uploads that fit through the uplink.",
+        scale=100.0,
+    ),
+    Panel(
+        "critic_rank_corr",
+        "critic: rank correlation over candidate selections",
+        "critic rank correlation: Pearson correlation of Q over the candidate U-subsets with their "
+        "realised gains on fixed states (0: cannot tell selections apart, 1: ranks them as the data).",
+        sampled=True,
+    ),
+    Panel(
+        "gating_greedy_agreement",
+        "router: agreement with greedy-entropy (%)",
+        "router agreement: share of the learned router's top-U picks that greedy-entropy also picks, on fixed states.",
+        scale=100.0,
+        sampled=True,
+        learned_router=True,
+    ),
+    Panel(
+        "q0_mean",
+        "Q at slot 0 (solid) vs Monte-Carlo return (dashed)",
+        "Q at slot 0 (summed over the critics) and the Monte-Carlo return it estimates: the "
+        "critic's reward summed over the replay batch's episodes.",
+        partner="return0_mean",
+    ),
 )
 """The training curve's panels, in order."""
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a training curve's caption needs from a run's `config.yaml` (None: no config)."""
+
+    router: str | None = None
+    gamma: float | None = None
+    update_path: str | None = None
+    tau_critic: float | None = None
+
+    @classmethod
+    def beside(cls, log: Path) -> RunInfo:
+        path = log.parent / "config.yaml"
+        if not path.is_file():
+            return cls()
+        train = read_yaml(path).get("train") or {}
+        team = train.get("team") or {}
+        return cls(
+            router=team.get("router", "learned"),
+            gamma=float(train.get("gamma", 1.0)),
+            update_path=str(train.get("update_path", "ours")),
+            tau_critic=float(train.get("tau_critic", 1e-3)),
+        )
 
 
 def _changes(values: np.ndarray) -> bool:
@@ -77,46 +162,174 @@ def _changes(values: np.ndarray) -> bool:
     return len(v) >= 2 and float(np.ptp(v)) > 1e-12 * max(1.0, float(np.abs(v).max()))
 
 
+def measured(episodes: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (episode, value) points of a sampled column: its first finite value and every change
+    (the log repeats a measurement until the next)."""
+    ok = np.isfinite(values)
+    v, e = values[ok], episodes[ok]
+    keep = np.concatenate([[True], v[1:] != v[:-1]]) if len(v) else np.zeros(0, bool)
+    return e[keep], v[keep]
+
+
+def _q_gap_note(infos: dict[str, RunInfo]) -> str:
+    """Why the Monte-Carlo return is not the episode reward, and why Q sits below it, from the
+    runs' configs (see `marl_uav.training.learner`: `our_rewards`, `UpdateStats.q0_mean`)."""
+    paths = {i.update_path for i in infos.values() if i.update_path is not None}
+    gammas = {i.gamma for i in infos.values() if i.gamma is not None}
+    taus = sorted({i.tau_critic for i in infos.values() if i.tau_critic is not None})
+    notes = []
+    if "ours" in paths:
+        notes.append(
+            "On the default update path the critic's reward subtracts the local answers' CE (a "
+            "baseline no decision changes): its return is the gain over local-only, positive, "
+            "while the episode reward is negative."
+        )
+    if "paper" in paths:
+        notes.append("On the paper's path the critic's reward is the episode reward.")
+    if gammas == {1.0}:
+        tau = ", ".join(f"{t:g}" for t in taus) or "train.tau_critic"
+        notes.append(
+            "γ = 1: neither is discounted, and both use the same reward, so a Q below its return is "
+            f"a critic that has not converged yet (its targets bootstrap through a target critic "
+            f"soft-updated at τ_c = {tau})."
+        )
+    elif gammas:
+        notes.append(
+            f"γ = {', '.join(f'{g:g}' for g in sorted(gammas))}: Q estimates the discounted return, "
+            "below the undiscounted one drawn, besides any gap of a critic still converging."
+        )
+    return " ".join(notes)
+
+
+def _readable_y(ax: Any) -> None:
+    """Plain tick labels (no offset), and a visible span around a constant line (FT's d_dev)."""
+    ax.ticklabel_format(axis="y", useOffset=False)
+    ys = [np.asarray(ln.get_ydata(), dtype=float) for ln in ax.get_lines()]
+    ys = [y[np.isfinite(y)] for y in ys if np.isfinite(y).any()]
+    if ys:
+        lo, hi = min(float(y.min()) for y in ys), max(float(y.max()) for y in ys)
+        if hi - lo < 1e-6 * max(1.0, abs(hi)):
+            pad = max(1.0, 0.05 * abs(hi))
+            ax.set_ylim(lo - pad, hi + pad)
+
+
+def _caption_axes(fig: Figure, gs: Any, shown: int, cols: int, rows: int) -> Any:
+    """The axes the legend and caption go in: the last row's free cells, or a row of their own."""
+    free = rows * cols - shown
+    if free > 0:
+        ax = fig.add_subplot(gs[rows - 1, cols - free :])
+    else:
+        ax = fig.add_subplot(gs[rows, :])
+    ax.set_axis_off()
+    return ax
+
+
 def training_curve_figure(
-    logs: dict[str, str | Path], *, title: str = "", window: int = 100, max_cols: int = 3
+    logs: dict[str, str | Path],
+    *,
+    title: str = "",
+    window: int = 100,
+    max_cols: int = 3,
+    references: dict[str, float] | None = None,
 ) -> Figure:
-    """The training-curve figure of the runs `logs` (label → log.csv), overlaid (see the module
-    docstring for which panels are drawn)."""
+    """The training-curve figure of the runs `logs` (label → log.csv), overlaid, each method in
+    its `method_colour`; `references` (row name → accuracy in [0, 1], e.g. from
+    `reference_accuracies`) are drawn as horizontal lines on the accuracy panel (see the module
+    docstring for which panels are drawn). The legend and a caption explaining every panel sit
+    in the free cells of the last row (or a row below the panels)."""
     data = {label: d for label, path in logs.items() if (d := log_columns(Path(path)))}
+    infos = {label: RunInfo.beside(Path(logs[label])) for label in data}
+
+    def drawn(p: Panel, label: str) -> bool:
+        d = data[label]
+        if p.key not in d or not np.isfinite(d[p.key]).any():  # this run logged none
+            return False
+        return not (p.learned_router and infos[label].router not in (None, "learned"))
+
     shown = [
         p
         for p in PANELS
-        if any(p.key in d for d in data.values())
-        and (p.always or any(p.key in d and _changes(d[p.key]) for d in data.values()))
+        if any(drawn(p, lbl) for lbl in data)
+        and (p.always or any(drawn(p, lbl) and _changes(data[lbl][p.key]) for lbl in data))
     ]
-    cols = max(1, min(max_cols, len(shown)))
-    rows = max(1, math.ceil(len(shown) / cols))
-    fig = Figure(figsize=(4.6 * cols, 3.3 * rows + 0.9), dpi=110)
-    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
-    for ax in axes[len(shown) :]:
-        ax.set_visible(False)
+    n = max(1, len(shown))
+    cols = max(1, min(max_cols, n))
+    rows = math.ceil(n / cols)
+    extra = 1 if rows * cols == n else 0
+    fig = Figure(figsize=(4.6 * cols, 3.3 * (rows + extra) + 0.4), dpi=110)
+    gs = fig.add_gridspec(rows + extra, cols)
+    axes = [fig.add_subplot(gs[i // cols, i % cols]) for i in range(len(shown))]
     for label, d in data.items():
+        style: dict[str, Any] = {"color": method_colour(label), "zorder": method_zorder(label), "lw": 1.3}
         for ax, p in zip(axes, shown):
-            if p.key not in d or not np.isfinite(d[p.key]).any():  # this run logged none
+            if not drawn(p, label):
                 continue
-            y = d[p.key] if p.raw else rolling(_fill(d[p.key]), window)
-            (line,) = ax.plot(d["episode"], p.scale * y, label=label, lw=1.3)
+            if p.sampled:
+                x, y = measured(d["episode"], d[p.key])
+            else:  # from the first logged value (Q and its return exist only once updates start)
+                first = int(np.argmax(np.isfinite(d[p.key])))
+                x, y = d["episode"][first:], d[p.key][first:]
+                y = y if p.raw else rolling(_fill(y), window)
+            marker = "o" if len(x) <= SHORT_SERIES else None
+            ax.plot(x, p.scale * y, label=label, marker=marker, ms=4, **style)
             if p.partner is not None and p.partner in d and np.isfinite(d[p.partner]).any():
-                other = rolling(_fill(d[p.partner]), window)
-                ax.plot(d["episode"], p.scale * other, ls="--", lw=1.0, color=line.get_color())
+                first = int(np.argmax(np.isfinite(d[p.partner])))
+                other = rolling(_fill(d[p.partner][first:]), window)
+                x = d["episode"][first:]
+                ax.plot(x, p.scale * other, ls="--", marker=marker, ms=3, **{**style, "lw": 1.0})
+    refs = {n: a for n, a in (references or {}).items() if n in REFERENCE_LINES}
+    if not (shown and shown[0].key == "accuracy"):
+        refs = {}
+    for name, acc in refs.items():
+        ref = REFERENCE_LINES[name]
+        axes[0].axhline(100 * acc, lw=1.0, ls=ref["ls"], color=ref["color"], label=f"{ref['label']} (test)")
     for ax, p in zip(axes, shown):
         ax.set_title(p.title, fontsize=10)
         ax.set_xlabel("episode")
         ax.grid(alpha=0.3)
-        if p.raw:
-            ax.ticklabel_format(axis="y", useOffset=False)
-    if shown and data:
+        _readable_y(ax)
+    cap = _caption_axes(fig, gs, len(shown), cols, rows)
+    if axes and data:
         handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=9, frameon=False)
+        cap.legend(handles, labels, loc="upper center", ncol=min(len(labels), 3), fontsize=9, frameon=False)
+    lines = [p.caption for p in shown]
+    if refs:
+        lines.insert(1, "Horizontal lines: reference rows on the test episodes (no learning), from metrics.json.")
+    skipped = [lbl for lbl in data if infos[lbl].router not in (None, "learned")]
+    if any(p.learned_router for p in PANELS) and skipped:
+        lines.append(
+            f"Router agreement not drawn for {', '.join(skipped)}: its router is not the learned one "
+            "(greedy-entropy agrees with itself 100 % by definition)."
+        )
+    if any(p.sampled for p in shown):
+        lines.append("Points: the diagnostics, measured every train.diagnostics_every episodes.")
+    if any(p.key == "q0_mean" for p in shown):
+        lines.append(_q_gap_note(infos))
+    lines.append(f"Lines other than the diagnostics' and λ: rolling means over {window} episodes.")
+    free_cols = cols if rows * cols == len(shown) else rows * cols - len(shown)
+    width = int(80 * free_cols)
+    text = "\n".join(textwrap.fill(line, width) for line in lines if line)
+    cap.text(0.0, 0.72 if axes else 1.0, text, va="top", ha="left", fontsize=7.5, transform=cap.transAxes)
     if title:
-        fig.suptitle(f"{title} (rolling mean over {window} episodes)", fontsize=11)
-    fig.tight_layout(rect=(0.0, 0.9 / (3.3 * rows + 0.9), 1.0, 1.0))
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
     return fig
+
+
+def reference_accuracies(run_dir: str | Path) -> dict[str, float]:
+    """The reference rows' test accuracies a run directory's `metrics.json` holds (a `marl-uav
+    run` directory's `bounds`, or a trained run's after `marl-uav evaluate`); {} when none."""
+    path = Path(run_dir) / "metrics.json"
+    if not path.is_file():
+        return {}
+    data = json.loads(path.read_text())
+    bounds = data.get("bounds") or (data.get("evaluation") or {}).get("bounds") or {}
+    out = {}
+    for name, row in bounds.items():
+        m = row.get("metrics", row) if isinstance(row, dict) else {}
+        if name in REFERENCE_LINES and isinstance(m.get("accuracy"), (int, float)):
+            out[name] = float(m["accuracy"])
+    return out
 
 
 def plot_training_curve(
@@ -126,10 +339,14 @@ def plot_training_curve(
     title: str = "",
     logs: dict[str, str | Path] | None = None,
     window: int = 100,
+    references: dict[str, float] | None = None,
 ) -> Path:
     """Write `training_curve_figure` of `log_path` (or of the runs `logs`: label → log.csv,
-    e.g. the methods of `marl-uav run`) to `out_path` (PNG)."""
-    fig = training_curve_figure(logs or {title or "run": log_path}, title=title, window=window)
+    e.g. the methods of `marl-uav run`) to `out_path` (PNG); `references` default to those of
+    the `metrics.json` beside `log_path` (`reference_accuracies`)."""
+    if references is None:
+        references = reference_accuracies(Path(log_path).parent)
+    fig = training_curve_figure(logs or {title or "run": log_path}, title=title, window=window, references=references)
     out = Path(out_path)
     fig.savefig(out)
     return out
