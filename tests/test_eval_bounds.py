@@ -40,7 +40,7 @@ def world() -> World:
 
 def _teams() -> dict[str, ComposedTeam]:
     return {
-        "reference_greedy": ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio()),
+        "greedy_reference_path": ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio()),
         "random": ComposedTeam(RandomHeading(), RandomRouter(), RandomExperts()),
         "random_heading_greedy": ComposedTeam(RandomHeading(), GreedyEntropyRouter(), MaxFeasibleRatio()),
         "max_ratio": ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), FixedRatio(-1)),
@@ -139,3 +139,14 @@ def test_service_deviations_probe_flights() -> None:
     assert rows[0]["closest_m"] < 40 and rows[1]["closest_m"] < 40  # reachable GDs are overflown
     assert rows[2]["closest_m"] > 150  # 1.1 km away: out of reach of a 60 s out-and-back flight
     assert all(0 < r["d_dev_m"] < 800 for r in rows)
+
+
+def test_one_name_for_greedy_on_the_reference_path() -> None:
+    """`marl-uav run` lists greedy on the reference path as a heuristic row, `evaluate` and
+    `bounds` as a reference point: the same team under the same name in each."""
+    from marl_uav.evaluation import heuristic_teams
+    from marl_uav.evaluation.bounds import BOUNDS
+    from marl_uav.experiments.runner import BOUND_ROWS
+
+    assert "greedy_reference_path" in heuristic_teams() and "greedy_reference_path" in BOUNDS
+    assert "greedy_reference_path" in BOUND_ROWS and "reference_greedy" not in heuristic_teams()

@@ -207,7 +207,7 @@ def test_trajectory_capacity_matches_the_sims_delivered_bits() -> None:
 # -- AEC adapters -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kind", ["gi_random_flight", "reference_greedy", "genie"])
+@pytest.mark.parametrize("kind", ["gi_random_flight", "greedy_reference_path", "genie"])
 def test_aec_env_driven_by_parts_matches_the_batched_sim(kind: str) -> None:
     import marl_uav
     from agents.aec import run_aec_episode, team_agents
@@ -220,7 +220,7 @@ def test_aec_env_driven_by_parts_matches_the_batched_sim(kind: str) -> None:
     def make() -> object:
         if kind == "gi_random_flight":
             return ComposedTeam(RandomHeading(), GreedyEntropyRouter(), MaxFeasibleRatio())
-        if kind == "reference_greedy":
+        if kind == "greedy_reference_path":
             return ComposedTeam(ReferenceFollower(), GreedyEntropyRouter(), MaxFeasibleRatio())
         return GenieTeam()
 
@@ -238,7 +238,7 @@ def test_aec_env_driven_by_parts_matches_the_batched_sim(kind: str) -> None:
         np.testing.assert_array_equal(np.stack([s["correct"] for s in ends]), ro.correct_BPK[0])
         np.testing.assert_array_equal(np.stack([s["upload_ok"] for s in ends]), ro.upload_ok_BPK[0])
         np.testing.assert_array_equal(np.stack([s["offloaded"] for s in ends]), ro.offloaded_BPK[0])
-        if kind != "reference_greedy":
+        if kind != "greedy_reference_path":
             assert ro.offloaded_BPK.any()
 
 

@@ -17,10 +17,13 @@ from marl_uav.sim import World
 
 def heuristic_teams() -> dict[str, TeamPolicy]:
     """Policy-free baselines: the paper's greedy inference on the reference path (FT's flight with
-    GI's inference, no learning), the same inference with a simple flying heuristic (toward the
-    selected GDs while they upload, `ServeSelected`) and an all-random team."""
+    GI's inference, no learning; the same row as the reference point `greedy_reference_path` of
+    `marl-uav evaluate` and `bounds`, by the same name), the same inference with a simple flying
+    heuristic (toward the selected GDs while they upload, `ServeSelected`) and an all-random team."""
     specs = {
-        "reference_greedy": TeamSpec(heading="reference_follower", router="greedy_entropy", experts="max_feasible"),
+        "greedy_reference_path": TeamSpec(
+            heading="reference_follower", router="greedy_entropy", experts="max_feasible"
+        ),
         "serve_greedy": TeamSpec(heading="serve_selected", router="greedy_entropy", experts="max_feasible"),
         "random": TeamSpec(heading="random", router="random", experts="random"),
     }
