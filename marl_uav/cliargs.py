@@ -3,12 +3,19 @@
 Each command module calls `add_common(parser, …)` with the help its own files need (a run
 config, a scenario, an experiment, a prepare config); the parsed values are always
 `args.config` (a Path or None), `args.overrides` (the list of `--set` strings, in order),
-`args.out` (a Path or None) and `args.no_progress`. Nothing here imports beyond argparse.
+`args.out` (a Path or None) and `args.no_progress`. A `--set` key has one spelling in every
+command, the run config's (`scenario.gds.count=8`, `train.episodes=50`); a command that also
+takes the short scenario form (`gds.count=8`) says the full one through `note` (a stderr line
+starting `warning:`, so an error stays the one line it is). Nothing here imports beyond the
+standard library.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -52,3 +59,33 @@ def add_common(
             action="store_true",
             help="no progress bar (a bar is shown only on a terminal; piped output gets a line now and then)",
         )
+
+
+def note(message: str) -> None:
+    """A one-line note on stderr (a short `--set` key's full spelling), never an error."""
+    print(f"warning: {message}", file=sys.stderr)
+
+
+@contextmanager
+def notes_after() -> Iterator[Callable[[str], None]]:
+    """Collect notes in the block and print them (`note`) once it succeeded: a config that fails
+    to load is answered by its one error line alone."""
+    held: list[str] = []
+    yield held.append
+    for message in held:
+        note(message)
+
+
+def add_markdown(p: argparse.ArgumentParser) -> None:
+    """`--markdown`: print the command's tables as markdown on a terminal too."""
+    p.add_argument(
+        "--markdown",
+        action="store_true",
+        help="print tables as markdown (the default when stdout is not a terminal: piped or redirected)",
+    )
+
+
+def wants_markdown(args: argparse.Namespace) -> bool:
+    """Markdown when asked (`--markdown`) or when stdout is not a terminal (piped, redirected, a
+    file: what a README or an issue pastes); aligned plain text on a terminal."""
+    return bool(getattr(args, "markdown", False)) or not sys.stdout.isatty()

@@ -12,7 +12,8 @@ Never mutate a config: use `dataclasses.replace`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Literal
 
@@ -346,7 +347,7 @@ class DataConfig:
     path to a `.npz` table built by `marl-uav prepare`."""
     stream: Literal["iid", "non_iid"] = "iid"
     """IID: the split shuffled and evenly partitioned over GDs. non_iid (§V-D): sorted by local
-    entropy, descending, cut into K contiguous parts, GD 1 hardest."""
+    entropy, descending, cut into K contiguous parts, GD 0 hardest."""
     split: Literal["drl_train", "val", "test"] = "drl_train"
     """The table split episodes draw from (training uses drl_train, evaluation test)."""
     synthetic_samples: int = 2000
@@ -463,9 +464,57 @@ class ScenarioConfig:
         return len(self.offload.ratios)
 
 
+SCENARIO_SECTION = "scenario"
+"""The run config's section that holds the scenario: the full spelling of a scenario key,
+`scenario.gds.count`, is the one every command and `marl_uav.env(overrides=…)` take."""
+
+
+def _short_scenario_key(text: str) -> bool:
+    """`text` (`key=value`) names a scenario key without its section (`gds.count=8`)."""
+    head = text.split("=", 1)[0].strip().split(".", 1)[0]
+    return "=" in text and head in {f.name for f in fields(ScenarioConfig)}
+
+
+def short_key_note(text: str) -> str:
+    """The one-line note for a short scenario key: its full spelling."""
+    return f"--set {text.strip()}: the full spelling is {SCENARIO_SECTION}.{text.strip()} (the short form still works)"
+
+
+def scenario_keys(overrides: Sequence[str], note: Callable[[str], None] | None = None) -> list[str]:
+    """Scenario overrides as the scenario file spells its keys (`gds.count=8`): the full
+    spelling `scenario.gds.count=8` loses its section; the short one is kept, and `note` (if
+    given) is told its full spelling (`short_key_note`)."""
+    out = []
+    for text in overrides:
+        key = text.lstrip()
+        if key.startswith(SCENARIO_SECTION + "."):
+            out.append(key[len(SCENARIO_SECTION) + 1 :])
+            continue
+        if note is not None and _short_scenario_key(text):
+            note(short_key_note(text))
+        out.append(text)
+    return out
+
+
+def run_keys(overrides: Sequence[str], note: Callable[[str], None] | None = None) -> list[str]:
+    """Run-config overrides (`train.episodes=50`, `scenario.gds.count=8`) with a short scenario
+    key (`gds.count=8`, what the scenario commands took) given its section; `note` (if given) is
+    told each such full spelling."""
+    out = []
+    for text in overrides:
+        if _short_scenario_key(text):
+            if note is not None:
+                note(short_key_note(text))
+            out.append(f"{SCENARIO_SECTION}.{text.lstrip()}")
+        else:
+            out.append(text)
+    return out
+
+
 def load_scenario(path: str | Path | None = None, overrides: list[str] | None = None) -> ScenarioConfig:
-    """Load a scenario YAML (values only) with `--set a.b=v` overrides; defaults = the paper.
-    A run config (sections `scenario`, `train`, `eval`, `run`) is refused with a hint."""
+    """Load a scenario YAML (values only) with `--set` overrides, spelt `scenario.gds.count=8`
+    or (short) `gds.count=8` (`scenario_keys`); defaults = the paper. A run config (sections
+    `scenario`, `train`, `eval`, `run`) is refused with a hint."""
     if path is not None:
         raw = read_yaml(path)
         if isinstance(raw, dict) and {"scenario", "train", "eval", "run"} & set(raw):
@@ -473,7 +522,7 @@ def load_scenario(path: str | Path | None = None, overrides: list[str] | None = 
                 f"{path}: this is a run config (sections {', '.join(sorted(map(str, raw)))}), not a scenario file; "
                 "`marl-uav train` / `run` take it with --config, and its `scenario:` section is the scenario"
             )
-    return load(ScenarioConfig, path, overrides)
+    return load(ScenarioConfig, path, scenario_keys(overrides or []))
 
 
 def scenario_from_dict(data: dict) -> ScenarioConfig:

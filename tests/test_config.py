@@ -126,3 +126,57 @@ def test_unknown_keys_suggest_the_near_one_and_the_wrong_kind_of_yaml_is_named()
         load_run_config(root / "configs" / "scenario" / "tradeoff.yaml")
     with pytest.raises(ConfigError, match="this is a run config .* not a scenario file"):
         load_scenario(root / "configs" / "tradeoff.yaml")
+
+
+# -- one spelling of a --set key everywhere: section.key -------------------------------------------
+def test_scenario_keys_full_and_short_spelling() -> None:
+    notes: list[str] = []
+    out = config_module.scenario_keys(["scenario.gds.count=3", "gds.count=5", "train.episodes=2"], notes.append)
+    assert out == ["gds.count=3", "gds.count=5", "train.episodes=2"]
+    assert notes == ["--set gds.count=5: the full spelling is scenario.gds.count=5 (the short form still works)"]
+    full = load_scenario(overrides=["scenario.gds.count=3", "scenario.data.table=synthetic"])
+    assert full == load_scenario(overrides=["gds.count=3", "data.table=synthetic"])
+    assert full.num_gds == 3 and full.data.table == "synthetic"
+
+
+def test_run_keys_give_a_short_scenario_key_its_section() -> None:
+    from marl_uav.training.config import load_run_config
+
+    notes: list[str] = []
+    out = config_module.run_keys(["gds.count=3", "scenario.offload.max_offload=1", "train.episodes=2"], notes.append)
+    assert out == ["scenario.gds.count=3", "scenario.offload.max_offload=1", "train.episodes=2"]
+    assert len(notes) == 1 and "scenario.gds.count=3" in notes[0]
+    assert load_run_config(None, out).scenario.num_gds == 3
+
+
+def test_env_overrides_take_the_full_spelling_and_note_the_short() -> None:
+    import warnings
+
+    import marl_uav
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the full spelling: no note
+        env = marl_uav.env(overrides=["scenario.data.table=synthetic", "scenario.gds.count=3"])
+    assert env.unwrapped.world.num_gds == 3
+    with pytest.warns(UserWarning, match=r"the full spelling is scenario\.data\.table=synthetic"):
+        marl_uav.env(overrides=["data.table=synthetic"])
+
+
+@pytest.mark.parametrize("short", [False, True])
+def test_every_scenario_taking_command_takes_section_key(tmp_path: Path, capsys, short: bool) -> None:
+    """`marl-uav scenario`, `bounds` and `train` (through `config`'s validation) load the same
+    scenario from `scenario.gds.count=3`; the short form prints one `warning:` line naming it."""
+    from marl_uav.cli import main
+
+    keys = ["gds.count=3", "offload.max_offload=1"]
+    sets = [x for k in keys for x in ("--set", k if short else f"scenario.{k}")]
+    assert main(["scenario", *sets, "--out", str(tmp_path / "s.png")]) == 0
+    out = capsys.readouterr()
+    assert "GD 2:" in out.out and "GD 3:" not in out.out
+    warned = [ln for ln in out.err.splitlines() if ln.startswith("warning:")]
+    assert len(warned) == (2 if short else 0)
+    if short:
+        assert "the full spelling is scenario.gds.count=3" in warned[0]
+    assert main(["train", *sets, "--set", "train.episodes=0", "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err
+    assert "train.episodes" in err and "gds.count" not in err.split("error:")[-1]  # got past the scenario keys

@@ -64,3 +64,40 @@ def test_table_rejects_bad_rows() -> None:
         t.add("b", {"reward_mean": 1.0})
     with pytest.raises(ValueError, match="no runs"):
         t.add("c", [])
+
+
+def test_tables_for_a_terminal_and_for_a_pipe(monkeypatch) -> None:
+    """A terminal gets aligned plain text; a pipe (or `--markdown`) the markdown a README pastes."""
+    import argparse
+    import io
+
+    from marl_uav.cli import build_parser
+    from marl_uav.cliargs import wants_markdown
+
+    t = ComparisonTable(title="t")
+    t.add("hdrl_moe", {"accuracy": 0.8712, "reward_mean": -17.5})
+    t.add("local_only", {"accuracy": 0.792}, kind="bound")
+    text = t.to_text().splitlines()
+    assert text[0] == "t" and "|" not in t.to_text() and "*" not in t.to_text()
+    head, rule, *rows = text[2:]
+    assert [r.split()[:4] for r in rows] == [
+        ["hdrl_moe", "method", "1", "87.12"],
+        ["local_only", "bound", "1", "79.20"],
+    ]
+    col = head.index("accuracy (%)") + len("accuracy (%)")
+    assert all(r[col - 5 : col] in ("87.12", "79.20") for r in rows)  # right-aligned under its header
+    assert set(rule) <= {"-", " "}
+    assert t.render(True) == t.to_markdown() and t.render(False) == t.to_text()
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    monkeypatch.setattr("sys.stdout", io.StringIO())
+    assert wants_markdown(argparse.Namespace(markdown=False))  # piped
+    monkeypatch.setattr("sys.stdout", Tty())
+    assert not wants_markdown(argparse.Namespace(markdown=False))
+    assert wants_markdown(argparse.Namespace(markdown=True))
+    parser = build_parser()
+    assert parser.parse_args(["run", "--markdown"]).markdown
+    assert parser.parse_args(["evaluate", "runs/x", "--markdown"]).markdown

@@ -9,11 +9,12 @@ the info record of the last slot. It holds no physics: every transition is `marl
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from typing import Any
 
 import numpy as np
 
-from marl_uav.config import ScenarioConfig, load_scenario
+from marl_uav.config import ScenarioConfig, load_scenario, scenario_keys
 from marl_uav.envs.spaces import EnvSpaces, masked_observation_spaces
 from marl_uav.logits.table import LogitTable
 from marl_uav.sim import core
@@ -71,6 +72,10 @@ def check_options(options: Any, where: str = "reset") -> None:
     raise ValueError(f"{where}: options: expected None or a dict (its contents are not read), got {options!r}")
 
 
+def _warn_short_key(note: str) -> None:
+    warnings.warn(note, UserWarning, stacklevel=4)
+
+
 def resolve_scenario(
     scenario: ScenarioConfig | None,
     config_path: str | None,
@@ -86,7 +91,7 @@ def resolve_scenario(
             raise ValueError(f"scenario: expected a ScenarioConfig, got {type(scenario).__name__}")
         cfg = scenario
     else:
-        cfg = load_scenario(config_path, list(overrides or []))
+        cfg = load_scenario(config_path, scenario_keys(list(overrides or []), note=_warn_short_key))
     if observe_entropy is not None:
         check_flag("observe_entropy", observe_entropy)
     if observe_entropy is not None and bool(observe_entropy) != cfg.observation.observe_entropy:

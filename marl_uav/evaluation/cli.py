@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from marl_uav.cliargs import add_common
+from marl_uav.cliargs import add_common, notes_after
+from marl_uav.config import load_scenario, scenario_keys
 from marl_uav.schema import ConfigError
 
 _HELP = "every reference row (floor, ceiling, genies, greedy, bayes_foresight, flight references) of a scenario"
@@ -43,7 +44,7 @@ def register(subparsers: Any) -> None:
         p,
         config="scenario YAML (default: the paper's scenario)",
         overrides="override a scenario value",
-        example="channel.model=al_hourani",
+        example="scenario.channel.model=al_hourani",
     )
     p.add_argument("--episodes", type=int, default=None, help="fixed test episodes (default: evaluation's 200)")
     p.add_argument(
@@ -181,6 +182,8 @@ def _bounds(args: argparse.Namespace) -> int:
     if args.search_rounds is not None and args.search_rounds < 0:
         raise ConfigError(f"--search-rounds: expected 0 or more cross-entropy rounds, got {args.search_rounds}")
     d_max = _d_max_list(args.d_max)
+    with notes_after() as held:  # both spellings load; a short one gets its note once it loads
+        load_scenario(args.config, scenario_keys(args.overrides, held))
     if args.json:
         report = bounds_report(args.config, args.overrides, args.episodes, d_max, args.search_rounds)
         print(json.dumps(report, indent=2))

@@ -142,23 +142,45 @@ class ComparisonTable:
             ],
         }
 
+    def _cell_texts(self, r: _Row) -> list[str]:
+        cells, out = self.cells(r), [str(len(r.runs))]
+        for key, _, _, scale, fmt in COLUMNS:
+            c = cells[key]
+            if c["mean"] is None:
+                out.append("—")
+            elif c["n"] > 1:
+                out.append(f"{fmt.format(c['mean'] * scale)} ± {fmt.format(c['std'] * scale)}")
+            else:
+                out.append(fmt.format(c["mean"] * scale))
+        return out
+
     def to_markdown(self) -> str:
         head = ["method", "runs", *(h for _, h, _, _, _ in COLUMNS)]
         lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|"]
         for r in self.rows:
-            cells = self.cells(r)
-            out = [f"*{r.name}*" if r.kind == "bound" else r.name, str(len(r.runs))]
-            for key, _, _, scale, fmt in COLUMNS:
-                c = cells[key]
-                if c["mean"] is None:
-                    out.append("—")
-                elif c["n"] > 1:
-                    out.append(f"{fmt.format(c['mean'] * scale)} ± {fmt.format(c['std'] * scale)}")
-                else:
-                    out.append(fmt.format(c["mean"] * scale))
-            lines.append("| " + " | ".join(out) + " |")
+            name = f"*{r.name}*" if r.kind == "bound" else r.name
+            lines.append("| " + " | ".join([name, *self._cell_texts(r)]) + " |")
         title = f"**{self.title}**\n\n" if self.title else ""
         return title + "\n".join(lines) + "\n"
+
+    def to_text(self) -> str:
+        """The table for a terminal: aligned plain columns (numbers right-aligned), a bound's row
+        marked `bound` in a column of its own (markdown sets it in italics)."""
+        head = ["method", "row", "runs", *(h for _, h, _, _, _ in COLUMNS)]
+        body = [[r.name, r.kind, *self._cell_texts(r)] for r in self.rows]
+        widths = [max(len(row[i]) for row in [head, *body]) for i in range(len(head))]
+
+        def line(cells: list[str]) -> str:
+            left = [c.ljust(w) for c, w in zip(cells[:2], widths)]
+            return "  ".join(left + [c.rjust(w) for c, w in zip(cells[2:], widths[2:])]).rstrip()
+
+        rule = "  ".join("-" * w for w in widths)
+        title = f"{self.title}\n\n" if self.title else ""
+        return title + "\n".join([line(head), rule, *(line(b) for b in body)]) + "\n"
+
+    def render(self, markdown: bool) -> str:
+        """`to_markdown()` or `to_text()` (see `marl_uav.cliargs.wants_markdown`)."""
+        return self.to_markdown() if markdown else self.to_text()
 
     def write_json(self, path: str | Path) -> Path:
         """Write `to_dict()` as JSON (write-then-rename: a crash never leaves half a file)."""

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from marl_uav.cliargs import add_common
+from marl_uav.cliargs import add_common, notes_after
+from marl_uav.config import run_keys
 from marl_uav.progress import bars_wanted
 from marl_uav.schema import ConfigError
 
@@ -39,7 +40,9 @@ def _sweep(args: argparse.Namespace) -> int:
     from marl_uav.experiments.config import load_experiment
     from marl_uav.experiments.runner import plan_runs, run_sweep
 
-    exp, path = load_experiment(args.config)
+    with notes_after() as held:
+        args.overrides = run_keys(args.overrides, held)
+        exp, path = load_experiment(args.config)
     out = Path(args.out) if args.out else Path("runs") / exp.name
     if args.dry_run:
         from marl_uav.training.config import load_run_config

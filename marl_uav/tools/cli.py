@@ -14,7 +14,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from marl_uav.cliargs import add_common
+from marl_uav.cliargs import add_common, note, notes_after
 
 
 def register(subparsers: Any) -> None:
@@ -33,7 +33,7 @@ def register(subparsers: Any) -> None:
         p,
         config="scenario YAML (default: the paper's defaults)",
         overrides="override a scenario value",
-        example="gds.count=8",
+        example="scenario.gds.count=8",
         out="picture to write (PNG; default runs/scenario.png, beside the other outputs)",
         out_default="runs/scenario.png",
     )
@@ -60,8 +60,8 @@ def register(subparsers: Any) -> None:
     )
     add_common(
         b,
-        overrides="override a scenario value of the measurements (data.table=synthetic is always set first)",
-        example="gds.count=8",
+        overrides="override a scenario value of the measurements (scenario.data.table=synthetic is always set first)",
+        example="scenario.gds.count=8",
     )
     b.add_argument(
         "--json",
@@ -82,12 +82,14 @@ def register(subparsers: Any) -> None:
 def _scenario(args: argparse.Namespace) -> int:
     from matplotlib.figure import Figure
 
-    from marl_uav.config import load_scenario
-    from marl_uav.envs.render import draw_scenario, gd_label
+    from marl_uav.config import load_scenario, scenario_keys
+    from marl_uav.envs.render import draw_scenario
     from marl_uav.files import atomic_write
+    from marl_uav.palette import gd_label
     from marl_uav.tools.scenario_report import detour_trajectory, geometry_world, report_text, serve_reports
 
-    cfg = load_scenario(args.config, args.overrides)
+    with notes_after() as held:
+        cfg = load_scenario(args.config, scenario_keys(args.overrides, held))
     world = geometry_world(cfg)
     print(report_text(cfg, world))
     out = Path(args.out)
@@ -133,6 +135,7 @@ def _bench_command(args: argparse.Namespace) -> str:
 
 
 def _bench(args: argparse.Namespace) -> int:
+    from marl_uav.config import scenario_keys
     from marl_uav.files import write_text_atomic
     from marl_uav.timing import DEFAULT_OVERRIDES, BenchOptions, format_rows
     from marl_uav.tools.bench import bench_payload, load_average, perf_markdown, run
@@ -144,7 +147,10 @@ def _bench(args: argparse.Namespace) -> int:
     if args.markdown and not args.json:
         raise SystemExit("marl-uav bench: error: --markdown renders the rows --json writes: give --json PATH too")
     options = BenchOptions(
-        repeats=args.repeats, budget_s=args.budget, quick=args.quick, overrides=(*DEFAULT_OVERRIDES, *args.overrides)
+        repeats=args.repeats,
+        budget_s=args.budget,
+        quick=args.quick,
+        overrides=(*DEFAULT_OVERRIDES, *scenario_keys(args.overrides, note)),
     )
     started = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     before = load_average()

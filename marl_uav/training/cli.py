@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from marl_uav.cliargs import add_common
+from marl_uav.cliargs import add_common, add_markdown, notes_after, wants_markdown
+from marl_uav.config import run_keys
 from marl_uav.progress import Steps, bars_wanted
 from marl_uav.schema import dump_yaml
 
@@ -72,6 +73,7 @@ def register(subparsers: Any) -> None:
         "with greedy and bayes_foresight, and the flight value (marl_uav.training.part_swap)",
     )
     add_common(p, progress=True)
+    add_markdown(p)
     p.set_defaults(func=_evaluate)
 
     p = subparsers.add_parser("run", help="the main job: train HDRL-MoE, FT, GI; compare with baselines and bounds")
@@ -84,6 +86,7 @@ def register(subparsers: Any) -> None:
         progress=True,
     )
     p.add_argument("--resume", action="store_true", help="continue unfinished trainings in --out")
+    add_markdown(p)
     p.set_defaults(func=_run)
 
     p = subparsers.add_parser(
@@ -132,9 +135,11 @@ def _train(args: argparse.Namespace) -> int:
     from marl_uav.training.config import load_run_config
     from marl_uav.training.trainer import METRICS, train
 
+    with notes_after() as held:
+        args.overrides = run_keys(args.overrides, held)
+        cfg = load_run_config(args.config, args.overrides)
     if args.seeds is not None:
         return _train_population(args)
-    cfg = load_run_config(args.config, args.overrides)
     out = train(cfg, args.out, resume=args.resume, progress=bars_wanted(not args.no_progress))
     summary = json.loads((out / METRICS).read_text())["training"]
     if not summary["trained"]:
@@ -210,7 +215,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     table.add(ev["method"], ev["metrics"])
     for name, m in ev["bounds"].items():
         table.add(name, m, kind="bound")
-    print(table.to_markdown())
+    print(table.render(wants_markdown(args)))
     if args.parts:
         print(parts_text(ev["parts"]))
     return 0
@@ -243,14 +248,15 @@ def _run(args: argparse.Namespace) -> int:
     from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS
     from marl_uav.training.config import load_run_config
 
-    cfg = load_run_config(args.config, args.overrides)
+    with notes_after() as held:
+        cfg = load_run_config(args.config, run_keys(args.overrides, held))
     out = args.out or Path("runs") / time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
     with (
         dir_lock(out),
         removed_on_failure(out, keep=(CHECKPOINT, PREVIOUS)),
     ):  # a failed run leaves only resumable trainings
         result = main_job(cfg, out, resume=args.resume, progress=bars_wanted(not args.no_progress))
-    print(result["markdown"])
+    print(result["markdown"] if wants_markdown(args) else result["text"])
     print(f"results in {out}: metrics.json, comparison.md, trajectories.png, training_curve.png")
     return 0
 
@@ -328,4 +334,4 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     refs = reference_accuracies(out)
     for method, log in logs.items():  # each method's own curve, now with the reference lines
         plot_training_curve(log, log.parent / "training_curve.png", title=method, references=refs)
-    return {"markdown": markdown, "out": out}
+    return {"markdown": markdown, "text": table.to_text(), "out": out}
