@@ -1,4 +1,5 @@
-"""One colour per method, and one style per reference line, for every figure the project draws.
+"""One colour per method, one style per reference line and one label per GD, for every figure
+and table the project draws.
 
 A run's training curve, its map of flown paths, a sweep's accuracy and per-GD plots and the §V
 figures all colour a method by `method_colour(name)`, so HDRL-MoE is the same blue in each of
@@ -7,6 +8,9 @@ grey or black lines of their own style (`REFERENCE_LINES`), never in a method's 
 the table does not know (a user's team, a sweep's `structured`) gets a colour from the rest of
 the cycle by a stable hash of its name: the same in every figure and every process. Pure data:
 nothing here imports matplotlib.
+
+GDs are numbered from 0 everywhere (`gd_label`): GD k is the agent `expert_k`, entry k of every
+per-GD list, `gd{k}` in a flight family's name; the paper counts from 1 (its GD 1 is GD 0).
 """
 
 from __future__ import annotations
@@ -50,3 +54,8 @@ def method_zorder(name: str) -> float:
     """Drawing order of a method's line: HDRL-MoE, the paper's method, above the others (a line
     it shares with GI's or FT's stays visible)."""
     return 2.5 if name == "hdrl_moe" else 2.0
+
+
+def gd_label(k: int) -> str:
+    """GD k's label on every map, table, bar plot and printed report: GD 0 … GD K−1."""
+    return f"GD {k}"

@@ -104,7 +104,7 @@ def test_cli_scenario(tmp_path, capsys) -> None:
     assert main(["scenario", "--set", "gds.count=3", "--set", "offload.max_offload=2", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "GD 3:" in text and "GD 4:" not in text and "GD 0" not in text  # GD 1 … GD K, as on the maps
+    assert "GD 0:" in text and "GD 2:" in text and "GD 3:" not in text  # GD 0 … GD K−1, as expert_k
     assert "feasibility along the reference path" in text and "ω=0.55" in text
     assert "d_max = 0.4 km" in text and "d_max = 1.0 km" in text
     assert not list(tmp_path.glob("pic/.*"))  # no temp file left behind

@@ -1,5 +1,5 @@
 """The figures a user reads first, checked through their matplotlib objects: the reference path
-above the flights, GDs in a colour no method has and numbered GD 1 … GD K everywhere, a
+above the flights, GDs in a colour no method has and numbered GD 0 … GD K−1 everywhere (as the agents expert_k), a
 training curve of a few readable panels with one legend clear of the data, §V legends outside
 the panels."""
 
@@ -13,9 +13,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 
-from marl_uav.envs.render import GD_COLOUR, gd_label
+from marl_uav.envs.render import GD_COLOUR
 from marl_uav.experiments import section_v
-from marl_uav.palette import method_colour
+from marl_uav.palette import gd_label, method_colour
 from marl_uav.sim import World
 from marl_uav.training.plots import (
     PANELS,
@@ -75,7 +75,7 @@ def test_trajectories_map(tmp_path: Path) -> None:
     assert all(to_rgba(lines[m].get_color()) != gd_rgba for m in labels)
     assert gds.get_zorder() > reference.get_zorder()
     names = sorted(t.get_text() for t in ax.texts)
-    assert names == [f"GD {k}" for k in range(1, world.num_gds + 1)] == sorted(gd_label(k) for k in range(4))
+    assert names == [f"GD {k}" for k in range(world.num_gds)] == sorted(gd_label(k) for k in range(4))
     assert _below(fig, ax.get_legend(), ax)  # the legend covers no flight
     out = plot_trajectories(world, flights, labels, tmp_path / "trajectories.png")
     assert out.read_bytes()[:4] == b"\x89PNG"
@@ -153,8 +153,22 @@ def test_section_v_legend_outside_the_data() -> None:
 
 
 @pytest.mark.parametrize("k", [3, 5])
-def test_gd_numbering_is_one_based_everywhere(k: int) -> None:
-    assert [gd_label(i) for i in range(k)] == [f"GD {i}" for i in range(1, k + 1)]
+def test_gd_numbering_is_the_agents_everywhere(k: int) -> None:
+    """GD k is `expert_k`: the env's agents and the maps' and tables' labels agree."""
+    import marl_uav
+
+    env = marl_uav.env(
+        overrides=["scenario.data.table=synthetic", f"scenario.gds.count={k}", "scenario.offload.max_offload=2"]
+    )
+    experts = [a for a in env.possible_agents if a.startswith("expert_")]
+    assert [gd_label(i) for i in range(k)] == [f"GD {a.removeprefix('expert_')}" for a in experts]
+    report = {
+        "experiment": "x",
+        "experiment_config": {"methods": ["gi"]},
+        "runs": [{"metrics": {"offload_success_ratio_per_gd": [1.0] * k}}],
+        "groups": [{"label": "d_max_m=800", "table": {"rows": []}}],
+    }
+    assert section_v.table4(report).startswith("| method | " + " | ".join(f"GD {i}" for i in range(k)) + " |")
 
 
 def _run_dir(root: Path, method: str, *, router: str = "learned", gamma: float = 1.0, episodes: int = 120) -> Path:

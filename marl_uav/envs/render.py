@@ -20,7 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from marl_uav.palette import method_colour
+from marl_uav.palette import gd_label, method_colour
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 
@@ -31,11 +31,6 @@ Z_FLIGHT, Z_REFERENCE, Z_GD = 2, 3, 4
 REFERENCE_STYLE: dict[str, Any] = {"ls": "--", "lw": 1.1, "color": "k", "marker": ".", "ms": 3, "zorder": Z_REFERENCE}
 GD_COLOUR = "gold"
 """The GDs' fill: outside matplotlib's default colour cycle, so no method's flight shares it."""
-
-
-def gd_label(k: int) -> str:
-    """GD k's label on every map, table and bar plot: GD 1 … GD K (the paper's numbering)."""
-    return f"GD {k + 1}"
 
 
 class RenderedEpisode(Protocol):

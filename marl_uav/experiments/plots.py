@@ -7,8 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from marl_uav.envs.render import gd_label
-from marl_uav.palette import REFERENCE_LINES, method_colour, method_zorder
+from marl_uav.palette import REFERENCE_LINES, gd_label, method_colour, method_zorder
 from marl_uav.schema import ConfigError
 from marl_uav.training.plots import plot_training_curve
 

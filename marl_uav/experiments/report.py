@@ -54,6 +54,7 @@ from marl_uav.experiments.runner import (
     group_tables,
 )
 from marl_uav.files import write_text_atomic
+from marl_uav.palette import gd_label
 from marl_uav.schema import from_dict, read_yaml, to_dict, write_json_atomic
 from marl_uav.training.rundir import log_columns
 
@@ -241,7 +242,7 @@ def _success_md(data: dict[str, Any], group: str, methods: Sequence[str]) -> lis
         f"Successful-offload ratio per GD (%), {group} (Table IV; mean over seeds; the paper's in brackets "
         "where it has the method, K = 4):",
         "",
-        "| method | " + " | ".join(f"GD {i + 1}" for i in range(k)) + " | mean | offload share per GD (%) |",
+        "| method | " + " | ".join(gd_label(i) for i in range(k)) + " | mean | offload share per GD (%) |",
         "|---|" + "---:|" * (k + 1) + "---|",
     ]
     for m in methods:

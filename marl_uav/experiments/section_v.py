@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from marl_uav.envs.render import GD_COLOUR, REFERENCE_STYLE, Z_FLIGHT, Z_GD, gd_label
+from marl_uav.envs.render import GD_COLOUR, REFERENCE_STYLE, Z_FLIGHT, Z_GD
 from marl_uav.experiments.paper_values import TABLE_III, TABLE_IV, TABLE_V
-from marl_uav.palette import method_colour
+from marl_uav.palette import gd_label, method_colour
 from marl_uav.training.config import METHODS
 
 BOUND_STYLE: dict[str, tuple[str, str | tuple[int, tuple[int, ...]]]] = {  # row: (label, line style)

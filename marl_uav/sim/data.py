@@ -2,7 +2,7 @@
 
 Each GD draws one sample per period from its own pool over one split of the logit table. IID:
 the split shuffled (scenario seed) and evenly partitioned. Non-IID (§V-D): sorted by local
-entropy, descending, cut into K contiguous parts, GD 1 hardest. Outcomes are precomputed per
+entropy, descending, cut into K contiguous parts, GD 0 hardest. Outcomes are precomputed per
 sample for every option (0 = local answer, i = UAV answer at ratio index i), so a period's end
 is two array lookups.
 """

@@ -25,6 +25,7 @@ import numpy as np
 
 from marl_uav.config import ScenarioConfig
 from marl_uav.logits.synthetic import synthetic_table
+from marl_uav.palette import gd_label
 from marl_uav.sim import advance, decide, reset
 from marl_uav.sim.feasibility import episode_shadowing, feasible_share, period_capacity
 from marl_uav.sim.geometry import path_deviation, path_length, reference_polyline
@@ -149,7 +150,7 @@ def report_text(cfg: ScenarioConfig, world: World | None = None) -> str:
     )
     lines.append("GD positions (m):")
     for k, (x, y) in enumerate(world.gd_xy_K2):
-        lines.append(f"  GD {k + 1}: ({x:8.1f}, {y:8.1f})")
+        lines.append(f"  {gd_label(k)}: ({x:8.1f}, {y:8.1f})")
     lines.append(
         f"reference path: {cfg.path.kind}, length {path_length(reference_polyline(cfg)):.1f} m "
         f"(flyable in the mission: {f.step_m * (f.num_slots - 1):.1f} m); "
@@ -162,7 +163,7 @@ def report_text(cfg: ScenarioConfig, world: World | None = None) -> str:
     per = per_gd_feasibility(world)
     lines.append("  per GD (share of periods):")
     for k in range(world.num_gds):
-        lines.append(f"  GD {k + 1}: " + "  ".join(f"{100 * v:6.1f}%" for v in per[k]))
+        lines.append(f"  {gd_label(k)}: " + "  ".join(f"{100 * v:6.1f}%" for v in per[k]))
     reps = serve_reports(world)
     lines.append(
         f"RMS deviation to serve each GD at ω_max = {world.ratios_W[-1]:g} in one period (best detour flight: "
@@ -175,14 +176,14 @@ def report_text(cfg: ScenarioConfig, world: World | None = None) -> str:
             else "not reachable by a detour"
         )
         lines.append(
-            f"  GD {r.gd + 1}: {r.distance_to_path_m:6.1f} m from the path; needs d_dev {best}; "
+            f"  {gd_label(r.gd)}: {r.distance_to_path_m:6.1f} m from the path; needs d_dev {best}; "
             f"loitering over it all mission: {r.loiter_rms_m:.1f} m"
         )
     far = max(reps, key=lambda r: r.distance_to_path_m)
     need = [r.rms_m for r in reps if r.rms_m is not None]
     worst = max(need) if need else float("nan")
     lines.append(
-        f"farthest GD from the path: GD {far.gd + 1} ({far.distance_to_path_m:.1f} m): serving it needs "
+        f"farthest GD from the path: {gd_label(far.gd)} ({far.distance_to_path_m:.1f} m): serving it needs "
         f"d_dev >= {far.rms_m if far.rms_m is not None else float('nan'):.1f} m; "
         f"the most any GD needs: {worst:.1f} m"
     )
