@@ -31,7 +31,12 @@ def test_notebook_has_a_papermill_parameters_cell_and_no_outputs() -> None:
     assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")  # committed clean
 
 
-def test_notebook_executes_on_the_committed_sweep(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("kernel_dir", ["analysis", "elsewhere"])
+def test_notebook_executes_on_the_committed_sweep(
+    kernel_dir: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """From analysis/ and with the kernel's working directory elsewhere (where it once said "no
+    sweep results file" although the file was there): the default input is found."""
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     pytest.importorskip("ipykernel")
@@ -39,7 +44,10 @@ def test_notebook_executes_on_the_committed_sweep(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")  # CI exports Agg
     nb = nbformat.read(NOTEBOOK, as_version=4)
     client = nbclient.NotebookClient(
-        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}
+        nb,
+        timeout=300,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(NOTEBOOK.parent if kernel_dir == "analysis" else tmp_path)}},
     )
     client.execute()  # raises CellExecutionError on any cell error
     text = _outputs(nb)
@@ -101,3 +109,56 @@ def test_section_v_notebook_redraws_every_committed_report(monkeypatch: pytest.M
     drawn = sum(n in reports for n in ("paper_fig3", "tradeoff_fig3")) > 0
     drawn += sum(n in reports for n in ("paper_noniid", "tradeoff_noniid", "paper_table5", "tradeoff_table5"))
     assert images >= drawn
+
+
+def test_notebook_inputs_resolve_from_any_working_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The notebooks' default inputs (`docs/results/...`) and the former `../docs/results/...`
+    open from the repository root, from analysis/ and from an unrelated directory alike."""
+    import json
+
+    from marl_uav.experiments.paths import REPO_ROOT, repo_path
+
+    assert REPO_ROOT == ROOT.resolve()
+    for cwd in (ROOT, ROOT / "analysis", tmp_path):
+        monkeypatch.chdir(cwd)
+        for given in ("docs/results/dmax_check.json", "../docs/results/dmax_check.json"):
+            assert repo_path(given).resolve() == (ROOT / "docs" / "results" / "dmax_check.json").resolve(), (cwd, given)
+        assert repo_path("docs/results").is_dir()
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    own = tmp_path / "docs" / "results" / "dmax_check.json"
+    own.write_text("{}")
+    monkeypatch.chdir(tmp_path)
+    assert repo_path("docs/results/dmax_check.json") == Path("docs/results/dmax_check.json")  # the user's own first
+    assert repo_path(tmp_path / "missing.json") == tmp_path / "missing.json"  # absolute: as given
+    for name in ("results.ipynb", "section_v.ipynb"):  # the notebooks read through repo_path
+        cells = json.loads((ROOT / "analysis" / name).read_text())["cells"]
+        assert "repo_path(" in "".join("".join(c["source"]) for c in cells), name
+
+
+def test_notebook_executes_from_the_repository_root_with_nbconvert(tmp_path: Path) -> None:
+    """`jupyter nbconvert --execute` (the `analysis` extra) run from the repository root."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    pytest.importorskip("nbconvert")
+    pytest.importorskip("ipykernel")
+    jupyter = shutil.which("jupyter", path=str(Path(sys.executable).parent))
+    if jupyter is None:
+        pytest.skip("no jupyter command beside this interpreter")
+    out = tmp_path / "executed.ipynb"
+    env = {k: v for k, v in os.environ.items() if k != "MARL_UAV_RESULTS"}
+    env["MPLBACKEND"] = "Agg"
+    p = subprocess.run(
+        [jupyter, "nbconvert", "--to", "notebook", "--execute", str(NOTEBOOK), "--output", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    nbformat = pytest.importorskip("nbformat")
+    text = _outputs(nbformat.read(out, as_version=4))
+    assert "dmax_check" in text and "12 of 12 runs finished" in text
