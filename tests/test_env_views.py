@@ -11,9 +11,9 @@ import pytest
 import marl_uav
 from marl_uav.envs.spaces import BoundedBox, expert_bin
 
-BASE = ["data.table=synthetic", "data.synthetic_samples=200"]
-K3 = [*BASE, "gds.count=3", "offload.max_offload=2"]
-NS5 = [*BASE, "timing.n_sync=5", "timing.n_local=2"]
+BASE = ["scenario.data.table=synthetic", "scenario.data.synthetic_samples=200"]
+K3 = [*BASE, "scenario.gds.count=3", "scenario.offload.max_offload=2"]
+NS5 = [*BASE, "scenario.timing.n_sync=5", "scenario.timing.n_local=2"]
 
 
 @pytest.fixture(autouse=True)
