@@ -300,3 +300,22 @@ def test_gd_labels_stay_off_the_flown_paths() -> None:
         box = t.get_window_extent(r)
         inside = (pts[:, 0] > box.x0) & (pts[:, 0] < box.x1) & (pts[:, 1] > box.y0) & (pts[:, 1] < box.y1)
         assert not inside.any(), t.get_text()
+
+
+def test_sweep_figures_draw_greedy_on_the_reference_path(tmp_path: Path) -> None:
+    """§V's Fig. 3 and a sweep's accuracy plot draw the no-learning reference beside the methods."""
+    from marl_uav.experiments.plots import accuracy_vs_axis
+
+    rep = _report()
+    for g in rep["groups"]:
+        g["table"]["rows"].append(
+            {"name": "greedy_reference_path", "kind": "bound", "cells": {"accuracy": {"mean": 0.874, "std": 0.0}}}
+        )
+    ax = section_v.fig3([rep]).axes[0]
+    greedy = _lines_by_label(ax)["greedy on the reference path (no learning)"]
+    assert to_rgba(greedy.get_color()) == to_rgba("black") and list(greedy.get_ydata()) == [87.4, 87.4]
+    for g in rep["groups"]:
+        for r in g["table"]["rows"]:
+            r.setdefault("kind", "method")
+    rep["grid_keys"] = ["scenario.reward.d_max_m"]
+    assert accuracy_vs_axis(rep, tmp_path).is_file()  # the reference row is no method: no KeyError, no marker

@@ -44,7 +44,8 @@ def _rows(group: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -> Path | None:
     """Accuracy (mean ± std over seeds) of each method against grid axis `axis` (default: the
-    first); the genie and local-only bounds dashed. None if the sweep has no grid."""
+    first), in its `method_colour`; the reference rows of `REFERENCE_LINES` (greedy on the
+    reference path, local-only, genie) as grey or black lines. None if the sweep has no grid."""
     keys = data.get("grid_keys") or []
     if not keys:
         return None
@@ -56,9 +57,7 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
     series: dict[str, list[tuple[float, float | None, float | None]]] = {}
     for x, g in zip(xs, data["groups"]):
         for name, row in _rows(g).items():
-            if name.startswith("genie_policy_path:") or (
-                row["kind"] == "bound" and name not in ("genie", "local_only")
-            ):
+            if name.startswith("genie_policy_path:") or (row["kind"] == "bound" and name not in REFERENCE_LINES):
                 continue
             c = row["cells"]["accuracy"]
             series.setdefault(name, []).append((float(x), c["mean"], c["std"]))
@@ -68,12 +67,14 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
         if not pts:
             continue
         x, m, s = zip(*pts)
-        if name in ("genie", "local_only"):
+        label = name
+        if name in REFERENCE_LINES:
             ref = REFERENCE_LINES[name]
             style = {"linestyle": ref["ls"], "color": ref["color"], "marker": None}
+            label = f"{ref['label']} (no learning)"
         else:
             style = {"marker": "o", "color": method_colour(name), "zorder": method_zorder(name)}
-        ax.errorbar(x, [100 * v for v in m], yerr=[100 * (v or 0.0) for v in s], label=name, capsize=3, **style)
+        ax.errorbar(x, [100 * v for v in m], yerr=[100 * (v or 0.0) for v in s], label=label, capsize=3, **style)
     short = axis.rsplit(".", 1)[-1]
     ax.set_xlabel(short + (" (m)" if short.endswith("_m") else ""))
     ax.set_ylabel("classification accuracy (%)")

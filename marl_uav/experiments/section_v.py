@@ -4,8 +4,8 @@ loaded report(s) and returns a matplotlib Figure (or a markdown table), drawing 
 reports hold: an unfinished grid point is simply absent.
 
     fig3(reports)      accuracy vs d_max per method, with the flight bound, the best found and the
-                       best fixed flight (bayes_foresight), bayes_foresight,
-                       genie and local-only rows (one panel per scenario)
+                       best fixed flight (bayes_foresight), bayes_foresight and greedy on the
+                       reference path (one panel per scenario; each method in its palette colour)
     table4(report)     successful-offload ratio per GD at d_max = 0.8 km, the paper's beside
     fig4(report)       non-IID: seed-0 test flights, offload share per GD, accuracy per method
     table5(reports)    accuracy vs K (U = K/2), HDRL-MoE vs HDRL (+ large K), the paper's beside
@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 
 from marl_uav.envs.render import GD_COLOUR, REFERENCE_STYLE, Z_FLIGHT, Z_GD
 from marl_uav.experiments.paper_values import TABLE_III, TABLE_IV, TABLE_V
-from marl_uav.palette import gd_label, method_colour
+from marl_uav.palette import REFERENCE_LINES, gd_label, method_colour, method_zorder
 from marl_uav.training.config import METHODS
 
 BOUND_STYLE: dict[str, tuple[str, str | tuple[int, tuple[int, ...]]]] = {  # row: (label, line style)
@@ -33,6 +33,7 @@ BOUND_STYLE: dict[str, tuple[str, str | tuple[int, tuple[int, ...]]]] = {  # row
     "best_found_flight": ("best found flight (per episode, hindsight)", ":"),
     "best_fixed_flight_bayes": ("best fixed flight (chosen on val.)", (0, (5, 1, 1, 1))),
     "bayes_foresight": ("bayes_foresight (ref. path)", "-."),
+    "greedy_reference_path": ("greedy on the reference path (no learning)", "-."),
     "genie": ("genie", "--"),
     "local_only": ("local only", "--"),
 }
@@ -85,12 +86,15 @@ def fig3(reports: list[dict[str, Any]]) -> Any:
             pts = [(x, *a) for x, g in zip(xs, groups) if (a := _acc(g, m)) is not None]
             if pts:
                 x, mu, sd = zip(*pts)
-                ax.errorbar(x, mu, yerr=sd, marker="o", capsize=3, label=m, color=method_colour(m))
+                ax.errorbar(
+                    x, mu, yerr=sd, marker="o", capsize=3, label=m, color=method_colour(m), zorder=method_zorder(m)
+                )
         for name, (label, style) in BOUND_STYLE.items():
             line = [(x, a[0]) for x, g in zip(xs, groups) if (a := _acc(g, name)) is not None]
             if line and name not in ("genie", "local_only"):
                 bx, by = zip(*line)
-                ax.plot(bx, by, linestyle=style, color="grey", label=label)
+                colour = REFERENCE_LINES.get(name, {}).get("color", "grey")
+                ax.plot(bx, by, linestyle=style, color=colour, label=label)
         ax.set_xlabel("d_max (km)")
         ax.set_ylabel("accuracy (%)")
         ax.set_title(f"{rep['experiment']} (3 seeds, mean ± std)")
