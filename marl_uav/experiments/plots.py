@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from marl_uav.envs.render import gd_label
+from marl_uav.palette import REFERENCE_LINES, gd_label, method_colour, method_zorder
 from marl_uav.schema import ConfigError
 from marl_uav.training.plots import plot_training_curve
 from marl_uav.training.rundir import LOG, METRICS, TRAINING_CURVE
@@ -45,7 +45,8 @@ def _rows(group: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -> Path | None:
     """Accuracy (mean ± std over seeds) of each method against grid axis `axis` (default: the
-    first); the genie and local-only bounds dashed. None if the sweep has no grid."""
+    first), in its `method_colour`; the reference rows of `REFERENCE_LINES` (greedy on the
+    reference path, local-only, genie) as grey or black lines. None if the sweep has no grid."""
     keys = data.get("grid_keys") or []
     if not keys:
         return None
@@ -57,9 +58,7 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
     series: dict[str, list[tuple[float, float | None, float | None]]] = {}
     for x, g in zip(xs, data["groups"]):
         for name, row in _rows(g).items():
-            if name.startswith("genie_policy_path:") or (
-                row["kind"] == "bound" and name not in ("genie", "local_only")
-            ):
+            if name.startswith("genie_policy_path:") or (row["kind"] == "bound" and name not in REFERENCE_LINES):
                 continue
             c = row["cells"]["accuracy"]
             series.setdefault(name, []).append((float(x), c["mean"], c["std"]))
@@ -69,8 +68,14 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
         if not pts:
             continue
         x, m, s = zip(*pts)
-        style = {"linestyle": "--", "marker": None} if name in ("genie", "local_only") else {"marker": "o"}
-        ax.errorbar(x, [100 * v for v in m], yerr=[100 * (v or 0.0) for v in s], label=name, capsize=3, **style)
+        label = name
+        if name in REFERENCE_LINES:
+            ref = REFERENCE_LINES[name]
+            style = {"linestyle": ref["ls"], "color": ref["color"], "marker": None}
+            label = f"{ref['label']} (no learning)"
+        else:
+            style = {"marker": "o", "color": method_colour(name), "zorder": method_zorder(name)}
+        ax.errorbar(x, [100 * v for v in m], yerr=[100 * (v or 0.0) for v in s], label=label, capsize=3, **style)
     short = axis.rsplit(".", 1)[-1]
     ax.set_xlabel(short + (" (m)" if short.endswith("_m") else ""))
     ax.set_ylabel("classification accuracy (%)")
@@ -105,7 +110,15 @@ def success_per_gd(data: dict[str, Any], out: Path, group: str | None = None) ->
         stds = [100 * (c["std"] or 0.0) for c in per]
         lo = [min(s, m) if m == m else 0.0 for s, m in zip(stds, means)]  # keep the bars inside [0, 100]
         hi = [min(s, 100 - m) if m == m else 0.0 for s, m in zip(stds, means)]
-        ax.bar([j + i * width for j in range(len(per))], means, width, yerr=[lo, hi], capsize=2, label=name)
+        ax.bar(
+            [j + i * width for j in range(len(per))],
+            means,
+            width,
+            yerr=[lo, hi],
+            capsize=2,
+            label=name,
+            color=method_colour(name),
+        )
     ax.set_xticks([j + 0.4 - width / 2 for j in range(k)], [gd_label(j) for j in range(k)])
     ax.set_ylabel("successful offloading ratio (%)")
     ax.set_title(f"{data['experiment']} ({group}): per-GD offloading success (no bar: never attempted)")

@@ -4,8 +4,8 @@ loaded report(s) and returns a matplotlib Figure (or a markdown table), drawing 
 reports hold: an unfinished grid point is simply absent.
 
     fig3(reports)      accuracy vs d_max per method, with the flight bound, the best found and the
-                       best fixed flight (bayes_foresight), bayes_foresight,
-                       genie and local-only rows (one panel per scenario)
+                       best fixed flight (bayes_foresight), bayes_foresight and greedy on the
+                       reference path (one panel per scenario; each method in its palette colour)
     table4(report)     successful-offload ratio per GD at d_max = 0.8 km, the paper's beside
     fig4(report)       non-IID: seed-0 test flights, offload share per GD, accuracy per method
     table5(reports)    accuracy vs K (U = K/2), HDRL-MoE vs HDRL (+ large K), the paper's beside
@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from marl_uav.envs.render import GD_COLOUR, REFERENCE_STYLE, Z_FLIGHT, Z_GD, gd_label
+from marl_uav.envs.render import GD_COLOUR, REFERENCE_STYLE, Z_FLIGHT, Z_GD
 from marl_uav.experiments.paper_values import TABLE_III, TABLE_IV, TABLE_V
+from marl_uav.palette import REFERENCE_LINES, gd_label, method_colour, method_zorder
 from marl_uav.training.config import METHODS
 
 BOUND_STYLE: dict[str, tuple[str, str | tuple[int, tuple[int, ...]]]] = {  # row: (label, line style)
@@ -32,6 +33,7 @@ BOUND_STYLE: dict[str, tuple[str, str | tuple[int, tuple[int, ...]]]] = {  # row
     "best_found_flight": ("best found flight (per episode, hindsight)", ":"),
     "best_fixed_flight_bayes": ("best fixed flight (chosen on val.)", (0, (5, 1, 1, 1))),
     "bayes_foresight": ("bayes_foresight (ref. path)", "-."),
+    "greedy_reference_path": ("greedy on the reference path (no learning)", "-."),
     "genie": ("genie", "--"),
     "local_only": ("local only", "--"),
 }
@@ -84,12 +86,15 @@ def fig3(reports: list[dict[str, Any]]) -> Any:
             pts = [(x, *a) for x, g in zip(xs, groups) if (a := _acc(g, m)) is not None]
             if pts:
                 x, mu, sd = zip(*pts)
-                ax.errorbar(x, mu, yerr=sd, marker="o", capsize=3, label=m)
+                ax.errorbar(
+                    x, mu, yerr=sd, marker="o", capsize=3, label=m, color=method_colour(m), zorder=method_zorder(m)
+                )
         for name, (label, style) in BOUND_STYLE.items():
             line = [(x, a[0]) for x, g in zip(xs, groups) if (a := _acc(g, name)) is not None]
             if line and name not in ("genie", "local_only"):
                 bx, by = zip(*line)
-                ax.plot(bx, by, linestyle=style, color="grey", label=label)
+                colour = REFERENCE_LINES.get(name, {}).get("color", "grey")
+                ax.plot(bx, by, linestyle=style, color=colour, label=label)
         ax.set_xlabel("d_max (km)")
         ax.set_ylabel("accuracy (%)")
         ax.set_title(f"{rep['experiment']} (3 seeds, mean ± std)")
@@ -134,7 +139,7 @@ def fig4(report: dict[str, Any]) -> Any:
     for m in methods:
         r = next(r for r in report["runs"] if r["method"] == m and "flights" in r)
         f = np.asarray(r["flights"][0])
-        a.plot(f[:, 0], f[:, 1], zorder=Z_FLIGHT, label=m)
+        a.plot(f[:, 0], f[:, 1], zorder=Z_FLIGHT, label=m, color=method_colour(m))
         ref, gd = np.asarray(r["reference"]), np.asarray(r["gd_xy"])
     if ref is not None and gd is not None:
         a.plot(ref[:, 0], ref[:, 1], **REFERENCE_STYLE, label="reference path")
@@ -153,7 +158,7 @@ def fig4(report: dict[str, Any]) -> Any:
         share = [100 * (c["mean"] or 0.0) for c in row["aggregate"]["offload_share_per_gd"]]
         x = np.arange(len(share)) + j * width
         acc = _acc(g, m)
-        b.bar(x, share, width, label=f"{m} ({acc[0]:.2f} %)" if acc else m)
+        b.bar(x, share, width, label=f"{m} ({acc[0]:.2f} %)" if acc else m, color=method_colour(m))
     b.set_xticks(np.arange(len(share)) + 0.4 - width / 2, [gd_label(i) for i in range(len(share))])
     b.set_ylabel("offloaded share of periods (%)")
     b.set_title("(b) offload share per GD (legend: accuracy)")
@@ -214,8 +219,8 @@ def fig5(report: dict[str, Any], ks: tuple[int, ...] = (2, 4, 8, 16)) -> Any:
             c = np.asarray([cv[:n] for cv in curves])
             x = (np.arange(n) + 0.5) * report["runs"][0]["curve"]["bin"]
             mu, sd = c.mean(axis=0), c.std(axis=0)
-            ax.plot(x, mu, label=f"{m} ({len(curves)} seeds)")
-            ax.fill_between(x, mu - sd, mu + sd, alpha=0.25)
+            ax.plot(x, mu, label=f"{m} ({len(curves)} seeds)", color=method_colour(m))
+            ax.fill_between(x, mu - sd, mu + sd, alpha=0.25, color=method_colour(m))
             eps = [
                 r["convergence_episode"]
                 for r in report["runs"]

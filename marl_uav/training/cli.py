@@ -21,7 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from marl_uav.cliargs import add_common
+from marl_uav.cliargs import add_common, add_markdown, notes_after, wants_markdown
+from marl_uav.config import run_keys
 from marl_uav.progress import Steps, bars_wanted
 from marl_uav.schema import dump_yaml
 
@@ -71,6 +72,7 @@ def register(subparsers: Any) -> None:
         "with greedy and bayes_foresight, and the flight value (marl_uav.training.part_swap)",
     )
     add_common(p, progress=True)
+    add_markdown(p)
     p.set_defaults(func=_evaluate)
 
     p = subparsers.add_parser("run", help="the main job: train HDRL-MoE, FT, GI; compare with baselines and bounds")
@@ -83,6 +85,7 @@ def register(subparsers: Any) -> None:
         progress=True,
     )
     p.add_argument("--resume", action="store_true", help="continue unfinished trainings in --out")
+    add_markdown(p)
     p.set_defaults(func=_run)
 
     p = subparsers.add_parser(
@@ -134,9 +137,11 @@ def _train(args: argparse.Namespace) -> int:
     from marl_uav.training.rundir import read_metrics
     from marl_uav.training.trainer import train
 
+    with notes_after() as held:
+        args.overrides = run_keys(args.overrides, held)
+        cfg = load_run_config(args.config, args.overrides)
     if args.seeds is not None:
         return _train_population(args)
-    cfg = load_run_config(args.config, args.overrides)
     out = train(cfg, args.out, resume=args.resume, progress=bars_wanted(not args.no_progress))
     summary = read_metrics(out)
     if not summary.trained:
@@ -214,7 +219,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     table.add(ev["method"], ev["metrics"])
     for name, m in ev["bounds"].items():
         table.add(name, m, kind="bound")
-    print(table.to_markdown())
+    print(table.render(wants_markdown(args)))
     if args.parts:
         print(parts_text(ev["parts"]))
     return 0
@@ -247,14 +252,15 @@ def _run(args: argparse.Namespace) -> int:
     from marl_uav.training.config import load_run_config
     from marl_uav.training.rundir import CHECKPOINT, COMPARISON, METRICS, PREVIOUS, TRAINING_CURVE, TRAJECTORIES
 
-    cfg = load_run_config(args.config, args.overrides)
+    with notes_after() as held:
+        cfg = load_run_config(args.config, run_keys(args.overrides, held))
     out = args.out or Path("runs") / time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
     with (
         dir_lock(out),
         removed_on_failure(out, keep=(CHECKPOINT, PREVIOUS)),
     ):  # a failed run leaves only resumable trainings
         result = main_job(cfg, out, resume=args.resume, progress=bars_wanted(not args.no_progress))
-    print(result["markdown"])
+    print(result["markdown"] if wants_markdown(args) else result["text"])
     print(f"results in {out}: {METRICS}, {COMPARISON}, {TRAJECTORIES}, {TRAINING_CURVE}")
     return 0
 
@@ -268,7 +274,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     from marl_uav.files import write_json, write_text_atomic
     from marl_uav.outputs import check_creatable
     from marl_uav.training.evaluate import evaluate_run
-    from marl_uav.training.plots import plot_training_curve, plot_trajectories
+    from marl_uav.training.plots import plot_training_curve, plot_trajectories, reference_accuracies
     from marl_uav.training.rundir import COMPARISON, CONFIG, LOG, METRICS, TRAINING_CURVE, TRAJECTORIES, read_metrics
     from marl_uav.training.trainer import train
 
@@ -329,4 +335,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
         title="first test episode: flown paths vs the reference path",
     )
     plot_training_curve(out / "unused", out / TRAINING_CURVE, logs=logs, title="training curves")
-    return {"markdown": markdown, "out": out}
+    refs = reference_accuracies(out)
+    for method, log in logs.items():  # each method's own curve, now with the reference lines
+        plot_training_curve(log, log.parent / TRAINING_CURVE, title=method, references=refs)
+    return {"markdown": markdown, "text": table.to_text(), "out": out}
