@@ -1,14 +1,19 @@
-"""What each library's router and experts read at their own steps, in the default configuration.
+"""What each library's router and experts read at their own steps, with the switches its recipe uses.
 
 For every library that is installed, one seeded episode with random actions goes through the
 library's own wrapper — the same glue as its recipe — and counts the steps where the router (and
-an expert) acted and the reward the library hands it for that step is non-zero:
+an expert) acted, its action was used, and the reward the library hands it for that step is non-zero:
 
-* PettingZoo AEC: `last()` at the agent's turn (what RLlib's `PettingZooEnv` returns too);
+* PettingZoo AEC (`reward_at_turn=False`, the mode for `last()` readers): `last()` at the agent's
+  next turn, which a `last()`-based learner credits to the turn before (as RLlib's `PettingZooEnv` does);
 * TorchRL `PettingZooWrapper` (AEC box view): the group's reward at the steps its `mask` marks;
 * Tianshou `PettingZooEnv` (AEC box view, padded): the acting agent's entry of the step's rewards;
-* SB3 via SuperSuit (parallel box view): the agent's vec-env reward at the steps it was due;
-* RLlib `PettingZooEnv`: the reward dict of the step that returns the agent's next observation.
+* SB3 via SuperSuit (parallel box view): the agent's vec-env reward at the steps its action was
+  used (the router at decision slots, an expert when its GD was selected);
+* TorchRL batched env (`marl_uav.torchrl_env`): the group's reward at the steps its `mask` marks
+  (experts: `mask ∧ selected`);
+* RLlib `PettingZooEnv` (the recipe's `make_env`): the reward dict of the step that returns the
+  agent's next observation, credited to its previous action.
 
 `python -m examples.consumer_table [--write]` prints the table (`--write` puts it into
 docs/ecosystem.md between its markers); `tests/test_ecosystem.py` checks that every installed
@@ -24,8 +29,17 @@ from pathlib import Path
 
 import numpy as np
 
-SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200", "flight.num_slots=16", "flight.mission_s=20.0"]
-"""The synthetic logit table and a 16-slot mission (4 decisions): short enough for CI."""
+SYNTHETIC = [
+    "data.table=synthetic",
+    "data.synthetic_samples=200",
+    "flight.num_slots=16",
+    "flight.mission_s=20.0",
+    "reward.deviation_weight=0",
+]
+"""The synthetic logit table and a 16-slot mission (4 decisions): short enough for CI. No
+deviation term (λ = 0): random headings would make every step's reward non-zero, so a non-zero
+reward at a router or expert step here means the step carries a period's inference reward, the
+return of a decision."""
 SEED = 4
 DOC = Path(__file__).resolve().parents[1] / "docs" / "ecosystem.md"
 BEGIN, END = "<!-- consumer-rewards:begin -->", "<!-- consumer-rewards:end -->"
@@ -49,15 +63,18 @@ def _done(counts: dict[str, list[int]]) -> Counts:
 def pettingzoo_last() -> Counts:
     import marl_uav
 
-    env = marl_uav.env(overrides=SYNTHETIC)
+    env = marl_uav.env(overrides=SYNTHETIC, reward_at_turn=False)
     env.reset(seed=SEED)
     counts: dict[str, list[int]] = {}
+    acted: set[str] = set()
     for agent in env.agent_iter():
         _, reward, term, trunc, _ = env.last()
+        if agent in acted:  # last() here is what the agent's previous turn earned
+            _add(counts, agent, float(reward))
         if term or trunc:
             env.step(None)
             continue
-        _add(counts, agent, float(reward))
+        acted.add(agent)
         env.step(env.action_space(agent).sample())
     return _done(counts)
 
@@ -105,41 +122,67 @@ def sb3_supersuit() -> Counts:
     obs, _ = venv.venv.reset(seed=SEED)
     venv.action_space.seed(SEED)
     counts: dict[str, list[int]] = {}
-    for _ in range(venv.venv.vec_envs[0].par_env.unwrapped.scenario.flight.num_slots):
+    par = venv.venv.vec_envs[0].par_env.unwrapped
+    for _ in range(par.scenario.flight.num_slots):
         due = obs[:, 0] == 1.0  # is_due at observation index 0
+        decision = bool(due[agents.index("router")])
         obs, rewards, dones, _ = venv.step(np.stack([venv.action_space.sample() for _ in agents]))
+        # an expert's action is used when the router selected its GD in the same step
+        selected = par.sim_state.selected_BK[0] if decision and not dones.any() else None
         for i, agent in enumerate(agents):
-            if due[i]:
+            used = due[i] and (not agent.startswith("expert_") or (selected is not None and selected[int(agent[7:])]))
+            if used:
                 _add(counts, agent, float(rewards[i]))
     return _done(counts)
 
 
-def rllib_env() -> Counts:
-    from ray.rllib.env.wrappers.pettingzoo_env import PettingZooEnv
+def torchrl_batched() -> Counts:
+    import torch
 
     import marl_uav
 
-    env = PettingZooEnv(marl_uav.env(overrides=SYNTHETIC))
-    obs, _ = env.reset(seed=SEED)
-    env.action_space.seed(SEED)
+    torch.manual_seed(SEED)
+    env = marl_uav.torchrl_env(overrides=SYNTHETIC, num_envs=1, seed=SEED)
+    td = env.rollout(max_steps=10_000)
+    used = {"router": td["router", "mask"], "experts": td["experts", "mask"] & td["next", "experts", "selected"]}
     counts: dict[str, list[int]] = {}
-    rew: dict[str, float] = {}
-    while obs:
-        agent = next(iter(obs))  # RLlib credits rew[agent] to the agent's previous action
-        if agent in rew:
-            _add(counts, agent, float(rew[agent]))
-        obs, rew, term, trunc, _ = env.step({agent: env.action_space[agent].sample()})
-        if term.get("__all__") or trunc.get("__all__"):
-            break
+    for group, members in env.group_map.items():
+        if group not in used:
+            continue
+        reward = td["next", group, "reward"][0, ..., 0].numpy()
+        mask = used[group][0].numpy()
+        for i, agent in enumerate(members):
+            for r in reward[mask[:, i], i]:
+                _add(counts, agent, float(r))
     return _done(counts)
 
 
+def rllib_env() -> Counts:
+    from examples.rllib_ppo import make_env
+
+    env = make_env("aec", SYNTHETIC)
+    obs, _ = env.reset(seed=SEED)
+    env.action_space.seed(SEED)
+    counts: dict[str, list[int]] = {}
+    acted: set[str] = set()
+    while True:
+        agent = next(iter(obs))
+        acted.add(agent)
+        obs, rew, term, trunc, _ = env.step({agent: env.action_space[agent].sample()})
+        for a, r in rew.items():  # RLlib credits rew[a] to a's previous action (at the end: everyone's last)
+            if a in acted:
+                _add(counts, a, float(r))
+        if term.get("__all__") or trunc.get("__all__"):
+            return _done(counts)
+
+
 LIBRARIES: list[tuple[str, str, str, str, Callable[[], Counts]]] = [
-    ("PettingZoo `last()`", "pettingzoo", "AEC", "0", pettingzoo_last),
+    ("PettingZoo `last()`", "pettingzoo", "AEC `reward_at_turn=False`", "0", pettingzoo_last),
     ("TorchRL `PettingZooWrapper`", "torchrl", "AEC `box_actions=True`", "1", torchrl_wrapper),
     ("Tianshou `PettingZooEnv`", "tianshou", "AEC `box_actions=True`, padded", "1 (pad, pad, clip)", tianshou_env),
     ("SB3 via SuperSuit", "stable_baselines3", "parallel `box_actions=True`", "3 (the chain)", sb3_supersuit),
-    ("RLlib `PettingZooEnv`", "ray.rllib", "AEC", "1", rllib_env),
+    ("TorchRL batched env", "torchrl", "`marl_uav.torchrl_env()` (B = 1)", "0", torchrl_batched),
+    ("RLlib `PettingZooEnv`", "ray.rllib", "AEC `reward_at_turn=False`", "1", rllib_env),
 ]
 """(library, module it needs, view, glue lines, measurement)."""
 
@@ -172,7 +215,7 @@ def _cell(c: tuple[int, int] | None) -> str:
 def table(results: dict[str, tuple[str, Counts] | None], previous: dict[str, str] | None = None) -> str:
     """The markdown table; a library not installed keeps its `previous` row (or says not run)."""
     lines = [
-        "| library | version | view (default switches) | glue lines | router: own steps with reward ≠ 0 | "
+        "| library | version | view (switches) | glue lines | router: own steps with reward ≠ 0 | "
         "experts: own steps with reward ≠ 0 |",
         "|---|---|---|---|---|---|",
     ]

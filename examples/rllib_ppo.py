@@ -1,12 +1,15 @@
 """RLlib PPO on the AEC env: three policies (uav, router, one expert policy shared by the experts).
 
-RLlib's `PettingZooEnv` wrapper reads `last()`, so the router and the experts get the return
-delivered in their previous own step (the env's default `reward_at_turn=True`; `reward_at_turn=False`
-gives `last()` the return since their own last turn, one decision earlier) and RLlib samples one
-router step per period. Mixed spaces (Box headings and scores, Discrete expert ratios) are fine for
-RLlib; no box view needed. `view="parallel"` uses RLlib's `ParallelPettingZooEnv` on the
-parallel env with `due_only=True`: only the agents whose action counts are asked, so RLlib
-samples the router once per period and U experts per decision there (not every slot, not K).
+RLlib's `PettingZooEnv` wrapper reads `last()` at an agent's next turn and credits it to the
+agent's previous action, so the recipe builds the AEC env with `reward_at_turn=False`: `last()`
+then shows the return earned since the agent's own last turn, which is the return of that
+previous action (on time; the default `reward_at_turn=True` would hand RLlib each decision's
+return one decision late). RLlib samples one router step per period. Mixed spaces (Box headings
+and scores, Discrete expert ratios) are fine for RLlib; no box view needed. `view="parallel"`
+uses RLlib's `ParallelPettingZooEnv` on the parallel env with `due_only=True`: only the agents
+whose action counts are asked, so RLlib samples the router once per period and U experts per
+decision there (not every slot, not K), each returned agent's reward the return since it was
+last asked.
 
     python -m examples.rllib_ppo --steps 40000   (agent-steps: ceil(steps / 2000) iterations)
 """
@@ -20,23 +23,29 @@ def policy_of(agent_id: str, *args: Any, **kwargs: Any) -> str:
     return "expert" if agent_id.startswith("expert_") else agent_id
 
 
+def make_env(view: str = "aec", overrides: list[str] | None = None) -> Any:
+    """The env as RLlib sees it: `PettingZooEnv` over the AEC env (`reward_at_turn=False`, see the
+    module docstring) or `ParallelPettingZooEnv` over the `due_only` parallel env."""
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv, PettingZooEnv
+
+    import marl_uav
+
+    if view == "aec":
+        return PettingZooEnv(marl_uav.env(overrides=overrides, reward_at_turn=False))
+    if view == "parallel":
+        return ParallelPettingZooEnv(marl_uav.parallel_env(overrides=overrides, due_only=True))
+    raise ValueError(f"view: expected 'aec' or 'parallel', got {view!r}")
+
+
 def main(
     iterations: int = 20, seed: int = 0, overrides: list[str] | None = None, batch: int = 2000, view: str = "aec"
 ) -> dict[str, Any]:
     import ray
     from ray.rllib.algorithms.ppo import PPOConfig
-    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv, PettingZooEnv
     from ray.tune.registry import register_env
 
-    import marl_uav
-
-    if view == "aec":
-        register_env("marl_uav", lambda cfg: PettingZooEnv(marl_uav.env(overrides=cfg.get("overrides"))))
-    else:
-        register_env(
-            "marl_uav",
-            lambda cfg: ParallelPettingZooEnv(marl_uav.parallel_env(overrides=cfg.get("overrides"), due_only=True)),
-        )
+    make_env(view, overrides)  # a bad view fails here, in one line, before Ray starts
+    register_env("marl_uav", lambda cfg: make_env(view, cfg.get("overrides")))
     ray.init(num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
     try:
         config = (

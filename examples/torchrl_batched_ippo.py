@@ -3,9 +3,10 @@ TorchRL env `marl_uav.torchrl_env()` — B episodes in lockstep, no PettingZoo i
 
 The pattern of TorchRL's multi-agent PPO example (`examples/multiagent/mappo_ippo.py`), per group:
 `uav` and `router` get a TanhNormal policy on their Bounded action (heading in [−π, π], scores in
-[0, 1]); `experts` a Categorical policy over Ω. Every group is rewarded with the team reward at
-every slot; the advantage runs over the whole time series, and each group is trained only on
-the steps where its action was used: the group's `mask` (the router at decision slots), for the
+[0, 1]); `experts` a Categorical policy over Ω. Each agent is rewarded at the steps that used its
+action with the return since its previous one (the env's default `reward_at_turn=True`); the
+advantage runs over the whole time series, and each group is trained only on the steps where its
+action was used: the group's `mask` (the router at decision slots), for the
 experts `mask ∧ next.selected` (due and selected by the router in that step).
 
     python -m examples.torchrl_batched_ippo --steps 20000

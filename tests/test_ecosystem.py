@@ -155,10 +155,11 @@ def test_rllib_ppo_recipe(view: str) -> None:
 
 
 def test_the_consumer_table_is_what_each_installed_library_reads() -> None:
-    """docs/ecosystem.md's consumer table, regenerated: for every installed library the router's
-    and the experts' own steps carry non-zero rewards in the default configuration, with the
-    counts the committed table shows (`python -m examples.consumer_table --write` rewrites it).
-    A library that is not installed is skipped: its committed row stays as measured elsewhere."""
+    """docs/ecosystem.md's consumer table, regenerated: for every installed library at least 3 in 4
+    of the router's and the experts' used steps carry a decision's return (non-zero with λ = 0)
+    with the switches its recipe uses, with the counts the committed table shows
+    (`python -m examples.consumer_table --write` rewrites it). A library that is not installed is
+    skipped: its committed row stays as measured elsewhere (RLlib's: by CI's RLlib step)."""
     from examples import consumer_table as ct
 
     results = ct.measure()
@@ -169,8 +170,9 @@ def test_the_consumer_table_is_what_each_installed_library_reads() -> None:
         if got is None:
             continue
         _, counts = got
-        for group in ("router", "experts"):
-            assert 0 < counts[group][0] <= counts[group][1], (name, group, counts)
+        for group in ("router", "experts"):  # at least 3 in 4 of a group's used steps carry a decision's return
+            assert 0 < 4 * counts[group][0] >= 3 * counts[group][1], (name, group, counts)
+            assert counts[group][0] <= counts[group][1], (name, group, counts)
         assert f"| {ct._cell(counts['router'])} | {ct._cell(counts['experts'])} |" in rows[name], (name, counts)
 
 

@@ -52,12 +52,14 @@ def test_torchrl_check_env_specs(overrides: list[str]) -> None:
     assert env.group_map["experts"] == [f"expert_{k}" for k in range(env.num_gds)]
 
 
+@pytest.mark.parametrize("reward_at_turn", [True, False])
 @pytest.mark.parametrize("overrides", SHAPES)
-def test_each_batched_episode_is_the_parallel_envs_episode(overrides: list[str]) -> None:
-    env = marl_uav.torchrl_env(overrides=overrides, num_envs=3, seed=7)
+def test_each_batched_episode_is_the_parallel_envs_episode(overrides: list[str], reward_at_turn: bool) -> None:
+    """Observation for observation and, for every agent, reward for reward in both reward modes."""
+    env = marl_uav.torchrl_env(overrides=overrides, num_envs=3, seed=7, reward_at_turn=reward_at_turn)
     td = env.reset()
     seeds = list(env.episode_seeds)
-    par = [marl_uav.parallel_env(overrides=overrides) for _ in seeds]
+    par = [marl_uav.parallel_env(overrides=overrides, reward_at_turn=reward_at_turn) for _ in seeds]
     pobs = [p.reset(seed=s)[0] for p, s in zip(par, seeds)]
     rng = np.random.default_rng(0)
     k, u = env.num_gds, env.max_offload
@@ -74,8 +76,9 @@ def test_each_batched_episode_is_the_parallel_envs_episode(overrides: list[str])
             acts = {"uav": a["theta"][b, 0], "router": a["scores"][b, 0]}
             acts.update({f"expert_{i}": int(a["idx"][b, i]) for i in range(k)})
             pobs[b], rew, term, _, _ = p.step(acts)
-            assert float(nxt["uav", "reward"][b, 0, 0]) == pytest.approx(rew["uav"], rel=1e-6, abs=1e-6)
-            assert nxt["experts", "reward"][b].flatten().tolist() == [nxt["uav", "reward"][b, 0, 0].item()] * k
+            got = [nxt["uav", "reward"][b, 0, 0], nxt["router", "reward"][b, 0, 0], *nxt["experts", "reward"][b, :, 0]]
+            want = [rew["uav"], rew["router"], *(rew[f"expert_{i}"] for i in range(k))]
+            assert [float(x) for x in got] == pytest.approx(want, rel=1e-6, abs=1e-6)
             assert bool(nxt["done"][b, 0]) == term["uav"]
         if bool(td["router", "mask"][0, 0]):  # a decision step: the selection is the scores' top U
             sel = top_u(a["scores"][:, 0, :].astype(np.float64), u)
@@ -83,6 +86,35 @@ def test_each_batched_episode_is_the_parallel_envs_episode(overrides: list[str])
             assert sel.sum(1).tolist() == [u] * env.batch_size[0]
         td = nxt
     assert bool(td["done"].all()) and all(not p.agents for p in par)
+
+
+def test_every_decision_is_rewarded_at_its_own_step_and_nothing_is_lost() -> None:
+    """The default (reward_at_turn): filtered by the masks (experts: mask ∧ selected), the router's
+    and the experts' steps carry their return; every agent's rewards add up to the episode return.
+    The slot-time mode gives r[n] to everyone, so there the masked steps carry the same as the uav."""
+    torch.manual_seed(0)
+    env = marl_uav.torchrl_env(overrides=SHAPES[1], num_envs=4, seed=2)
+    td = env.rollout(1000, break_when_any_done=True)
+    team = td["next", "uav", "reward"][..., 0, 0].double().sum(1)  # (B,): the uav gets r[n] every slot
+    router = td["next", "router", "reward"][..., 0, 0]
+    router_used = td["router", "mask"][..., 0]
+    experts = td["next", "experts", "reward"][..., 0]
+    experts_used = td["experts", "mask"] & td["next", "experts", "selected"]
+    per_episode = router[router_used].reshape(env.batch_size[0], -1)  # (B, decisions)
+    assert bool((per_episode[:, 1:] != 0).all())  # from the second decision on: the period's return
+    assert bool((router[~router_used & ~td["next", "done"][..., 0]] == 0).all())  # others' steps: 0
+    assert float((experts[experts_used] != 0).double().mean()) >= 0.75
+    assert bool((experts[~experts_used & ~td["next", "done"][..., 0].unsqueeze(-1).expand_as(experts_used)] == 0).all())
+    for g in env.group_map:
+        sums = td["next", g, "reward"][..., 0].double().sum(1)  # (B, n_g)
+        assert torch.allclose(sums, team.unsqueeze(-1).expand_as(sums), rtol=1e-5), g
+    slot = marl_uav.torchrl_env(overrides=SHAPES[1], num_envs=4, seed=2, reward_at_turn=False)
+    torch.manual_seed(0)
+    td2 = slot.rollout(1000, break_when_any_done=True)
+    assert torch.equal(td2["next", "router", "reward"], td2["next", "uav", "reward"])
+    assert torch.equal(td2["next", "uav", "reward"], td["next", "uav", "reward"])  # same episodes, same actions
+    with pytest.raises(ValueError, match="reward_at_turn: expected True or False"):
+        marl_uav.torchrl_env(overrides=S, reward_at_turn="false")
 
 
 def test_bad_actions_are_refused_and_change_nothing() -> None:

@@ -3,7 +3,7 @@
 # Env card
 
 `CoInferenceTorchRLEnv(scenario=None, *, config_path=None, overrides=None, split=None,
-table=None, num_envs=8, seed=None, observe_entropy=None, device="cpu")` — the simulator's batched
+table=None, num_envs=8, seed=None, observe_entropy=None, reward_at_turn=True, device="cpu")` — the simulator's batched
 core (`marl_uav.sim`: `reset`, `decide`, `advance`, the observations) behind TorchRL's
 multi-agent conventions, with no PettingZoo in between. One `step` is one slot of all B
 episodes; every episode has N slots, so all B end together (`done` after N steps).
@@ -25,15 +25,23 @@ Keys (B episodes, n_g agents in group g, K GDs):
   scores ∈ [0, 1], the top U offload (ties to the lower index, the sim's `top_u`).
   `(experts, action)` (B, K) int: ratio index into Ω (`Categorical(|Ω|)`), used for the
   selected GDs only.
-- `(g, reward)` (B, n_g, 1): the team reward r[n] of the slot just played, for every agent.
+- `(g, reward)` (B, n_g, 1): each agent's reward for this step (see Rewards).
 - `done` / `terminated` (B, 1) and `(g, done)` / `(g, terminated)` (B, n_g, 1): after the N-th
   slot; `truncated` never.
 
 **Rewards and masks.** The reward is the team's (the problem is cooperative, like VMAS's shared
 reward): r[n] = −Σ_k CE_k·[n ends a period] − λ·‖q[n] − q_ref[n]‖². The masks say which steps
 carry a decision of that group: train the router on its masked steps and each expert on the
-steps where it was due *and* selected, so no group learns from actions the sim ignored; the value
-of a router step is the return from it on, which includes its period's inference reward.
+steps where it was due *and* selected, so no group learns from actions the sim ignored.
+`reward_at_turn=True` (the default, the parallel and AEC views' rule): an agent is rewarded in
+the steps that used its action — the return it earned since its previous used action, this
+slot included (the uav r[n] every slot; the router at each decision slot; an expert when its GD
+was selected) — and 0 in every other step; at the last step every agent gets what it has left,
+so each agent's rewards add up to the episode return, and a library that filters by the masks
+sees every decision's return (one decision late: a period's inference reward is known only at
+its end, so it arrives at the next decision). `reward_at_turn=False`: r[n] to every agent at
+every step (then the masked router and expert steps carry only the deviation term; use GAE over
+the whole series).
 
 **Actions are checked, never clipped**: a non-finite or out-of-range heading or score, or a ratio
 index outside Ω for a selected GD, is a `ValueError` naming the group, the expected range and
@@ -42,8 +50,8 @@ what arrived, and the step changes nothing. Actions of agents that are not due a
 **Seeding.** `set_seed(s)` (or `seed=s`) starts the episode-seed stream `stream(s,
 "torchrl_episodes")`; each reset draws B episode seeds from it (`env.episode_seeds`), and an
 episode with seed e is the same episode as `marl_uav.parallel_env().reset(seed=e)` under the same
-actions (tested, reward for reward). All B episodes reset together (`_reset` must be all or
-nothing: they are in lockstep).
+actions (tested, reward for reward, for every agent and both `reward_at_turn` modes). All B
+episodes reset together (`_reset` must be all or nothing: they are in lockstep).
 
 Compared with `PettingZooWrapper(marl_uav.parallel_env())`: no per-agent dict traffic and one
 numpy call per slot for all B episodes (`marl-uav bench --section env` measures both).
@@ -61,7 +69,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import resolve_scenario
+from marl_uav.envs.episode import check_flag, resolve_scenario
 from marl_uav.logits.table import LogitTable
 from marl_uav.sim import World, advance, decide, observation, reset, uav_observation
 from marl_uav.sim.observe import ObsLayout
@@ -88,8 +96,10 @@ class CoInferenceTorchRLEnv(EnvBase):
         num_envs: int = 8,
         seed: int | None = None,
         observe_entropy: bool | None = None,
+        reward_at_turn: bool = True,
         device: str | torch.device = "cpu",
     ) -> None:
+        self.reward_at_turn = check_flag("reward_at_turn", reward_at_turn)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive integer (episodes in lockstep), got {num_envs!r}")
         cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
@@ -101,6 +111,7 @@ class CoInferenceTorchRLEnv(EnvBase):
         self.num_ratios = len(self.world.ratios_W)
         self.group_map = {"uav": ["uav"], "router": ["router"], "experts": [expert_name(i) for i in range(k)]}
         self._st: Any = None
+        self._pending: dict[str, np.ndarray] = {}  # group → (B, n_g): return earned, not yet delivered
         self._episode_rng: np.random.Generator | None = None
         self.episode_seeds: list[int] = []
         self._make_specs()
@@ -179,6 +190,7 @@ class CoInferenceTorchRLEnv(EnvBase):
         b = self.batch_size[0]
         self.episode_seeds = [int(s) for s in self._episode_rng.integers(0, 2**63 - 1, size=b)]
         self._st = reset(self.world, self.episode_seeds)
+        self._pending = {g: np.zeros((b, len(agents))) for g, agents in self.group_map.items()}
         out = self._observe(done=False)
         return out
 
@@ -210,9 +222,31 @@ class CoInferenceTorchRLEnv(EnvBase):
             decide(world, st, plan[0], plan[1])
         res = advance(world, st, theta_B)
         out = self._observe(done=bool(res.done))
-        r_B1 = torch.as_tensor(res.reward_B, dtype=torch.float32, device=self.device).reshape(-1, 1)
-        for g, agents in self.group_map.items():
-            out.set((g, "reward"), r_B1.unsqueeze(1).expand(-1, len(agents), 1).clone())
+        used = None if plan is None else plan[0]
+        for g, r_Bn in self._rewards(res.reward_B, used, bool(res.done)).items():
+            out.set((g, "reward"), torch.as_tensor(r_Bn, dtype=torch.float32, device=self.device).unsqueeze(-1))
+        return out
+
+    def _rewards(self, r_B: np.ndarray, selected_BK: np.ndarray | None, done: bool) -> dict[str, np.ndarray]:
+        """Each group's (B, n_g) reward for the slot just played with team reward `r_B`:
+        `reward_at_turn` pays each agent, in the steps that used its action (`selected_BK` at a
+        decision slot, None elsewhere), its return since its previous used action, and everyone
+        the rest at the end; otherwise r[n] to everyone."""
+        if not self.reward_at_turn:
+            return {g: np.repeat(r_B[:, None], p.shape[1], axis=1) for g, p in self._pending.items()}
+        b = r_B.shape[0]
+        decision = selected_BK is not None
+        used = {
+            "uav": np.ones((b, 1), dtype=bool),
+            "router": np.full((b, 1), decision),
+            "experts": selected_BK if selected_BK is not None else np.zeros((b, self.num_gds), dtype=bool),
+        }
+        out = {}
+        for g, pending in self._pending.items():
+            pending += r_B[:, None]
+            paid = np.ones_like(pending, dtype=bool) if done else used[g]
+            out[g] = np.where(paid, pending, 0.0)
+            pending[paid] = 0.0
         return out
 
     def _observe(self, *, done: bool) -> TensorDictBase:
