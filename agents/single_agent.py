@@ -8,13 +8,20 @@ learning agent is not used. Default `others`: GI's parts (reference-path heading
 router, max-feasible-ratio experts).
 
 - `router`: one step per sync period (its decision slot to the next); observation o[n] at the
-  decision slot; action Box(0, 1, (K,)) scores, the top U offload; reward the team reward
-  summed over the period's slots.
+  decision slot; action Box(−1, 1, (K,)) priority scores (ranking only), the top U offload;
+  reward the team reward summed over the period's slots.
 - `experts`: one step per sync period; observation o[n] ⊕ ξ (the others' router's selection,
   K entries 0/1); action MultiDiscrete([|Ω|]·K) ratio indices, used for the selected GDs; reward
   the team reward summed over the period's slots.
 - `uav`: one step per slot; observation the UAV observation o[n] ⊕ ξ ⊕ ω; action
-  Box(−π, π, (1,)) heading; reward the team reward r[n].
+  Box(−1, 1, (1,)), heading θ = π·a (the box view's rule); reward the team reward r[n].
+
+Every Box action is Box(−1, 1), so SB3's `check_env` does not ask for a normalised action space.
+Registered with Gymnasium (`import marl_uav`): `gymnasium.make("marl_uav/Router-v0")`,
+`"marl_uav/Experts-v0"`, `"marl_uav/UAV-v0"` (keyword arguments as below). The same views over B
+episodes in lockstep, as one native SB3 `VecEnv` over the batched sim:
+`agents.single_agent_vec.SingleAgentVecEnv` (`marl_uav.single_agent_vec_env`); both run the
+functions of this module (`act`, `fly_until_decision`, `prepare_turn`).
 
 As in the AEC env, at a decision slot the router and experts decide before the UAV moves. The
 slots before the first decision (slot 0 in the shipped scenarios, which decide at slot 1) carry no
@@ -29,6 +36,8 @@ team: wrap it as a part (`agents.base.RouterPart` & co.) in a `ComposedTeam` and
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -40,14 +49,93 @@ from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFo
 from marl_uav.config import ScenarioConfig
 from marl_uav.envs.episode import Episode, resolve_scenario
 from marl_uav.logits.table import LogitTable
+from marl_uav.sim import SlotResult, World
+from marl_uav.sim.observe import ObsLayout
 from marl_uav.sim.offload import top_u
+from marl_uav.sim.state import BatchState
 
 AGENTS = ("router", "experts", "uav")
+
+Decide = Callable[[np.ndarray, np.ndarray], None]
+"""`decide(selected_BK, ratio_idx_BK)`: commit the period's decision (the sim's, or an `Episode`'s)."""
+Advance = Callable[[np.ndarray], SlotResult]
+"""`advance(theta_B)`: play one slot with these headings (the sim's, or an `Episode`'s)."""
 
 
 def gi_parts() -> ComposedTeam:
     """GI's team: reference-path heading, greedy-entropy router, max-feasible-ratio experts."""
     return ComposedTeam(heading_part=ReferenceFollower(), router=GreedyEntropyRouter(), experts=MaxFeasibleRatio())
+
+
+def check_one_part(agent: str, others: ComposedTeam | None) -> ComposedTeam:
+    """The others' team for a one-part view of `agent` (GI's parts when None), or a ValueError."""
+    if agent not in AGENTS:
+        raise ValueError(f"agent: expected one of {list(AGENTS)}, got {agent!r}")
+    if others is None:
+        return gi_parts()
+    if not isinstance(others, ComposedTeam):
+        raise ValueError(
+            f"others: expected a ComposedTeam (or, through marl_uav.single_agent_env, a run directory), "
+            f"got {type(others).__name__}"
+        )
+    return others
+
+
+def one_part_spaces(agent: str, layout: ObsLayout, num_gds: int, num_ratios: int) -> tuple[spaces.Box, spaces.Space]:
+    """(observation space, action space) of one episode of the one-part view of `agent`."""
+    f32, k = np.float32, num_gds
+    if agent == "router":
+        return spaces.Box(layout.obs_low, layout.obs_high, dtype=f32), spaces.Box(-1.0, 1.0, (k,), dtype=f32)
+    if agent == "experts":
+        lo = np.concatenate([layout.obs_low, np.zeros(k, f32)])
+        hi = np.concatenate([layout.obs_high, np.ones(k, f32)])
+        return spaces.Box(lo, hi, dtype=f32), spaces.MultiDiscrete(np.full(k, num_ratios))
+    return spaces.Box(layout.uav_low, layout.uav_high, dtype=f32), spaces.Box(-1.0, 1.0, (1,), dtype=f32)
+
+
+def fly_until_decision(others: ComposedTeam, world: World, st: BatchState, advance: Advance) -> np.ndarray:
+    """Advance with the others' heading until a decision slot or the episodes' end (B episodes
+    in lockstep); (B,) the team reward summed over the slots flown."""
+    total = np.zeros(st.batch)
+    while True:
+        total = total + advance(others.heading_part.heading(world, st, explore=False)).reward_B
+        if st.slot >= world.num_slots or world.schedule.is_decision(st.slot):
+            return total
+
+
+def prepare_turn(agent: str, others: ComposedTeam, world: World, st: BatchState, decide: Decide) -> np.ndarray | None:
+    """Before the learning agent's turn: the experts learn on the others' router's selection
+    (returned, (B, K)); the uav's turn at a decision slot comes after the others decided."""
+    if st.slot >= world.num_slots:
+        return None
+    if agent == "experts":
+        return top_u(others.router.scores(world, st, explore=False), world.cfg.offload.max_offload)
+    if agent == "uav" and world.schedule.is_decision(st.slot):
+        decide(*others.decide(world, st, explore=False))
+    return None
+
+
+def act(
+    agent: str,
+    others: ComposedTeam,
+    world: World,
+    st: BatchState,
+    action_B: np.ndarray,
+    selected_BK: np.ndarray | None,
+    decide: Decide,
+    advance: Advance,
+) -> np.ndarray:
+    """The learning agent's checked actions (B, …) for B episodes in lockstep: the uav's slot, or
+    the router's / experts' decision and the flight to the next decision slot; (B,) the reward."""
+    if agent == "uav":
+        return advance(math.pi * action_B.reshape(-1).astype(np.float64)).reward_B
+    if agent == "router":
+        sel = top_u(action_B.astype(np.float64), world.cfg.offload.max_offload)
+        decide(sel, np.where(sel, others.experts.ratio_indices(world, st, sel, explore=False), 0))
+    else:
+        assert selected_BK is not None
+        decide(selected_BK, np.where(selected_BK, action_B.astype(np.int64), 0))
+    return fly_until_decision(others, world, st, advance)
 
 
 class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -66,50 +154,23 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
         split: str | None = None,
         table: LogitTable | None = None,
     ) -> None:
-        if agent not in AGENTS:
-            raise ValueError(f"agent: expected one of {list(AGENTS)}, got {agent!r}")
-        if others is None:
-            others = gi_parts()
-        if not isinstance(others, ComposedTeam):
-            raise ValueError(
-                f"others: expected a ComposedTeam (or, through marl_uav.single_agent_env, a run directory), "
-                f"got {type(others).__name__}"
-            )
-        self.agent, self.others = agent, others
+        self.agent, self.others = agent, check_one_part(agent, others)
         self.ep = Episode(resolve_scenario(scenario, config_path, overrides), table=table, split=split)
-        lay, k = self.ep.layout, self.ep.num_gds
-        w = len(self.ep.world.ratios_W)
-        f32 = np.float32
-        if agent == "router":
-            self.observation_space = spaces.Box(lay.obs_low, lay.obs_high, dtype=f32)
-            self.action_space = spaces.Box(np.zeros(k, f32), np.ones(k, f32), dtype=f32)
-        elif agent == "experts":
-            lo = np.concatenate([lay.obs_low, np.zeros(k, f32)])
-            hi = np.concatenate([lay.obs_high, np.ones(k, f32)])
-            self.observation_space = spaces.Box(lo, hi, dtype=f32)
-            self.action_space = spaces.MultiDiscrete(np.full(k, w))
-        else:
-            self.observation_space = spaces.Box(lay.uav_low, lay.uav_high, dtype=f32)
-            self.action_space = spaces.Box(np.array([-np.pi], f32), np.array([np.pi], f32), dtype=f32)
+        self.observation_space, self.action_space = one_part_spaces(
+            agent, self.ep.layout, self.ep.num_gds, len(self.ep.world.ratios_W)
+        )
         self._selected: np.ndarray | None = None
 
-    # -- the others' decisions ----------------------------------------------------------------
-    def _others_decide(self) -> None:
-        """At a decision slot: the others decide ξ and ω (the learning agent's part excluded)."""
-        ep, world = self.ep, self.ep.world
-        st = ep.state_
-        sel = top_u(self.others.router.scores(world, st, explore=False), ep.max_offload)
-        idx = np.where(sel, self.others.experts.ratio_indices(world, st, sel, explore=False), 0)
-        ep.decide(sel[0], idx[0])
+    # -- the sim, through the episode (B = 1; it keeps its per-slot caches) ----------------------
+    def _decide(self, selected_BK: np.ndarray, ratio_idx_BK: np.ndarray) -> None:
+        self.ep.decide(selected_BK[0], ratio_idx_BK[0])
+
+    def _advance(self, theta_B: np.ndarray) -> SlotResult:
+        return self.ep.advance(float(theta_B[0]))
 
     def _fly_until_decision(self) -> float:
         """Advance with the others' heading until a decision slot or the episode's end; the reward summed."""
-        ep, total = self.ep, 0.0
-        while True:
-            theta = self.others.heading_part.heading(ep.world, ep.state_, explore=False)
-            total += float(ep.advance(float(theta[0])).reward_B[0])
-            if ep.done or ep.is_decision():
-                return total
+        return float(fly_until_decision(self.others, self.ep.world, self.ep.state_, self._advance)[0])
 
     def _observe(self) -> np.ndarray:
         ep = self.ep
@@ -121,15 +182,9 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
         return np.concatenate([ep.obs(), self._selected.astype(np.float32)])
 
     def _prepare_turn(self) -> None:
-        """Before the learning agent's turn: the experts learn on the others' router's selection;
-        the uav's turn at a decision slot comes after the others decided."""
-        ep, world = self.ep, self.ep.world
-        if ep.done:
-            return
-        if self.agent == "experts":
-            self._selected = top_u(self.others.router.scores(world, ep.state_, explore=False), ep.max_offload)[0]
-        elif self.agent == "uav" and ep.is_decision():
-            self._others_decide()
+        sel = prepare_turn(self.agent, self.others, self.ep.world, self.ep.state_, self._decide)
+        if sel is not None:
+            self._selected = sel[0]
 
     # -- Gymnasium API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
@@ -153,17 +208,8 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
         ok = integral and a.shape == self.action_space.shape  # a float ratio index is refused, not truncated
         if not ok or not self.action_space.contains(a.astype(self.action_space.dtype)):
             raise ValueError(f"{self.agent}: action must be in {self.action_space}, got {action!r}")
-        if self.agent == "uav":
-            reward = float(ep.advance(float(a.reshape(-1)[0])).reward_B[0])
-        else:
-            world, st = ep.world, ep.state_
-            if self.agent == "router":
-                sel = top_u(a.astype(np.float64)[None, :], ep.max_offload)
-                idx = np.where(sel, self.others.experts.ratio_indices(world, st, sel, explore=False), 0)
-                ep.decide(sel[0], idx[0])
-            else:
-                assert self._selected is not None
-                ep.decide(self._selected, np.where(self._selected, a.astype(np.int64), 0))
-            reward = self._fly_until_decision()
+        sel = None if self._selected is None else self._selected[None, :]
+        r_B = act(self.agent, self.others, ep.world, ep.state_, a[None], sel, self._decide, self._advance)
+        reward = float(r_B[0])
         self._prepare_turn()
         return self._observe(), reward, bool(ep.done), False, {"slot": ep.slot}

@@ -4,10 +4,12 @@
 `marl_uav.joint_env()` (Gymnasium, one centralised controller) and `marl_uav.torchrl_env()`
 (TorchRL, B episodes in lockstep; needs the `ecosystem` extra) are views of one simulator,
 `marl_uav.sim`. `marl_uav.single_agent_env(agent=…, others=…)` is a Gymnasium env in which one
-agent learns and the rest act by given parts. `import marl_uav` registers the ids
-`marl_uav/CoInference-v0` (PettingZoo, AEC and parallel) and `marl_uav/CoInferenceJoint-v0`
-(Gymnasium): it imports PettingZoo's and Gymnasium's registries (~0.3 s), never torch or
-matplotlib; the envs themselves load lazily.
+agent learns and the rest act by given parts, and `marl_uav.single_agent_vec_env(…, num_envs=B)`
+the same for B episodes in lockstep as one native SB3 `VecEnv` (needs the `ecosystem` extra).
+`import marl_uav` registers the ids `marl_uav/CoInference-v0` (PettingZoo, AEC and parallel),
+`marl_uav/CoInferenceJoint-v0` and the one-part views `marl_uav/Router-v0`,
+`marl_uav/Experts-v0`, `marl_uav/UAV-v0` (Gymnasium): it imports PettingZoo's and Gymnasium's
+registries (~0.3 s), never torch or matplotlib; the envs themselves load lazily.
 """
 
 from __future__ import annotations
@@ -16,7 +18,16 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-__all__ = ["env", "raw_env", "parallel_env", "joint_env", "torchrl_env", "single_agent_env", "__version__"]
+__all__ = [
+    "env",
+    "raw_env",
+    "parallel_env",
+    "joint_env",
+    "torchrl_env",
+    "single_agent_env",
+    "single_agent_vec_env",
+    "__version__",
+]
 
 
 def __getattr__(name: str) -> Any:
@@ -36,17 +47,33 @@ def single_agent_env(agent: str = "router", others: Any = None, **kwargs: Any) -
     """A Gymnasium env where `agent` (`router`, `experts` or `uav`) learns and the rest act by
     `others`: a `ComposedTeam`, a run directory (its deterministic team) or None (GI's parts).
     See `agents.single_agent` (its env card); `kwargs` are the scenario arguments of the envs."""
-    from pathlib import Path
-
     from agents.single_agent import SingleAgentEnv
+
+    others, kwargs = _others(others, kwargs)
+    return SingleAgentEnv(agent, others, **kwargs)
+
+
+def single_agent_vec_env(agent: str = "router", others: Any = None, num_envs: int = 16, **kwargs: Any) -> Any:
+    """`single_agent_env(agent, others, **kwargs)` for `num_envs` episodes in lockstep, as one
+    native Stable-Baselines3 `VecEnv` over the batched sim (`PPO("MlpPolicy", venv, seed=0)`
+    works). See `agents.single_agent_vec` (its env card)."""
+    from agents.single_agent_vec import SingleAgentVecEnv
+
+    others, kwargs = _others(others, kwargs)
+    return SingleAgentVecEnv(agent, others, num_envs=num_envs, **kwargs)
+
+
+def _others(others: Any, kwargs: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """A run directory as the others: its deterministic team, and its scenario unless one is given."""
+    from pathlib import Path
 
     if isinstance(others, (str, Path)):
         from marl_uav.training.evaluate import load_policy
 
         cfg, others = load_policy(others)
         if not kwargs.get("scenario") and not kwargs.get("config_path") and not kwargs.get("overrides"):
-            kwargs["scenario"] = cfg.scenario  # the run's own scenario unless one is given
-    return SingleAgentEnv(agent, others, **kwargs)
+            kwargs = {**kwargs, "scenario": cfg.scenario}  # the run's own scenario unless one is given
+    return others, kwargs
 
 
 def _register() -> None:

@@ -26,8 +26,27 @@ SHAPES = [[*S, "gds.count=3", "offload.max_offload=2"], [*S, "gds.count=5", "off
 def test_gymnasium_check_env(agent: str, overrides: list[str]) -> None:
     env = marl_uav.single_agent_env(agent, overrides=overrides)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the checker's advice on non-normalised boxes
+        warnings.simplefilter("error")  # no advice either: every Box action is Box(-1, 1)
         check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize(("agent", "env_id"), [("router", "Router"), ("experts", "Experts"), ("uav", "UAV")])
+def test_registered_with_gymnasium_and_sb3s_checker_does_not_warn(agent: str, env_id: str) -> None:
+    """`gymnasium.make("marl_uav/<Agent>-v0")` builds the one-part view (keyword arguments passed
+    through); SB3's `check_env` passes with warnings as errors (symmetric, normalised Box actions)."""
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    import gymnasium
+
+    env = gymnasium.make(f"marl_uav/{env_id}-v0", overrides=SHAPES[1])
+    assert env.unwrapped.agent == agent and env.unwrapped.ep.num_gds == 5
+    obs, info = env.reset(seed=3)
+    direct = marl_uav.single_agent_env(agent, overrides=SHAPES[1])
+    np.testing.assert_array_equal(obs, direct.reset(seed=3)[0])
+    if isinstance(env.action_space, gymnasium.spaces.Box):
+        assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(env)
 
 
 def _own_action(env, agent: str) -> np.ndarray:
@@ -37,8 +56,8 @@ def _own_action(env, agent: str) -> np.ndarray:
     if agent == "router":  # entropies, scaled into the score box (the order, and so the top U, kept)
         h = gi.router.scores(world, st, explore=False)[0]
         return (h / (h.max() + 1.0)).astype(np.float32)
-    if agent == "uav":
-        return np.array([gi.heading_part.heading(world, st, explore=False)[0]], dtype=np.float32)
+    if agent == "uav":  # θ = π·a
+        return np.array([gi.heading_part.heading(world, st, explore=False)[0] / np.pi], dtype=np.float32)
     sel = top_u(gi.router.scores(world, st, explore=False), ep.max_offload)
     return np.where(sel, gi.experts.ratio_indices(world, st, sel, explore=False), 0)[0]
 
@@ -67,7 +86,7 @@ def test_bad_actions_are_refused_and_change_nothing() -> None:
     env.reset(seed=0)
     slot = env.ep.slot
     for bad in (np.array([0.5, 2.0, 0.1], np.float32), np.array([0.5, np.nan, 0.1], np.float32), np.zeros(2)):
-        with pytest.raises(ValueError, match=r"router: action must be in Box\(0.0, 1.0"):
+        with pytest.raises(ValueError, match=r"router: action must be in Box\(-1.0, 1.0"):
             env.step(bad)
         assert env.ep.slot == slot and not env.ep.state_.selected_BK.any()
     ex = marl_uav.single_agent_env("experts", overrides=SHAPES[0])

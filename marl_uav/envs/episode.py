@@ -96,6 +96,20 @@ def resolve_scenario(
     return cfg
 
 
+def next_episode_seed(
+    seed: int | None, seed_rng: np.random.Generator | None, where: str = "reset"
+) -> tuple[int, np.random.Generator]:
+    """The views' episode-seed rule: (episode seed, the stream later unseeded resets draw from).
+    A seed plays that episode and restarts the stream `stream(seed, "episode_seeds")`; None draws
+    the next seed from the stream of the last seeded reset (OS entropy before any)."""
+    if seed is not None:
+        episode_seed = check_seed(seed, where, none_ok=True)
+        return episode_seed, stream(episode_seed, "episode_seeds")
+    if seed_rng is None:
+        seed_rng = np.random.default_rng()
+    return int(seed_rng.integers(0, 2**63 - 1)), seed_rng
+
+
 class Episode:
     """A single-episode view of the simulator, shared by the env adapters."""
 
@@ -119,13 +133,7 @@ class Episode:
     def reset(self, seed: int | None) -> int:
         """Start an episode. seed=None continues the seed sequence of the last seeded reset (or
         OS entropy before any); the episode seed drives the sim's data stream. Returns it."""
-        if seed is not None:
-            episode_seed = check_seed(seed, "reset", none_ok=True)
-            self._seed_rng = stream(episode_seed, "episode_seeds")
-        else:
-            if self._seed_rng is None:
-                self._seed_rng = np.random.default_rng()
-            episode_seed = int(self._seed_rng.integers(0, 2**63 - 1))
+        episode_seed, self._seed_rng = next_episode_seed(seed, self._seed_rng)
         self.st = core.reset(self.world, [episode_seed])
         self.seed = int(episode_seed)
         self.result = None

@@ -2,8 +2,8 @@
 
 A bench is a table of *sections* (`SECTIONS`); each section is a function
 `(BenchOptions) -> list[Row]` (`marl_uav.timing`). `marl-uav bench` runs every section (or those
-named by `--section`): this module's `env` and `torchrl` and the trainer's `train`, `train_full`
-and `train_population` (`marl_uav.training.bench`). Every figure is the median over `repeats`
+named by `--section`): this module's `env`, `torchrl` and `sb3` and the trainer's `train`,
+`train_full` and `train_population` (`marl_uav.training.bench`). Every figure is the median over `repeats`
 timed runs, each of `budget_s` seconds (or a fixed amount of work in `quick` mode).
 `bench_payload` / `perf_markdown` turn the rows into the committed, dated performance table
 (docs/results/bench.json and docs/results/perf.md).
@@ -225,9 +225,77 @@ def torchrl_section(options: BenchOptions) -> list[Row]:
     return rows
 
 
+def sb3_ppo_steps(make_venv: Callable[[], Any], seed: int, n_steps: int) -> Work:
+    """SB3 timesteps/s of `PPO("MlpPolicy", venv, n_steps, batch_size=128, n_epochs=2)` (the
+    SuperSuit recipe's settings) learning on `make_venv()`: collection and updates, one rollout
+    of `n_steps` × num_envs per `learn` call, until the budget is spent."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+
+    torch.set_num_threads(1)  # tiny networks: threads only add contention
+    set_random_seed(seed)
+    venv = make_venv()
+    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=128, n_epochs=2, verbose=0)
+    chunk = n_steps * venv.num_envs
+
+    def work(budget: float) -> tuple[int, float]:
+        count, t0 = 0, time.perf_counter()
+        while True:
+            model.learn(total_timesteps=chunk, reset_num_timesteps=False)
+            count += chunk
+            elapsed = time.perf_counter() - t0
+            if elapsed >= budget:
+                return count, elapsed
+
+    return work
+
+
+def sb3_section(options: BenchOptions) -> list[Row]:
+    """SB3 PPO training the router (K = 4; the `ecosystem` extra): through the native VecEnv
+    (`marl_uav.single_agent_vec_env("router")`, B = 16 and 64, one timestep = one router decision)
+    against the SuperSuit path (`examples/sb3_ppo_parallel.py`'s chain on the parallel box view,
+    2 envs: one timestep = one agent's slot, so the router's decisions are D / (N·(2 + K)) of
+    them). Same PPO settings; the rows give SB3's timesteps/s and the router's own steps/s."""
+    warnings.filterwarnings("ignore", module="supersuit")
+    import supersuit as ss
+
+    cfg = load_scenario(None, [*options.overrides, "gds.count=4"])
+    world = World.build(cfg)
+    decisions = int(world.schedule.is_decision_N.sum())
+    n_steps = 32 if options.quick else 128  # rollouts of n_steps × num_envs: multiples of the batch (128)
+
+    def supersuit() -> Any:
+        pe = marl_uav.parallel_env(scenario=cfg, box_actions=True)
+        pe = ss.agent_indicator_v0(ss.pad_action_space_v0(ss.pad_observations_v0(pe)))
+        vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(pe), 2, num_cpus=0, base_class="stable_baselines3")
+        vec.venv.reset(seed=options.seed)  # SuperSuit's vec env has no seed() (docs/ecosystem.md)
+        return vec
+
+    def native(b: int) -> Callable[[], Any]:
+        return lambda: marl_uav.single_agent_vec_env("router", scenario=cfg, num_envs=b)
+
+    ss_name = "PPO via SuperSuit (parallel box view, 2 envs, K=4) SB3 timesteps/s"
+    names = {b: f"PPO router via native VecEnv (K=4, B={b}) router steps/s" for b in (16, 64)}
+    works: dict[str, Work] = {ss_name: sb3_ppo_steps(supersuit, options.seed, n_steps)}
+    for b, name in names.items():
+        works[name] = sb3_ppo_steps(native(b), options.seed, n_steps)
+    res = measure(works, options)
+    rows = [Row("sb3", name, med, "steps/s", runs) for name, (med, runs) in res.items()]
+    ss_router = res[ss_name][0] * decisions / (world.num_slots * (2 + cfg.num_gds))
+    rows.append(Row("sb3", "PPO via SuperSuit router steps/s (derived)", ss_router, "steps/s"))
+    for b, name in names.items():
+        rows.append(Row("sb3", f"ratio native B={b} / SuperSuit (router steps/s)", res[name][0] / ss_router, "x"))
+        rows.append(
+            Row("sb3", f"ratio native B={b} / SuperSuit (SB3 timesteps/s)", res[name][0] / res[ss_name][0], "x")
+        )
+    return rows
+
+
 SECTIONS: dict[str, Section] = {
     "env": env_section,
     **({"torchrl": torchrl_section} if importlib.util.find_spec("torchrl") is not None else {}),  # `ecosystem` extra
+    **({"sb3": sb3_section} if importlib.util.find_spec("stable_baselines3") is not None else {}),  # `ecosystem` extra
     "train": training_bench.train_section,
     "train_full": training_bench.train_full_section,
     "train_population": training_bench.train_population_section,
