@@ -154,6 +154,20 @@ def test_rllib_ppo_recipe(view: str) -> None:
     assert np.isfinite(out["results"][0]["env_runners"]["episode_return_mean"])
 
 
+def test_rllib_wrappers_render_the_envs() -> None:
+    """RLlib's wrappers call `render(render_mode)` positionally on the env they wrap."""
+    pytest.importorskip("ray.rllib")
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv, PettingZooEnv
+
+    for env in (
+        PettingZooEnv(marl_uav.env(overrides=S, render_mode="rgb_array")),
+        ParallelPettingZooEnv(marl_uav.parallel_env(overrides=S, render_mode="rgb_array", due_only=True)),
+    ):
+        env.reset(seed=0)
+        frame = env.render()
+        assert frame.dtype == np.uint8 and frame.ndim == 3
+
+
 def test_the_consumer_table_is_what_each_installed_library_reads() -> None:
     """docs/ecosystem.md's consumer table, regenerated: for every installed library at least 3 in 4
     of the router's and the experts' used steps carry a decision's return (non-zero with λ = 0)

@@ -85,6 +85,42 @@ def test_turn_order_follows_the_schedule(shape: str) -> None:
     assert dead == raw.possible_agents
 
 
+@pytest.mark.parametrize("reward_at_turn", [True, False])
+def test_every_slot_gives_every_agent_a_turn_and_plays_the_native_episode(reward_at_turn: bool) -> None:
+    """every_slot=True: every agent takes a turn each slot (router, experts, uav), the turns that
+    are not due are ignored (any action, nothing earned, is_due False); under the same used actions
+    the episode is the native env's, slot for slot, and each agent's rewards add up to the same."""
+    ov = overrides("K3_U2")
+    runs = []
+    for every_slot in (False, True):
+        env = marl_uav.env(overrides=ov, reward_at_turn=reward_at_turn, every_slot=every_slot)
+        env.reset(seed=5)
+        acted: list[tuple[str, int]] = []
+        earned = dict.fromkeys(env.possible_agents, 0.0)
+        ignored = 0
+        for agent in env.agent_iter():
+            _, _, term, trunc, info = env.last()
+            if term or trunc:
+                env.step(None)
+            elif not info["is_due"]:  # only with every_slot: an ignored turn, any value
+                assert every_slot and agent != "uav"
+                env.step("not read")
+                assert env.rewards[agent] == 0.0
+                ignored += 1
+            else:
+                acted.append((agent, env.unwrapped.sim_state.slot))
+                space = env.action_space(agent)
+                env.step(space.sample())  # each space seeded by reset(seed=5): the same draws in both
+            for a, r in env.rewards.items():
+                earned[a] += r
+        runs.append((acted, env.unwrapped.sim_state.traj_BN2.copy(), earned, ignored))
+    (acted_n, traj_n, earned_n, ignored_n), (acted_e, traj_e, earned_e, ignored_e) = runs
+    assert acted_n == acted_e  # the same decisions at the same slots, in the same order
+    np.testing.assert_array_equal(traj_n, traj_e)
+    assert earned_e == pytest.approx(earned_n, rel=1e-12)
+    assert ignored_n == 0 and ignored_e > 0
+
+
 def test_rewards_reach_everyone_and_sum_to_the_return() -> None:
     env = marl_uav.env(overrides=overrides("K3_U2"), reward_at_turn=False)
     env.reset(seed=5)
@@ -350,34 +386,62 @@ def test_import_marl_uav_registers_the_ids_and_stays_light() -> None:
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
+def test_render_with_a_mode_on_the_default_env() -> None:
+    """`marl_uav.env()` (PettingZoo's order-enforcing wrapper) takes `render(mode)`, the positional
+    call RLlib's wrappers make, after PettingZoo's reset check; `render()` keeps render_mode's."""
+    env = marl_uav.env(overrides=BASE)
+    with pytest.raises(AssertionError, match="reset"):
+        env.render("rgb_array")
+    env.reset(seed=0)
+    frame = env.render("rgb_array")
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    with pytest.warns(UserWarning, match="without a render_mode"):
+        assert env.render() is None
+    with pytest.raises(ValueError, match=r"render: expected a mode in \['human', 'rgb_array'\]"):
+        env.render("ansi")
+    shown = marl_uav.env(overrides=BASE, render_mode="rgb_array")
+    shown.reset(seed=0)
+    np.testing.assert_array_equal(shown.render(), frame)
+
+
 def test_max_cycles_truncates_every_view_after_that_many_slots() -> None:
-    """max_cycles = slots (the world's cycle): every agent truncated there, not terminated; PettingZoo's
-    max_cycles_test passes on the parallel view and its AEC conversion (it assumes every agent acts
-    every cycle, which the native AEC turn order does not: there the uav's turns are the cycles)."""
+    """max_cycles = slots (the world's cycle): every agent truncated there, not terminated.
+    PettingZoo's max_cycles_test passes on the package as called (`max_cycles_test(marl_uav)`): it
+    counts a cycle as every agent's turn, so with max_cycles the AEC env gives every agent a turn
+    each slot (`every_slot`, the default then); `every_slot=False` keeps the native order, where
+    the uav's turns are the cycles. The parallel view's AEC conversion passes too."""
     import types
 
     import pettingzoo
     from pettingzoo.test import max_cycles_test
     from pettingzoo.utils import parallel_to_aec
 
+    max_cycles_test(marl_uav)  # the natural call: marl_uav.env(max_cycles=4), marl_uav.parallel_env(max_cycles=4)
     ov = overrides("K3_U2")
-    mod = types.SimpleNamespace(
-        parallel_env=lambda **kw: marl_uav.parallel_env(overrides=ov, **kw),
-        env=lambda **kw: parallel_to_aec(marl_uav.parallel_env(overrides=ov, **kw)),
-    )
-    max_cycles_test(mod)
-    aec = pettingzoo.make("aec", "marl_uav/CoInference-v0", max_cycles=4, overrides=ov)
-    aec.reset(seed=0)
-    uav_turns = 0
-    for agent in aec.agent_iter():
-        _, _, term, trunc, _ = aec.last()
-        if term or trunc:
-            assert trunc and not term, agent
-            aec.step(None)
-            continue
-        uav_turns += agent == "uav"
-        aec.step(aec.action_space(agent).sample())
-    assert uav_turns == 4 and aec.unwrapped.sim_state.slot == 4
+    for make_aec in (
+        lambda **kw: marl_uav.env(overrides=ov, **kw),
+        lambda **kw: parallel_to_aec(marl_uav.parallel_env(overrides=ov, **kw)),
+    ):
+        max_cycles_test(
+            types.SimpleNamespace(parallel_env=lambda **kw: marl_uav.parallel_env(overrides=ov, **kw), env=make_aec)
+        )
+    assert marl_uav.env(overrides=ov, max_cycles=4).unwrapped.every_slot
+    assert not marl_uav.env(overrides=ov).unwrapped.every_slot
+    for every_slot in (False, True):
+        aec = pettingzoo.make("aec", "marl_uav/CoInference-v0", max_cycles=4, overrides=ov, every_slot=every_slot)
+        aec.reset(seed=0)
+        turns = dict.fromkeys(aec.possible_agents, 0)
+        for agent in aec.agent_iter():
+            _, _, term, trunc, _ = aec.last()
+            if term or trunc:
+                assert trunc and not term, agent
+                aec.step(None)
+                continue
+            turns[agent] += 1
+            aec.step(aec.action_space(agent).sample())
+        assert turns["uav"] == 4 and aec.unwrapped.sim_state.slot == 4
+        decisions = int(aec.unwrapped.world.schedule.is_decision_N[:4].sum())
+        assert turns["router"] == (4 if every_slot else decisions), turns
     joint = marl_uav.joint_env(overrides=ov, max_cycles=2)
     joint.reset(seed=0)
     assert joint.step(joint.action_space.sample())[2:4] == (False, False)

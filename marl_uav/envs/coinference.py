@@ -27,6 +27,13 @@ experts are asked; the experts' ratio indices are committed to the sim (`decide`
 selected expert has acted, so the uav's observation at a decision slot already shows this
 period's ξ and ω; `advance` runs when `uav` acts.
 
+`every_slot=True` (PettingZoo's cycle: every agent one turn per cycle; the default when
+`max_cycles` is given, see Termination): every slot gives `router`, every `expert_k` (index
+order) and `uav` a turn, in that order; a turn that is not due (the router outside decision
+slots, an expert whose GD was not selected) is ignored — its action is not read, it earns
+nothing, its info says `is_due` False (with `action_mask=True` only index 0 is allowed) — so the
+episode under the same used actions is the native order's, reward for reward.
+
 ## Observations
 o[n] = (n/N, q[n] normalised by the area, t_1..t_K / log C) — the paper's o[n]
 (`observation.extra_features` appends per-GD rates / r_max and GD positions relative to the
@@ -63,8 +70,11 @@ yet delivered; with `reward_at_turn=False` what `last()` will give it).
 ## Termination
 After slot N every agent is terminated (the mission cycle is over); every agent then steps
 `None` once, in `possible_agents` order, as PettingZoo expects. `max_cycles=M` (M < N) ends the
-episode after M slots with every agent truncated instead (a cycle is one slot, one uav turn; the
-router and experts act at their own rates inside it).
+episode after M slots with every agent truncated instead. A cycle is one slot; PettingZoo counts
+a cycle as every agent's turn (its `max_cycles_test` checks that most agents had M + 1 turns), so
+with `max_cycles` the AEC env takes `every_slot=True` unless told `every_slot=False` (then the
+router and experts act at their own rates inside the M slots, as without `max_cycles`), and
+`pettingzoo.test.max_cycles_test(marl_uav)` passes.
 
 ## Action masks
 `action_mask=True` (not with `box_actions`): every observation is a Dict, PettingZoo's convention,
@@ -92,7 +102,7 @@ One signature for the AEC, parallel and joint views (`marl_uav.envs.episode.Epis
 a view refuses a switch it does not have, e.g. `due_only` outside the parallel view):
 `raw_env(scenario=None, *, config_path=None, overrides=None, split=None, table=None,
 box_actions=False, render_mode=None, observe_entropy=None, reward_at_turn=True,
-action_mask=False, due_only=False, max_cycles=None)`:
+action_mask=False, due_only=False, max_cycles=None, every_slot=None)`:
 - `scenario`: a resolved `ScenarioConfig`; or `config_path` (YAML, values only) and/or
   `overrides` (`["offload.max_offload=1", ...]`, `--set` syntax); none = the paper's defaults.
   Bad values raise `ConfigError` naming the field.
@@ -108,6 +118,8 @@ action_mask=False, due_only=False, max_cycles=None)`:
 - `reward_at_turn`, `action_mask`: see Rewards, Action masks; `due_only`: parallel view only.
 - `max_cycles`: end (truncate) the episode after that many slots (see Termination); also from
   `pettingzoo.make(..., max_cycles=…)`.
+- `every_slot`: AEC only; every agent a turn every slot (see Turn order); None (the default) =
+  True when `max_cycles` is given, else False.
 - `render_mode`: `"rgb_array"` (an (H, W, 3) uint8 frame) or `"human"` (a pygame window;
   headless, it warns once and draws nothing).
 - `observe_entropy`: if given, replaces `observation.observe_entropy` (False = HDRL-UE: the
@@ -119,7 +131,8 @@ that forwards the per-turn reads in one hop; same checks). The Box spaces are `B
 generator, ~6× faster.
 
 Rendering: `render()` renders in `render_mode`; `render(mode)` (the positional call RLlib's
-wrappers make) renders that frame in `mode`.
+wrappers make) renders that frame in `mode`, on `raw_env` and on `marl_uav.env()` (whose wrapper
+keeps PettingZoo's reset-first check).
 
 `reset(seed=s)` rebuilds the episode from the sim's `reset(world, [s])` (the seed drives the
 data stream; the GD placement is the scenario seed's) and seeds every action space (s + i for the
@@ -153,7 +166,7 @@ agent's turn.
   `is_due` and `return_since_last_turn` infos; `reward_at_turn` (the default since: rewards at
   each agent's own step); `action_mask`; `max_cycles` as truncation; the parallel view's
   rewards only for used actions and `due_only`'s two-step decision slots; `render(mode)`;
-  `import marl_uav` registers the ids.
+  `import marl_uav` registers the ids; `every_slot` (the default with `max_cycles`).
 """
 
 from __future__ import annotations
@@ -165,6 +178,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
 from pettingzoo.utils import BaseWrapper
+from pettingzoo.utils.env_logger import EnvLogger
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from marl_uav.envs.episode import RENDER_MODES, EpisodeViews, check_options
@@ -185,13 +199,22 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
     }
 
     VIEW = "AEC"
-    OPTIONS = frozenset({"box_actions", "reward_at_turn", "action_mask"})
+    OPTIONS = frozenset({"box_actions", "reward_at_turn", "action_mask", "every_slot"})
 
     def _build(self) -> None:
         self._spaces = self._agent_spaces(due_flag=False)
         self.agents: list[str] = []
         self._expert_k = {a: k for k, a in enumerate(self.possible_agents[2:])}
+        self._every_slot_queue = [ROUTER, *self.possible_agents[2:], UAV]
         self._finished = True  # until reset: `step` then says to call reset()
+
+    def _slot_queue(self, decision: bool) -> list[str]:
+        """Who takes a turn in a slot, in order: every agent with `every_slot` (router, experts,
+        uav); else the router at a decision slot (its selected experts are queued when it has
+        acted), then the uav."""
+        if self.every_slot:
+            return self._every_slot_queue
+        return [ROUTER] if decision else [UAV]
 
     # -- spaces -------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Space[Any]:
@@ -220,7 +243,7 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
         self._finished = False
         self._selected = np.zeros(ep.num_gds, dtype=bool)
         self._ratio_idx = np.zeros(ep.num_gds, dtype=np.int64)
-        self._queue: list[str] = [ROUTER] if ep.is_decision() else [UAV]
+        self._queue: list[str] = self._slot_queue(ep.is_decision())
         self._qi = 0
         self.agent_selection = self._queue[0]
         due = self._due_now()
@@ -272,10 +295,13 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
             return
         agent = self.agent_selection
         ep = self._ep
+        used = agent in self._due_now()  # with every_slot, a turn that is not due is ignored
         # Check the action before anything changes: a rejected action leaves rewards, infos and
         # the sim state as they were, so a caller may catch the ValueError and retry.
         if agent == UAV:
             theta = check_heading(agent, action, self.action_spaces[UAV], self.box_actions)
+        elif not used:
+            pass  # every_slot: an action that will not be used is not read (any value, as in the parallel view)
         elif agent == ROUTER:
             scores = check_scores(agent, action, self.action_spaces[ROUTER], ep.num_gds)
         else:
@@ -304,12 +330,8 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
                 self.agent_selection = self.agents[0]
                 due: set[str] = set()
             else:
-                if ep.decision_slots[n + 1]:
-                    self._queue, self._qi = [ROUTER], 0
-                    self.agent_selection = ROUTER
-                else:
-                    self._queue, self._qi = [UAV], 0
-                    self.agent_selection = UAV
+                self._queue, self._qi = self._slot_queue(ep.decision_slots[n + 1]), 0
+                self.agent_selection = self._queue[0]
                 due = self._due_now()
             rewards, cum = self.rewards, self._cumulative_rewards
             if not self.reward_at_turn:  # the team reward to every agent, now
@@ -334,21 +356,25 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
                 for a in self.agents
             }
             return
+        if not used:  # every_slot: a turn whose action is ignored earns nothing and changes nothing
+            self._qi += 1
+            self._next_in_queue()
+            return
         if self.reward_at_turn:  # this agent's return since its last turn, delivered in its own step
             self.rewards[agent] = pending[agent]
             self._cumulative_rewards[agent] += pending[agent]
             self._rewarded = True
         pending[agent] = 0.0
+        self._last_turn[agent] = ep.slot
         if agent == ROUTER:
-            self._last_turn[ROUTER] = ep.slot
             self._selected = ep.select(scores)
             self._ratio_idx = np.zeros(ep.num_gds, dtype=np.int64)
-            self._queue = ep.world.schedule.turn_order(ep.slot, self._selected)
+            if not self.every_slot:
+                self._queue = ep.world.schedule.turn_order(ep.slot, self._selected)
             self._qi = 1
-            changed = self._queue[1:-1]  # the selected experts become due
+            changed = [a for a in self._queue[1:-1] if self._selected[self._expert_k[a]]]  # now due
         else:
             self._ratio_idx[self._expert_k[agent]] = ratio_idx
-            self._last_turn[agent] = ep.slot
             self._qi += 1
             changed = []
         self._next_in_queue()
@@ -358,13 +384,20 @@ class CoInferenceEnv(EpisodeViews, AECEnv[str, np.ndarray, Any]):
             infos[a] = {**infos[a], "is_due": True}
 
     def _due_now(self) -> set[str]:
-        """Agents that act before the world next advances, as far as known now (an expert is due
-        once the router has selected its GD)."""
-        return {UAV, *self._queue[self._qi :]}
+        """Agents whose action is used before the world next advances, as far as known now (an
+        expert is due once the router has selected its GD)."""
+        rest = self._queue[self._qi :]
+        if not self.every_slot:
+            return {UAV, *rest}
+        if not self._ep.is_decision():
+            return {UAV}
+        if ROUTER in rest:
+            return {UAV, ROUTER}
+        return {UAV, *(a for a in rest if a != UAV and self._selected[self._expert_k[a]])}
 
     def _next_in_queue(self) -> None:
         nxt = self._queue[self._qi]
-        if nxt == UAV:  # the period's decision is complete: commit it before the uav looks
+        if nxt == UAV and self._ep.is_decision():  # the period's decision is complete: commit it before the uav looks
             self._ep.decide(self._selected, self._ratio_idx)
         self.agent_selection = nxt
 
@@ -408,6 +441,13 @@ class _ForwardingOrderEnforcing(OrderEnforcingWrapper[str, np.ndarray, Any]):
 
     def last(self, observe: bool = True) -> tuple[np.ndarray | None, float, bool, bool, dict[str, Any]]:
         return self._env("agent_selection").last(observe)
+
+    def render(self, mode: str | None = None) -> Any:
+        """PettingZoo's check (reset first), then the env's `render(mode)`: `render()` renders in
+        `render_mode`, `render(mode)` — the positional call RLlib's wrappers make — in `mode`."""
+        if not self._has_reset:
+            EnvLogger.error_render_before_reset()
+        return self.env.render(mode)
 
     def __str__(self) -> str:
         return str(self.env)

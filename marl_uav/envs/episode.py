@@ -221,6 +221,7 @@ OPTION_DEFAULTS: dict[str, bool] = {
     "reward_at_turn": True,
     "action_mask": False,
     "due_only": False,
+    "every_slot": False,
 }
 """The views' switches and their defaults (the env card, docs/env.md); a view refuses a
 non-default value of a switch it does not have."""
@@ -250,6 +251,7 @@ class EpisodeViews:
         action_mask: bool = False,
         due_only: bool = False,
         max_cycles: int | None = None,
+        every_slot: bool | None = None,
     ) -> None:
         given = dict(locals())
         self._kwargs = {
@@ -262,6 +264,9 @@ class EpisodeViews:
         """The constructor's arguments (the joint view's `spec` records them, as `gymnasium.make` does)."""
         switches = {"box_actions": box_actions, "reward_at_turn": reward_at_turn, "action_mask": action_mask}
         switches["due_only"] = due_only
+        if every_slot is None:  # PettingZoo's cycle (every agent one turn) where the view has the switch
+            every_slot = max_cycles is not None and "every_slot" in self.OPTIONS
+        switches["every_slot"] = every_slot
         for name, value in switches.items():
             check_flag(name, value)
             if name not in self.OPTIONS and bool(value) != OPTION_DEFAULTS[name]:
@@ -278,6 +283,7 @@ class EpisodeViews:
         self.reward_at_turn = bool(reward_at_turn)
         self.action_mask = bool(action_mask)
         self.due_only = bool(due_only)
+        self.every_slot = bool(every_slot)
         self.render_mode = render_mode
         self._renderer: Any = None
         self._build()
