@@ -427,6 +427,11 @@ def test_max_cycles_truncates_every_view_after_that_many_slots() -> None:
         )
     assert marl_uav.env(overrides=ov, max_cycles=4).unwrapped.every_slot
     assert not marl_uav.env(overrides=ov).unwrapped.every_slot
+    assert not marl_uav.env(overrides=ov, max_cycles=4, every_slot=False).unwrapped.every_slot
+    with pytest.raises(ValueError, match="every_slot=True: the parallel view has no such switch"):
+        marl_uav.parallel_env(overrides=ov, every_slot=True)
+    with pytest.raises(ValueError, match="every_slot: expected True or False, got 'yes'"):
+        marl_uav.env(overrides=ov, every_slot="yes")
     for every_slot in (False, True):
         aec = pettingzoo.make("aec", "marl_uav/CoInference-v0", max_cycles=4, overrides=ov, every_slot=every_slot)
         aec.reset(seed=0)

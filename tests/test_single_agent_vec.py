@@ -175,3 +175,32 @@ def test_bench_section_measures_both_paths() -> None:
     names = [r.name for r in rows]
     assert any("SuperSuit" in n for n in names) and any("B=16" in n for n in names)
     assert all(r.value > 0 for r in rows)
+
+
+def test_sb3_router_recipe_through_the_native_vecenv() -> None:
+    from examples import sb3_router
+
+    out = sb3_router.main(steps=256, seed=0, overrides=SHAPES[0], eval_episodes=8, num_envs=16)
+    assert out["timesteps"] >= 256 and out["model"].n_envs == 16
+    assert set(out["accuracy"]) == {"sb3_router", "others"}
+    assert all(0.0 <= a <= 1.0 for a in out["accuracy"].values())
+
+
+def test_the_sb3_figures_in_the_docs_are_the_committed_bench() -> None:
+    """docs/ecosystem.md quotes `sb3_markdown` of docs/results/bench_sb3.json (what `marl-uav bench
+    --section sb3 --json …` wrote; `python -m marl_uav.tools.bench` rewrites the block), perf_sb3.md
+    is its page, and the measured router steps/s of the native VecEnv at B = 16 is ≥ 10× SuperSuit's."""
+    import json
+    from pathlib import Path
+
+    from marl_uav.tools.bench import SB3_DOC_MARKERS, perf_markdown, sb3_markdown
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    payload = json.loads((docs / "results" / "bench_sb3.json").read_text())
+    assert payload["command"].startswith("marl-uav bench --section sb3") and payload["machine"]["cpu_model"]
+    begin, end = SB3_DOC_MARKERS
+    block = (docs / "ecosystem.md").read_text().split(begin, 1)[1].split(end, 1)[0]
+    assert block.strip() == sb3_markdown(payload)
+    assert (docs / "results" / "perf_sb3.md").read_text() == perf_markdown(payload, json_name="bench_sb3.json")
+    ratio = {r["name"]: r["value"] for r in payload["rows"]}["ratio native B=16 / SuperSuit (router steps/s)"]
+    assert ratio >= 10, ratio

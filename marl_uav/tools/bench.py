@@ -26,12 +26,14 @@ and prints the ratios AEC / tic-tac-toe and batched(B=1024) / AEC slots/s.
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import asdict
 from datetime import datetime, timezone
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -373,3 +375,49 @@ def perf_markdown(payload: dict[str, Any], json_name: str = "bench.json") -> str
             runs = ", ".join(f"{x:.4g}" for x in r["runs"])
             lines.append(f"| {r['name']} | {r['value']:.4g} | {r['unit']} | {runs} |")
     return "\n".join(lines) + "\n"
+
+
+# -- the SB3 figures quoted in docs/ecosystem.md -------------------------------------------------
+
+SB3_DOC_MARKERS = ("<!-- sb3-bench:begin -->", "<!-- sb3-bench:end -->")
+"""The block of docs/ecosystem.md that `sb3_markdown` renders (`python -m marl_uav.tools.bench`)."""
+
+
+def sb3_markdown(payload: dict[str, Any], json_name: str = "results/bench_sb3.json") -> str:
+    """The `sb3` section's rows of a `bench_payload` as the table docs/ecosystem.md quotes."""
+    v = {r["name"]: r["value"] for r in payload["rows"] if r["section"] == "sb3"}
+    m = payload["machine"]
+    ss_steps = v["PPO via SuperSuit (parallel box view, 2 envs, K=4) SB3 timesteps/s"]
+    ss_router = v["PPO via SuperSuit router steps/s (derived)"]
+    lines = [
+        f"`{payload['command']}` ({payload['generated_utc']}; {m['cpu_model']}, {m['cores']} cores, load "
+        f"{' / '.join(f'{x:.1f}' for x in payload['load_average_before'] or ())} before; [{json_name}]({json_name})):",
+        "PPO `MlpPolicy`, `n_steps=128` per env, `batch_size=128`, `n_epochs=2`, 1 torch thread, K = 4,",
+        "collection and updates timed together (medians of interleaved runs).",
+        "",
+        "| SB3 PPO on the router through | SB3 timesteps/s | router steps/s | router steps/s vs SuperSuit |",
+        "|---|---:|---:|---:|",
+        f"| SuperSuit chain, parallel box view, 2 envs (all agents) | {ss_steps:,.0f} | {ss_router:,.0f} (derived) "
+        "| 1× |",
+    ]
+    for b in (16, 64):
+        router = v[f"PPO router via native VecEnv (K=4, B={b}) router steps/s"]
+        lines.append(
+            f"| native `VecEnv`, B = {b} (the router alone) | {router:,.0f} | {router:,.0f} | "
+            f"**{v[f'ratio native B={b} / SuperSuit (router steps/s)']:.0f}×** |"
+        )
+    return "\n".join(lines)
+
+
+def write_sb3_doc(doc: Path, bench_json: Path) -> None:
+    """Put `sb3_markdown` of `bench_json` into `doc` between `SB3_DOC_MARKERS`."""
+    text = doc.read_text()
+    begin, end = SB3_DOC_MARKERS
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    doc.write_text(f"{head}{begin}\n{sb3_markdown(json.loads(bench_json.read_text()))}\n{end}{tail}")
+
+
+if __name__ == "__main__":
+    root = Path(__file__).resolve().parents[2]
+    write_sb3_doc(root / "docs" / "ecosystem.md", root / "docs" / "results" / "bench_sb3.json")
