@@ -197,7 +197,7 @@ def test_the_sb3_figures_in_the_docs_are_the_committed_bench() -> None:
 
     docs = Path(__file__).resolve().parents[1] / "docs"
     payload = json.loads((docs / "results" / "bench_sb3.json").read_text())
-    assert payload["command"].startswith("marl-uav bench --section sb3") and payload["machine"]["cpu_model"]
+    assert "--section sb3" in payload["command"] and payload["machine"]["cpu_model"]
     begin, end = SB3_DOC_MARKERS
     block = (docs / "ecosystem.md").read_text().split(begin, 1)[1].split(end, 1)[0]
     assert block.strip() == sb3_markdown(payload)

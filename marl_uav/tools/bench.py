@@ -406,6 +406,15 @@ def sb3_markdown(payload: dict[str, Any], json_name: str = "results/bench_sb3.js
             f"| native `VecEnv`, B = {b} (the router alone) | {router:,.0f} | {router:,.0f} | "
             f"**{v[f'ratio native B={b} / SuperSuit (router steps/s)']:.0f}×** |"
         )
+    lo, hi = (v[f"ratio native B={b} / SuperSuit (SB3 timesteps/s)"] for b in (16, 64))
+    lines += [
+        "",
+        f"In SB3's own unit (timesteps/s) the native env is {lo:.1f}× (B = 16) to {hi:.1f}× (B = 64) the",
+        "SuperSuit chain's: PPO's update costs the same per sample in both, but in the chain a sample is",
+        "one agent's slot, and only the router's decisions (D per episode of N slots: D of every",
+        "N·(2 + K) samples) train the router; natively every sample is a router decision, and one sim",
+        "call serves all B episodes.",
+    ]
     return "\n".join(lines)
 
 
