@@ -204,3 +204,18 @@ def test_the_sb3_figures_in_the_docs_are_the_committed_bench() -> None:
     assert (docs / "results" / "perf_sb3.md").read_text() == perf_markdown(payload, json_name="bench_sb3.json")
     ratio = {r["name"]: r["value"] for r in payload["rows"]}["ratio native B=16 / SuperSuit (router steps/s)"]
     assert ratio >= 10, ratio
+
+
+def test_the_docs_snippet_runs() -> None:
+    """docs/ecosystem.md's native-VecEnv example, as written but for the budget (and the synthetic table)."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "ecosystem.md").read_text()
+    section = text.split("## SB3 natively", 1)[1]
+    code = re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+    assert "single_agent_vec_env" in code and ".learn(20_000)" in code
+    code = code.replace(".learn(20_000)", ".learn(256)").replace("num_envs=16)", f"num_envs=16, overrides={S!r})")
+    scope: dict = {}
+    exec(compile(code, "docs/ecosystem.md", "exec"), scope)  # noqa: S102 - our own docs
+    assert scope["model"].num_timesteps >= 256
