@@ -141,6 +141,20 @@ def open_episode(
     return Episode(cfg, table=source.get("table"), split=source.get("split"))
 
 
+def next_episode_seed(
+    seed: int | None, seed_rng: np.random.Generator | None, where: str = "reset"
+) -> tuple[int, np.random.Generator]:
+    """The views' episode-seed rule: (episode seed, the stream later unseeded resets draw from).
+    A seed plays that episode and restarts the stream `stream(seed, "episode_seeds")`; None draws
+    the next seed from the stream of the last seeded reset (OS entropy before any)."""
+    if seed is not None:
+        episode_seed = check_seed(seed, where, none_ok=True)
+        return episode_seed, stream(episode_seed, "episode_seeds")
+    if seed_rng is None:
+        seed_rng = np.random.default_rng()
+    return int(seed_rng.integers(0, 2**63 - 1)), seed_rng
+
+
 class Episode:
     """A single-episode view of the simulator, shared by the env adapters."""
 
@@ -164,13 +178,7 @@ class Episode:
     def reset(self, seed: int | None) -> int:
         """Start an episode. seed=None continues the seed sequence of the last seeded reset (or
         OS entropy before any); the episode seed drives the sim's data stream. Returns it."""
-        if seed is not None:
-            episode_seed = check_seed(seed, "reset", none_ok=True)
-            self._seed_rng = stream(episode_seed, "episode_seeds")
-        else:
-            if self._seed_rng is None:
-                self._seed_rng = np.random.default_rng()
-            episode_seed = int(self._seed_rng.integers(0, 2**63 - 1))
+        episode_seed, self._seed_rng = next_episode_seed(seed, self._seed_rng)
         self.st = core.reset(self.world, [episode_seed])
         self.seed = int(episode_seed)
         self.result = None
@@ -258,6 +266,7 @@ OPTION_DEFAULTS: dict[str, bool] = {
     "reward_at_turn": True,
     "action_mask": False,
     "due_only": False,
+    "every_slot": False,
 }
 """The views' switches and their defaults (the env card, docs/env.md); a view refuses a
 non-default value of a switch it does not have."""
@@ -283,6 +292,7 @@ class EpisodeViews:
         action_mask: bool = False,
         due_only: bool = False,
         max_cycles: int | None = None,
+        every_slot: bool | None = None,
         **source: Unpack[EnvSource],
     ) -> None:
         check_source(type(self).__name__, source)
@@ -297,6 +307,9 @@ class EpisodeViews:
         """The constructor's arguments (the joint view's `spec` records them, as `gymnasium.make` does)."""
         switches = {"box_actions": box_actions, "reward_at_turn": reward_at_turn, "action_mask": action_mask}
         switches["due_only"] = due_only
+        if every_slot is None:  # PettingZoo's cycle (every agent one turn) where the view has the switch
+            every_slot = max_cycles is not None and "every_slot" in self.OPTIONS
+        switches["every_slot"] = every_slot
         for name, value in switches.items():
             check_flag(name, value)
             if name not in self.OPTIONS and bool(value) != OPTION_DEFAULTS[name]:
@@ -312,6 +325,7 @@ class EpisodeViews:
         self.reward_at_turn = bool(reward_at_turn)
         self.action_mask = bool(action_mask)
         self.due_only = bool(due_only)
+        self.every_slot = bool(every_slot)
         self.render_mode = render_mode
         self._renderer: Any = None
         self._build()

@@ -2,8 +2,8 @@
 
 A bench is a table of *sections* (`SECTIONS`); each section is a function
 `(BenchOptions) -> list[Row]` (`marl_uav.timing`). `marl-uav bench` runs every section (or those
-named by `--section`): this module's `env` and `torchrl` and the trainer's `train`, `train_full`
-and `train_population` (`marl_uav.training.bench`). Every figure is the median over `repeats`
+named by `--section`): this module's `env`, `torchrl` and `sb3` and the trainer's `train`,
+`train_full` and `train_population` (`marl_uav.training.bench`). Every figure is the median over `repeats`
 timed runs, each of `budget_s` seconds (or a fixed amount of work in `quick` mode).
 `bench_payload` / `perf_markdown` turn the rows into the committed, dated performance table
 (docs/results/bench.json and docs/results/perf.md).
@@ -26,12 +26,14 @@ and prints the ratios AEC / tic-tac-toe and batched(B=1024) / AEC slots/s.
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import asdict
 from datetime import datetime, timezone
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -225,9 +227,77 @@ def torchrl_section(options: BenchOptions) -> list[Row]:
     return rows
 
 
+def sb3_ppo_steps(make_venv: Callable[[], Any], seed: int, n_steps: int) -> Work:
+    """SB3 timesteps/s of `PPO("MlpPolicy", venv, n_steps, batch_size=128, n_epochs=2)` (the
+    SuperSuit recipe's settings) learning on `make_venv()`: collection and updates, one rollout
+    of `n_steps` × num_envs per `learn` call, until the budget is spent."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+
+    torch.set_num_threads(1)  # tiny networks: threads only add contention
+    set_random_seed(seed)
+    venv = make_venv()
+    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=128, n_epochs=2, verbose=0)
+    chunk = n_steps * venv.num_envs
+
+    def work(budget: float) -> tuple[int, float]:
+        count, t0 = 0, time.perf_counter()
+        while True:
+            model.learn(total_timesteps=chunk, reset_num_timesteps=False)
+            count += chunk
+            elapsed = time.perf_counter() - t0
+            if elapsed >= budget:
+                return count, elapsed
+
+    return work
+
+
+def sb3_section(options: BenchOptions) -> list[Row]:
+    """SB3 PPO training the router (K = 4; the `ecosystem` extra): through the native VecEnv
+    (`marl_uav.single_agent_vec_env("router")`, B = 16 and 64, one timestep = one router decision)
+    against the SuperSuit path (`examples/sb3_ppo_parallel.py`'s chain on the parallel box view,
+    2 envs: one timestep = one agent's slot, so the router's decisions are D / (N·(2 + K)) of
+    them). Same PPO settings; the rows give SB3's timesteps/s and the router's own steps/s."""
+    warnings.filterwarnings("ignore", module="supersuit")
+    import supersuit as ss
+
+    cfg = load_scenario(None, [*options.overrides, "gds.count=4"])
+    world = World.build(cfg)
+    decisions = int(world.schedule.is_decision_N.sum())
+    n_steps = 32 if options.quick else 128  # rollouts of n_steps × num_envs: multiples of the batch (128)
+
+    def supersuit() -> Any:
+        pe = marl_uav.parallel_env(scenario=cfg, box_actions=True)
+        pe = ss.agent_indicator_v0(ss.pad_action_space_v0(ss.pad_observations_v0(pe)))
+        vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(pe), 2, num_cpus=0, base_class="stable_baselines3")
+        vec.venv.reset(seed=options.seed)  # SuperSuit's vec env has no seed() (docs/ecosystem.md)
+        return vec
+
+    def native(b: int) -> Callable[[], Any]:
+        return lambda: marl_uav.single_agent_vec_env("router", scenario=cfg, num_envs=b)
+
+    ss_name = "PPO via SuperSuit (parallel box view, 2 envs, K=4) SB3 timesteps/s"
+    names = {b: f"PPO router via native VecEnv (K=4, B={b}) router steps/s" for b in (16, 64)}
+    works: dict[str, Work] = {ss_name: sb3_ppo_steps(supersuit, options.seed, n_steps)}
+    for b, name in names.items():
+        works[name] = sb3_ppo_steps(native(b), options.seed, n_steps)
+    res = measure(works, options)
+    rows = [Row("sb3", name, med, "steps/s", runs) for name, (med, runs) in res.items()]
+    ss_router = res[ss_name][0] * decisions / (world.num_slots * (2 + cfg.num_gds))
+    rows.append(Row("sb3", "PPO via SuperSuit router steps/s (derived)", ss_router, "steps/s"))
+    for b, name in names.items():
+        rows.append(Row("sb3", f"ratio native B={b} / SuperSuit (router steps/s)", res[name][0] / ss_router, "x"))
+        rows.append(
+            Row("sb3", f"ratio native B={b} / SuperSuit (SB3 timesteps/s)", res[name][0] / res[ss_name][0], "x")
+        )
+    return rows
+
+
 SECTIONS: dict[str, Section] = {
     "env": env_section,
     **({"torchrl": torchrl_section} if importlib.util.find_spec("torchrl") is not None else {}),  # `ecosystem` extra
+    **({"sb3": sb3_section} if importlib.util.find_spec("stable_baselines3") is not None else {}),  # `ecosystem` extra
     "train": training_bench.train_section,
     "train_full": training_bench.train_full_section,
     "train_population": training_bench.train_population_section,
@@ -305,3 +375,58 @@ def perf_markdown(payload: dict[str, Any], json_name: str = "bench.json") -> str
             runs = ", ".join(f"{x:.4g}" for x in r["runs"])
             lines.append(f"| {r['name']} | {r['value']:.4g} | {r['unit']} | {runs} |")
     return "\n".join(lines) + "\n"
+
+
+# -- the SB3 figures quoted in docs/ecosystem.md -------------------------------------------------
+
+SB3_DOC_MARKERS = ("<!-- sb3-bench:begin -->", "<!-- sb3-bench:end -->")
+"""The block of docs/ecosystem.md that `sb3_markdown` renders (`python -m marl_uav.tools.bench`)."""
+
+
+def sb3_markdown(payload: dict[str, Any], json_name: str = "results/bench_sb3.json") -> str:
+    """The `sb3` section's rows of a `bench_payload` as the table docs/ecosystem.md quotes."""
+    v = {r["name"]: r["value"] for r in payload["rows"] if r["section"] == "sb3"}
+    m = payload["machine"]
+    ss_steps = v["PPO via SuperSuit (parallel box view, 2 envs, K=4) SB3 timesteps/s"]
+    ss_router = v["PPO via SuperSuit router steps/s (derived)"]
+    lines = [
+        f"`{payload['command']}` ({payload['generated_utc']}; {m['cpu_model']}, {m['cores']} cores, load "
+        f"{' / '.join(f'{x:.1f}' for x in payload['load_average_before'] or ())} before; [{json_name}]({json_name})):",
+        "PPO `MlpPolicy`, `n_steps=128` per env, `batch_size=128`, `n_epochs=2`, 1 torch thread, K = 4,",
+        "collection and updates timed together (medians of interleaved runs).",
+        "",
+        "| SB3 PPO on the router through | SB3 timesteps/s | router steps/s | router steps/s vs SuperSuit |",
+        "|---|---:|---:|---:|",
+        f"| SuperSuit chain, parallel box view, 2 envs (all agents) | {ss_steps:,.0f} | {ss_router:,.0f} (derived) "
+        "| 1× |",
+    ]
+    for b in (16, 64):
+        router = v[f"PPO router via native VecEnv (K=4, B={b}) router steps/s"]
+        lines.append(
+            f"| native `VecEnv`, B = {b} (the router alone) | {router:,.0f} | {router:,.0f} | "
+            f"**{v[f'ratio native B={b} / SuperSuit (router steps/s)']:.0f}×** |"
+        )
+    lo, hi = (v[f"ratio native B={b} / SuperSuit (SB3 timesteps/s)"] for b in (16, 64))
+    lines += [
+        "",
+        f"In SB3's own unit (timesteps/s) the native env is {lo:.1f}× (B = 16) to {hi:.1f}× (B = 64) the",
+        "SuperSuit chain's: PPO's update costs the same per sample in both, but in the chain a sample is",
+        "one agent's slot, and only the router's decisions (D per episode of N slots: D of every",
+        "N·(2 + K) samples) train the router; natively every sample is a router decision, and one sim",
+        "call serves all B episodes.",
+    ]
+    return "\n".join(lines)
+
+
+def write_sb3_doc(doc: Path, bench_json: Path) -> None:
+    """Put `sb3_markdown` of `bench_json` into `doc` between `SB3_DOC_MARKERS`."""
+    text = doc.read_text()
+    begin, end = SB3_DOC_MARKERS
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    doc.write_text(f"{head}{begin}\n{sb3_markdown(json.loads(bench_json.read_text()))}\n{end}{tail}")
+
+
+if __name__ == "__main__":
+    root = Path(__file__).resolve().parents[2]
+    write_sb3_doc(root / "docs" / "ecosystem.md", root / "docs" / "results" / "bench_sb3.json")
