@@ -68,7 +68,7 @@ def _others(others: Any, kwargs: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     from pathlib import Path
 
     if isinstance(others, (str, Path)):
-        from marl_uav.training.evaluate import load_policy
+        from marl_uav.runs.evaluate import load_policy
 
         cfg, others = load_policy(others)
         if not kwargs.get("scenario") and not kwargs.get("config_path") and not kwargs.get("overrides"):

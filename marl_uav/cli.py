@@ -19,7 +19,7 @@ import sys
 _COMMANDS = (
     ("marl_uav.inference.cli", "register"),  # prepare, table, probe-ratios
     ("marl_uav.tools.cli", "register"),  # scenario, bench
-    ("marl_uav.training.cli", "register"),  # train, evaluate, run
+    ("marl_uav.runs.cli", "register"),  # train, evaluate, run
     ("marl_uav.experiments.cli", "register"),  # sweep, plot
     ("marl_uav.experiments.report_cli", "register"),  # report
     ("marl_uav.evaluation.cli", "register"),  # bounds

@@ -1,7 +1,7 @@
 """The measuring kit of `marl-uav bench`: options, a result row, and the interleaved median timer.
 
 Both bench modules stand on this floor — `marl_uav.tools.bench` (the env and simulator
-sections, the section table and the generated performance page) and `marl_uav.training.bench`
+sections, the section table and the generated performance page) and `marl_uav.tools.bench`
 (the trainer's sections) — so neither imports the other's floor upwards. It imports nothing of
 the project.
 """

@@ -174,7 +174,7 @@ def test_bench_accuracy_recipe_is_the_shipped_file() -> None:
     run config as the file (so the bench cannot drift from the recipe it reports)."""
     from pathlib import Path
 
-    from marl_uav.training.bench import ACCURACY
+    from marl_uav.tools.bench import ACCURACY
     from marl_uav.training.config import load_run_config
 
     recipe = load_run_config(Path(__file__).resolve().parents[1] / "configs/train/structured_accuracy.yaml")
@@ -186,7 +186,7 @@ def test_bench_steady_state_flies_the_plan() -> None:
     """With a planned heading the steady-state bench's snapshot flies the planner's leader (as
     after the exploration), and its timed loop runs."""
     from marl_uav.timing import BenchOptions
-    from marl_uav.training.bench import ACCURACY, QUICK_PLANS, _cfg, _episodes_per_s
+    from marl_uav.tools.bench import ACCURACY, QUICK_PLANS, _cfg, _episodes_per_s
     from marl_uav.training.trainer import _Run
 
     over = [*ACCURACY, *QUICK_PLANS, "train.batch_episodes=4", "train.episodes=100"]

@@ -180,8 +180,8 @@ def test_equivariant_training_is_deterministic(tmp_path: Path) -> None:
 
 
 def test_a_trained_equivariant_policy_is_evaluated_at_another_k(tmp_path: Path) -> None:
-    from marl_uav.training.evaluate import evaluate_run
-    from marl_uav.training.transfer import at_gds, transferred_config, transferred_policy
+    from marl_uav.runs.evaluate import evaluate_run
+    from marl_uav.runs.transfer import at_gds, transferred_config, transferred_policy
 
     tiny = [
         *TINY_RUN_SCENARIO,

@@ -349,7 +349,7 @@ def test_plot_a_run_directory_as_the_readme_says(tmp_path: Path, capsys: pytest.
     from tests.conftest import TINY_TRAIN
 
     run = train(load_run_config(None, TINY_TRAIN), tmp_path / "run", progress=False)
-    (run / "training_curve.png").unlink()
+    assert not (run / "training_curve.png").exists()  # the training loop draws nothing
     assert main(["plot", str(run)]) == 0
     assert (run / "training_curve.png").read_bytes()[:4] == b"\x89PNG"
     # a `marl-uav run` directory: the methods' curves overlaid, in one figure

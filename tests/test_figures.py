@@ -16,8 +16,7 @@ from matplotlib.figure import Figure
 from marl_uav.envs.render import GD_COLOUR
 from marl_uav.experiments import section_v
 from marl_uav.palette import gd_label, method_colour
-from marl_uav.sim import World
-from marl_uav.training.plots import (
+from marl_uav.runs.plots import (
     PANELS,
     plot_training_curve,
     plot_trajectories,
@@ -25,6 +24,7 @@ from marl_uav.training.plots import (
     training_curve_figure,
     trajectories_figure,
 )
+from marl_uav.sim import World
 
 from .conftest import small_scenario
 
@@ -304,7 +304,7 @@ def test_gd_labels_stay_off_the_flown_paths() -> None:
 
 def test_sweep_figures_draw_greedy_on_the_reference_path(tmp_path: Path) -> None:
     """§V's Fig. 3 and a sweep's accuracy plot draw the no-learning reference beside the methods."""
-    from marl_uav.experiments.plots import accuracy_vs_axis
+    from marl_uav.runs.plots import accuracy_vs_axis
 
     rep = _report()
     for g in rep["groups"]:

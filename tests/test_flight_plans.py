@@ -16,15 +16,15 @@ from agents.flight_plans import FlightPlan, FlightPlanner, declared_paths, flown
 from agents.heuristics import FlyTo, GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from agents.team import build_team
 from marl_uav.evaluation.rollout import rollout
+from marl_uav.runs.evaluate import load_policy
+from marl_uav.runs.part_swap import learned_groups, swapped
 from marl_uav.schema import ConfigError
 from marl_uav.sim import World, reset
 from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.observe import declare_plan, duty_outlook, observation, plan_outlook
 from marl_uav.training.build import build_learner
 from marl_uav.training.config import load_run_config
-from marl_uav.training.evaluate import load_policy
 from marl_uav.training.flight_planning import plan_eval_seeds, score_plans
-from marl_uav.training.part_swap import learned_groups, swapped
 from marl_uav.training.trainer import train
 
 from .conftest import TINY_PLANNED, TINY_RUN_SCENARIO, TINY_TRAIN

@@ -114,7 +114,7 @@ def test_the_log_reader_drops_torn_rows(tmp_path: Path) -> None:
 
 def test_plots_and_reports_read_a_torn_log(tmp_path: Path) -> None:
     from marl_uav.experiments.report import _log
-    from marl_uav.training.plots import plot_training_curve
+    from marl_uav.runs.plots import plot_training_curve
 
     train_dir = tmp_path / "train"
     train_dir.mkdir()

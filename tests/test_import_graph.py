@@ -23,7 +23,6 @@ PACKAGES = ("marl_uav", "agents")
 
 DEFERRED: dict[tuple[str, str], str] = {
     ("marl_uav.envs.episode", "marl_uav.envs.render"): "matplotlib: an env loads it only when it renders",
-    ("marl_uav.training.trainer", "marl_uav.training.plots"): "matplotlib: a run loads it only to draw its curve",
     ("marl_uav.inference.build", "marl_uav.inference.compression"): (
         "torch: `marl-uav table` computes a table's metrics with build.py and without torch"
     ),
@@ -196,7 +195,7 @@ def test_graph_reader_sees_known_imports() -> None:
     assert {"marl_uav.sim.world", "marl_uav.logits.table", "marl_uav.training.trainer"} <= set(files)
     pairs = {(e.importer, e.imported, e.in_function) for e in edges}
     assert ("marl_uav.sim.world", "marl_uav.logits.table", False) in pairs
-    assert ("marl_uav.training.trainer", "marl_uav.training.plots", True) in pairs
+    assert ("marl_uav.runs.cli", "marl_uav.runs.plots", True) in pairs
     assert ("marl_uav.sim.world", "numpy", False) in pairs
 
 

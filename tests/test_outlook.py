@@ -182,7 +182,7 @@ def _exploring_rollout(run_dir: Path, extra: list[str]) -> tuple[World, Any]:
     """A tiny masked-experts run trained into `run_dir`, then 8 exploring evaluation episodes of
     its policy: (the evaluation world, their rollout)."""
     from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
-    from marl_uav.training.evaluate import load_policy
+    from marl_uav.runs.evaluate import load_policy
 
     over = [*TINY_TRAIN, *STRUCTURED_CHANNEL, "train.expert_mask=outlook", *extra]
     cfg, team = load_policy(train(load_run_config(None, over), run_dir, progress=False))

@@ -1,5 +1,5 @@
 """The part-swap test, router agreements and flight value of a trained team
-(`marl_uav.training.part_swap`, issue 21 item 6)."""
+(`marl_uav.runs.part_swap`, issue 21 item 6)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import pytest
 from agents.base import ComposedTeam
 from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from marl_uav.evaluation.metrics import agreement, evaluate_team, evaluation_world
+from marl_uav.runs.evaluate import load_policy
+from marl_uav.runs.part_swap import learned_groups, part_report, swapped
 from marl_uav.training.config import load_run_config
-from marl_uav.training.evaluate import load_policy
-from marl_uav.training.part_swap import learned_groups, part_report, swapped
 from marl_uav.training.trainer import train
 
 from .conftest import TINY_TRAIN

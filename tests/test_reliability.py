@@ -32,7 +32,7 @@ def _log(run: Path) -> list[dict[str, str]]:
 
 
 def test_item1_a_run_with_shadowing_trains_and_evaluates(tmp_path: Path) -> None:
-    from marl_uav.training.evaluate import evaluate_run
+    from marl_uav.runs.evaluate import evaluate_run
 
     out = train(load_run_config(None, SHADOW), tmp_path / "run", progress=False)
     assert [int(r["episode"]) for r in _log(out)] == list(range(6))

@@ -21,12 +21,12 @@ from agents.team_spec import TeamSpec
 from marl_uav.cli import main
 from marl_uav.envs.coinference import raw_env
 from marl_uav.evaluation import evaluate_team, evaluation_world, rollout
+from marl_uav.runs.evaluate import evaluate_run, load_policy, load_run_dir_config
 from marl_uav.schema import ConfigError, describe_fields, to_dict
 from marl_uav.sim.geometry import path_deviation
 from marl_uav.sim.rng import stream
 from marl_uav.training.collector import Exploration, collect_aec, collect_batched
 from marl_uav.training.config import RunConfig, load_run_config
-from marl_uav.training.evaluate import evaluate_run, load_policy, load_run_dir_config
 from marl_uav.training.rundir import CHECKPOINT, CONFIG
 from marl_uav.training.trainer import _Run, train
 

@@ -16,11 +16,11 @@ import pytest
 import yaml
 
 from marl_uav.cli import main
+from marl_uav.runs.evaluate import load_policy
 from marl_uav.schema import ConfigError
 from marl_uav.sim.state import BatchState
 from marl_uav.sim.world import World
 from marl_uav.training.config import load_run_config
-from marl_uav.training.evaluate import load_policy
 from marl_uav.training.trainer import train
 
 from .conftest import TINY_TRAIN as TINY

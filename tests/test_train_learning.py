@@ -17,8 +17,8 @@ import pytest
 
 from marl_uav.evaluation import evaluate_team, evaluation_world, reference_points
 from marl_uav.evaluation.compare import heuristic_teams
+from marl_uav.runs.evaluate import load_policy
 from marl_uav.training.config import load_run_config
-from marl_uav.training.evaluate import load_policy
 from marl_uav.training.trainer import train
 
 SCENARIO = [

@@ -14,10 +14,10 @@ import pytest
 from marl_uav.cli import main
 from marl_uav.experiments.config import ExperimentConfig, GridAxis
 from marl_uav.experiments.runner import RESULT, plan_runs, population_groups, run_sweep
+from marl_uav.runs.evaluate import load_policy
 from marl_uav.schema import ConfigError
 from marl_uav.training import trainer as trainer_mod
 from marl_uav.training.config import PRESETS, load_run_config
-from marl_uav.training.evaluate import load_policy
 from marl_uav.training.population import MEMBER_FIELDS, train_population
 from marl_uav.training.trainer import train
 

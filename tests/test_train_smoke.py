@@ -15,15 +15,25 @@ import torch
 from marl_uav.cli import main
 from marl_uav.evaluation import evaluate_team, evaluation_world
 from marl_uav.hdrl.config import ExploreConfig, TrainConfig
+from marl_uav.runs.evaluate import load_policy
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import PRESETS, load_run_config
-from marl_uav.training.evaluate import load_policy
 from marl_uav.training.trainer import train
 
 from .conftest import TINY_TRAIN as TINY
 
 REPO = Path(__file__).resolve().parents[1]
-RUN_FILES = {"config.yaml", "log.csv", "checkpoint.pt", "policy.pt", "metrics.json", "training_curve.png"}
+RUN_FILES = {"config.yaml", "log.csv", "checkpoint.pt", "policy.pt", "metrics.json"}
+
+
+def test_the_train_command_draws_the_curve_the_training_loop_does_not(tmp_path: Path) -> None:
+    """Figures are drawn by the commands people run (`marl_uav.runs.plots`), not by the loop."""
+    loop = train(load_run_config(None, TINY), tmp_path / "api", progress=False)
+    assert not (loop / "training_curve.png").exists()
+    assert (
+        main(["train", "--out", str(tmp_path / "cli"), "--no-progress", *(a for o in TINY for a in ("--set", o))]) == 0
+    )
+    assert (tmp_path / "cli" / "training_curve.png").read_bytes()[:4] == b"\x89PNG"
 
 
 @pytest.mark.parametrize("method", PRESETS)

@@ -1,5 +1,5 @@
 """Transferring the inference actor of a run with a learned heading onto a heuristic heading at
-another K (`marl_uav.training.transfer`, `heading=`): the learned router and experts of an
+another K (`marl_uav.runs.transfer`, `heading=`): the learned router and experts of an
 HDRL-MoE run, flying the reference path at K'."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ from pathlib import Path
 import pytest
 import torch
 
+from marl_uav.runs.evaluate import evaluate_run
+from marl_uav.runs.transfer import at_gds, transferred_config, transferred_policy
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import load_run_config
-from marl_uav.training.evaluate import evaluate_run
 from marl_uav.training.trainer import train
-from marl_uav.training.transfer import at_gds, transferred_config, transferred_policy
 
 from .conftest import TINY_RUN_SCENARIO, TINY_SHORT
 

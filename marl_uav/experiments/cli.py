@@ -81,7 +81,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from marl_uav.experiments.plots import plot
+    from marl_uav.runs.plots import plot
 
     target = args.target if args.target is not None else args.results
     if target is None or (args.target is not None and args.results is not None):

@@ -49,11 +49,12 @@ from marl_uav.files import atomic_write, remove_temp_files, write_json, write_te
 from marl_uav.locks import dir_lock
 from marl_uav.machine import machine
 from marl_uav.outputs import check_creatable, removed_on_failure
+from marl_uav.runs.evaluate import LoadFn, evaluate_run, load_policy
+from marl_uav.runs.plots import draw_run_curve
 from marl_uav.schema import ConfigError, dump_yaml, to_dict
 from marl_uav.training.config import PRESETS, load_run_config
-from marl_uav.training.evaluate import LoadFn, evaluate_run, load_policy
 from marl_uav.training.population import MEMBER_FIELDS, flat_config, train_population
-from marl_uav.training.rundir import CHECKPOINT, PREVIOUS
+from marl_uav.training.rundir import CHECKPOINT, PREVIOUS, read_metrics
 from marl_uav.training.trainer import train
 
 RESULT = "result.json"
@@ -182,6 +183,8 @@ def _run_one(
     done = run_dir / RESULT
     run_dir.mkdir(parents=True, exist_ok=True)
     trained = Path(train_fn(cfg, run_dir / "train", resume=True, progress=False))
+    if read_metrics(trained).trained:
+        draw_run_curve(trained, cfg.method)
     t_train = time.perf_counter() - t0
     ev = evaluate_run(trained, load=load_fn)
     world, bounds = ev.world, ev.bounds
@@ -341,6 +344,9 @@ def run_population(
                 for c, d in zip(cfgs, dirs):
                     train_fn(c, d / "train", resume=True, progress=False)
             wall = time.perf_counter() - t0
+            for c, d in zip(cfgs, dirs):
+                if read_metrics(d / "train").trained:
+                    draw_run_curve(d / "train", c.method)
             for s, c, d in zip(todo, cfgs, dirs):
                 trained = d / "train"
                 start = time.perf_counter() - wall  # so that _run_one's train_s is the population's wall

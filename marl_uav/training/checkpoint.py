@@ -11,7 +11,7 @@ read (truncated, damaged) falls back to it.
 Every file read here that is missing, truncated, damaged, not ours or refused by the weights-only
 unpickler raises `CheckpointError` naming the file (never torch's advice to load it unsafely).
 
-`marl_uav.training.evaluate.load_policy(run_dir)` rebuilds the trained team from a run directory.
+`marl_uav.runs.evaluate.load_policy(run_dir)` rebuilds the trained team from a run directory.
 """
 
 from __future__ import annotations

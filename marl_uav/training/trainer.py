@@ -72,7 +72,7 @@ from marl_uav.training.config import RunConfig, upgrade_saved_config
 from marl_uav.training.diagnostics import DIAGNOSTIC_KEYS, DiagnosticStates, diagnose
 from marl_uav.training.flight_planning import close_due_rounds
 from marl_uav.training.limits import check_fits
-from marl_uav.training.rundir import CONFIG, LOG, METRICS, POLICY, TENSORBOARD, TRAINING_CURVE
+from marl_uav.training.rundir import CONFIG, LOG, METRICS, POLICY, TENSORBOARD
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -552,12 +552,6 @@ class RunLoop:
         if run.learner.policy.plan is not None:
             summary["flight_plan"] = run.learner.policy.plan.summary()
         merge_metrics(out, {"training": summary})
-        try:
-            from marl_uav.training.plots import plot_training_curve
-
-            plot_training_curve(out / LOG, out / TRAINING_CURVE, title=cfg.method)
-        except Exception as exc:  # a plot must never lose a finished run
-            print(f"warning: training curve not plotted: {exc}")
         return out
 
 

@@ -38,7 +38,7 @@ from marl_uav.evaluation.bounds import bayes_on_paths, fitted_gain
 from marl_uav.evaluation.metrics import EvalResult, agreement, evaluate_team, evaluation_world, ratio_vs_fit
 from marl_uav.sim.world import World
 from marl_uav.training.config import RunConfig
-from marl_uav.training.evaluate import load_policy
+from marl_uav.runs.evaluate import load_policy
 
 SWAPS: dict[str, tuple[str, Callable[[], Any]]] = {
     "router": ("router", GreedyEntropyRouter),

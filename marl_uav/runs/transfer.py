@@ -22,7 +22,7 @@ from marl_uav.schema import ConfigError, apply_overrides, from_dict, to_dict
 from marl_uav.training.build import build_policy_for
 from marl_uav.training.checkpoint import read_torch_file
 from marl_uav.training.config import RunConfig
-from marl_uav.training.evaluate import LoadFn, load_run_dir_config
+from marl_uav.runs.evaluate import LoadFn, load_run_dir_config
 from marl_uav.training.rundir import POLICY
 
 

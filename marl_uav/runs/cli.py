@@ -3,8 +3,8 @@
 * `train --config RUN.yaml [--set section.key=value …] --out DIR [--resume]` — one team
   (`train.team`; a team without a learned part is written as is, untrained);
 * `evaluate DIR [--json] [--parts]` — the team of DIR on the fixed test episodes, beside the bounds
-  (`marl_uav.training.evaluate.evaluate_run`; `--parts`: the part-swap test, router agreements
-  and flight value, `marl_uav.training.part_swap`); adds `evaluation` to DIR/metrics.json;
+  (`marl_uav.runs.evaluate.evaluate_run`; `--parts`: the part-swap test, router agreements
+  and flight value, `marl_uav.runs.part_swap`); adds `evaluation` to DIR/metrics.json;
 * `run [--config …] [--set …] [--out DIR] [--resume]` — train every `run.methods` entry
   (default hdrl_moe, ft, gi) with the same budget, evaluate them beside the heuristic baselines
   and the reference points (local-only, ceiling, genie, genie on a path), print the table, write
@@ -69,7 +69,7 @@ def register(subparsers: Any) -> None:
         "--parts",
         action="store_true",
         help="also the part-swap test (each learned part against the heuristic in its place), router agreement "
-        "with greedy and bayes_foresight, and the flight value (marl_uav.training.part_swap)",
+        "with greedy and bayes_foresight, and the flight value (marl_uav.runs.part_swap)",
     )
     add_common(p, progress=True)
     add_markdown(p)
@@ -133,6 +133,7 @@ def _config(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from marl_uav.runs.plots import draw_run_curve
     from marl_uav.training.config import load_run_config
     from marl_uav.training.rundir import read_metrics
     from marl_uav.training.trainer import train
@@ -149,6 +150,7 @@ def _train(args: argparse.Namespace) -> int:
             f"{cfg.method} has no learned part: nothing to train → {out} (evaluate it with `marl-uav evaluate {out}`)"
         )
         return 0
+    draw_run_curve(out, cfg.method)
     print(
         f"trained {cfg.method} for {cfg.train.loop.episodes} episodes → {out} "
         f"({summary.episodes_per_s:.1f} episodes/s this session)"
@@ -170,8 +172,10 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def _train_population(args: argparse.Namespace) -> int:
+    from marl_uav.runs.plots import draw_run_curve
     from marl_uav.training.config import load_run_config
     from marl_uav.training.population import train_population
+    from marl_uav.training.rundir import read_metrics
 
     seeds = parse_seeds(args.seeds)
     cfgs = [load_run_config(args.config, [*args.overrides, f"train.seed={s}"]) for s in seeds]
@@ -182,6 +186,9 @@ def _train_population(args: argparse.Namespace) -> int:
         progress=bars_wanted(not args.no_progress),
         threads=args.population_threads,
     )
+    for out, cfg in zip(outs, cfgs):
+        if read_metrics(out).trained:
+            draw_run_curve(out, cfg.method)
     print(
         f"trained {cfgs[0].method} × {len(seeds)} seeds for {cfgs[0].train.loop.episodes} episodes → "
         + ", ".join(str(o) for o in outs)
@@ -194,8 +201,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     from marl_uav.files import json_text
     from marl_uav.locks import dir_lock
     from marl_uav.schema import ConfigError
-    from marl_uav.training.evaluate import EVALUATE_STEPS, evaluate_run
-    from marl_uav.training.part_swap import part_report
+    from marl_uav.runs.evaluate import EVALUATE_STEPS, evaluate_run
+    from marl_uav.runs.part_swap import part_report
     from marl_uav.training.rundir import METRICS
     from marl_uav.training.trainer import merge_metrics
 
@@ -273,8 +280,8 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     from marl_uav.evaluation.compare import heuristic_teams
     from marl_uav.files import write_json, write_text_atomic
     from marl_uav.outputs import check_creatable
-    from marl_uav.training.evaluate import evaluate_run
-    from marl_uav.training.plots import plot_training_curve, plot_trajectories, reference_accuracies
+    from marl_uav.runs.evaluate import evaluate_run
+    from marl_uav.runs.plots import plot_training_curve, plot_trajectories, reference_accuracies
     from marl_uav.training.rundir import COMPARISON, CONFIG, LOG, METRICS, TRAINING_CURVE, TRAJECTORIES, read_metrics
     from marl_uav.training.trainer import train
 
