@@ -13,7 +13,10 @@ arguments in `<group>_kwargs`::
         router: my_pkg.routers:WindowRouter   # a RouterPart: .scores(world, st, *, explore)
         router_kwargs: {window: 3}
 
-The class is imported and checked when the config is read (`ConfigError`, one line: the module
+The class is imported only if the user trusts it (`agents.trust`: `--trust-parts`, a path typed
+in `--set`, `allowed_parts([...])`, a class passed in code, an installed `marl_uav.parts` entry
+point; a config file or run directory alone never imports code), and then imported and checked
+when the config is read (`ConfigError`, one line: the module
 or class not found, a class without the group's method — `heading` / `scores` /
 `ratio_indices` — or keyword arguments its constructor does not take); `agents.team.build_team`
 constructs it with the kwargs, so the saved run config reloads it. The module must be importable
@@ -29,6 +32,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal, get_args
 
+from agents.trust import allow_parts, check_trusted
 from marl_uav.schema import ConfigError
 
 Heading = Literal["learned", "reference_follower", "serve_selected", "random", "planned"]
@@ -161,6 +165,7 @@ def part_class(group: str, path: str) -> type:
     module_name, _, qualname = path.partition(":")
     if not module_name or not qualname:
         raise ConfigError(f"{where}: {path!r} is not an import path; expected 'pkg.module:Class'")
+    check_trusted(where, path)  # before the import: a config file never chooses code to run
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
@@ -241,6 +246,7 @@ def with_parts(spec: TeamSpec, parts: Mapping[str, PartRef]) -> TeamSpec:
                     "so define it at the top level of an importable module"
                 )
             path = f"{cls.__module__}:{cls.__qualname__}"
+            allow_parts([path])  # handed over in code, so imported already: its run reloads it here
         else:
             raise ConfigError(
                 f"parts[{group!r}]: expected a part class, an import path or (class, kwargs), got {type(cls).__name__}"

@@ -16,7 +16,17 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-__all__ = ["env", "raw_env", "parallel_env", "joint_env", "torchrl_env", "single_agent_env", "__version__"]
+__all__ = [
+    "env",
+    "raw_env",
+    "parallel_env",
+    "joint_env",
+    "torchrl_env",
+    "single_agent_env",
+    "allowed_parts",
+    "allow_parts",
+    "__version__",
+]
 
 
 def __getattr__(name: str) -> Any:
@@ -29,13 +39,19 @@ def __getattr__(name: str) -> Any:
         from marl_uav.envs.torchrl_batched import CoInferenceTorchRLEnv
 
         return CoInferenceTorchRLEnv
+    if name in ("allowed_parts", "allow_parts"):
+        from agents import trust
+
+        return getattr(trust, name)
     raise AttributeError(f"module 'marl_uav' has no attribute {name!r}")
 
 
-def single_agent_env(agent: str = "router", others: Any = None, **kwargs: Any) -> Any:
+def single_agent_env(agent: str = "router", others: Any = None, *, allow_parts: Any = None, **kwargs: Any) -> Any:
     """A Gymnasium env where `agent` (`router`, `experts` or `uav`) learns and the rest act by
     `others`: a `ComposedTeam`, a run directory (its deterministic team) or None (GI's parts).
-    See `agents.single_agent` (its env card); `kwargs` are the scenario arguments of the envs."""
+    See `agents.single_agent` (its env card); `kwargs` are the scenario arguments of the envs.
+    `allow_parts`: the user parts (modules or `pkg.mod:Class`) a run directory's config may
+    import; a run directory alone imports none (`agents.trust`)."""
     from pathlib import Path
 
     from agents.single_agent import SingleAgentEnv
@@ -43,7 +59,7 @@ def single_agent_env(agent: str = "router", others: Any = None, **kwargs: Any) -
     if isinstance(others, (str, Path)):
         from marl_uav.training.evaluate import load_policy
 
-        cfg, others = load_policy(others)
+        cfg, others = load_policy(others, allow_parts=allow_parts)
         if not kwargs.get("scenario") and not kwargs.get("config_path") and not kwargs.get("overrides"):
             kwargs["scenario"] = cfg.scenario  # the run's own scenario unless one is given
     return SingleAgentEnv(agent, others, **kwargs)

@@ -7,6 +7,10 @@ Every expected failure — a config, YAML, table, dataset, checkpoint or file-sy
 training run that turned non-finite — is printed as one line, `marl-uav COMMAND: error: …`,
 with exit status 2 and no traceback; `--debug` (anywhere on the command line) shows the
 traceback instead. Anything else is a bug and keeps its traceback.
+
+Trust (`agents.trust`): a config file, sweep file or run directory never makes a command import
+code. `--trust-parts MOD[,MOD:Class…]` (anywhere on the line, repeatable) trusts those modules
+for this command, and so does an import path typed in one of its `--set train.team.<group>=…`.
 """
 
 from __future__ import annotations
@@ -32,6 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="UAV-assisted cooperative edge inference and HDRL-MoE.",
     )
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error (anywhere on the line)")
+    parser.add_argument(
+        "--trust-parts",
+        metavar="MOD[,MOD:Class]",
+        help="import these user parts if a config or run directory names them (anywhere on the line, repeatable; "
+        "a config file alone never imports code)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module, attr in _COMMANDS:
@@ -60,14 +70,35 @@ def one_line(exc: BaseException) -> str:
     return "; ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
+def trust_options(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(argv without its `--trust-parts X` / `--trust-parts=X`, the X's); a flag without a value
+    stays for argparse to report."""
+    rest, trusted = [], []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a.startswith("--trust-parts="):
+            trusted.append(a.split("=", 1)[1])
+        elif a == "--trust-parts" and i + 1 < len(argv) and not argv[i + 1].startswith("-"):
+            trusted.append(argv[i + 1])
+            i += 1
+        else:
+            rest.append(a)
+        i += 1
+    return rest, trusted
+
+
 def main(argv: list[str] | None = None) -> int:
+    from agents.trust import allowed_parts, typed_parts
+
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    argv = [a for a in argv if a != "--debug"]
+    argv, trusted = trust_options([a for a in argv if a != "--debug"])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with allowed_parts([*trusted, *typed_parts(getattr(args, "overrides", None) or [])]):
+            return int(args.func(args) or 0)
     except expected_errors() as exc:
         if debug:
             raise

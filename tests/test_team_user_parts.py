@@ -1,7 +1,8 @@
 """Your own part beside learned ones: `train.team.<group>` takes an import path `pkg.mod:Class`
 (with `<group>_kwargs`), checked when the config is read; the learned heading and experts train
 beside a router class defined here, from the CLI and from Python (`train(cfg, out, parts=…)`),
-and the saved run reloads and evaluates it."""
+and the saved run reloads and evaluates it — once the user trusts the module (`agents.trust`;
+tests/test_trust.py: a run directory alone imports nothing)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,14 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
+from agents.trust import allowed_parts
 from marl_uav.cli import main
 from marl_uav.schema import ConfigError
 from marl_uav.sim.state import BatchState
@@ -48,6 +51,13 @@ class RotatingRouter:
 class NotARouter:
     def heading(self, world: World, st: BatchState, *, explore: bool) -> np.ndarray:
         return np.zeros(st.batch)
+
+
+@pytest.fixture(autouse=True)
+def _trusted() -> Iterator[None]:
+    """These tests name this module's parts in code: they trust it (and the missing package)."""
+    with allowed_parts(["tests.test_team_user_parts", "no_such_pkg"]):
+        yield
 
 
 def _team(router: str, **kwargs: int) -> list[str]:
@@ -90,6 +100,10 @@ def test_a_user_router_trains_and_evaluates_from_the_cli(tmp_path: Path) -> None
     assert done.returncode == 0, done.stderr
     assert f"trained team:router={PATH}" in done.stdout
     ev = [sys.executable, "-m", "marl_uav.cli", "evaluate", str(out), "--json"]
+    done = subprocess.run(ev, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    err = done.stderr.strip().splitlines()  # the run directory alone does not import its router
+    assert done.returncode == 2 and len(err) == 1 and "--trust-parts tests.test_team_user_parts" in err[0]
+    ev.insert(-1, "--trust-parts=tests.test_team_user_parts")
     done = subprocess.run(ev, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)

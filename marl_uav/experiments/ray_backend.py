@@ -23,6 +23,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from agents.trust import allowed, call_allowing
 from marl_uav.schema import ConfigError
 
 
@@ -77,7 +78,8 @@ def run_ray(
     if not cpus_per_run > 0:
         raise ConfigError(f"--cpus-per-run: must be > 0, got {cpus_per_run}")
     ray = init_ray(workers, cpus_per_run)
-    task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(run)
+    task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(call_allowing)
+    trusted = allowed()  # a Ray worker starts with no trust of its own: hand it the sweep's
     pending = list(specs)
     running: dict[Any, Any] = {}
     records: list[dict[str, Any]] = []
@@ -87,7 +89,7 @@ def run_ray(
         while pending or running:
             while pending and len(running) < workers:
                 spec = pending.pop(0)
-                running[task.remote(spec, str(sweep_dir), *fns)] = spec
+                running[task.remote(trusted, run, spec, str(sweep_dir), *fns)] = spec
             ready, _ = ray.wait(list(running), num_returns=1)
             for ref in ready:
                 spec = running.pop(ref)

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from agents.trust import allowed, call_allowing
 from marl_uav.evaluation.bounds import with_headroom
 from marl_uav.evaluation.table import ComparisonTable
 from marl_uav.experiments.config import ExperimentConfig
@@ -240,7 +241,8 @@ def _run_local(
             initializer=die_with_parent,
             initargs=(os.getpid(),),
         ) as pool:
-            futs = {pool.submit(job, g, str(sweep_dir), *fns): g for g in jobs}
+            trusted = allowed()  # a spawned worker starts with no trust of its own: hand it the sweep's
+            futs = {pool.submit(call_allowing, trusted, job, g, str(sweep_dir), *fns): g for g in jobs}
             for f in as_completed(futs):
                 out.extend(f.result())
                 bar.update(len(futs[f]))

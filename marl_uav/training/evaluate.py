@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from agents.base import TeamPolicy
 from agents.team import build_team
+from agents.trust import allowed_parts
 from marl_uav.evaluation.bounds import BOUNDS, genie_on_paths, reference_points, with_headroom
 from marl_uav.evaluation.metrics import EvalResult, eval_episode_seeds, evaluate_team, evaluation_world
 from marl_uav.schema import ConfigError, from_dict, read_yaml
@@ -65,9 +66,15 @@ def load_run_dir_config(run_dir: str | Path) -> RunConfig:
         raise ConfigError(f"{path}: {exc}") from None
 
 
-def load_policy(run_dir: str | Path) -> tuple[RunConfig, TeamPolicy]:
-    """The team of a run directory for deterministic use (see the module docstring)."""
-    run_dir = Path(run_dir)
+def load_policy(run_dir: str | Path, *, allow_parts: Sequence[str] | None = None) -> tuple[RunConfig, TeamPolicy]:
+    """The team of a run directory for deterministic use (see the module docstring).
+    `allow_parts`: the user parts (modules or `pkg.mod:Class`) its config may import
+    (`agents.trust`; a run directory alone imports none)."""
+    with allowed_parts(allow_parts):
+        return _load_policy(Path(run_dir))
+
+
+def _load_policy(run_dir: Path) -> tuple[RunConfig, TeamPolicy]:
     cfg = load_run_dir_config(run_dir)
     policy_path = run_dir / POLICY
     if not policy_path.exists() and not (run_dir / CHECKPOINT).is_file() and not (run_dir / PREVIOUS).is_file():
