@@ -5,7 +5,8 @@ evaluate) holds `dir_lock(out)` from before its first piece of work to its end. 
 of the same directory gets `DirectoryLocked` (a `ConfigError`: one line, exit status 2) at once,
 before it does anything. The lock file is `.<name>.lock` in the directory's parent (the
 directory itself does not exist yet while a fresh run is staged), holds the writer's pid for the
-message, and is removed when the lock is released. The OS releases the lock when its process
+message, is keyed by the directory's resolved path (an alias symlink takes the same lock), and
+is removed when the lock is released. The OS releases the lock when its process
 dies, so a killed command never leaves a stale lock: its leftover file is locked and removed
 again by the next writer.
 
@@ -35,8 +36,10 @@ class DirectoryLocked(ConfigError):
 
 
 def lock_path(out: str | Path) -> Path:
-    """The lock file of output directory `out`: `.<name>.lock` beside it."""
-    out = Path(os.path.abspath(out))
+    """The lock file of output directory `out`: `.<name>.lock` beside the directory it really is
+    (symlinks and `..` resolved, as far as they exist), so every spelling of one directory — an
+    alias symlink, a bind path, `a/../run` — takes the same lock."""
+    out = Path(os.path.realpath(out))
     return out.with_name(f".{out.name}{LOCK_SUFFIX}")
 
 

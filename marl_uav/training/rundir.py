@@ -8,8 +8,9 @@ the guard that stops a run whose numbers turned non-finite.
   continued in place, after removing the temporary files a killed checkpoint write left
   (`marl_uav.files.remove_temp_files`: only this project's own). The caller holds the
   directory's lock (`marl_uav.locks.dir_lock`), so no other writer's files are touched.
-* `cut_log(path, upto, fields)`: on resume, `log.csv` keeps only the complete rows of episodes
-  before the checkpoint's (a torn last line from a kill is dropped), rewritten then renamed.
+* `restore_log(path, upto, fields, record, expected)`: on resume, `log.csv` becomes the copy the
+  checkpoint carries (a torn or short log loses no row); a checkpoint without one cuts the log
+  back to the complete rows before its episode (`cut_log`) and refuses a log with rows missing.
 * `check_finite_update` / `check_finite_parameters`: a non-finite loss, λ or network parameter
   raises `NonFiniteError` naming what and where, before it reaches a checkpoint or the sim.
 
@@ -33,7 +34,7 @@ import torch
 from marl_uav.files import atomic_write, remove_temp_files
 from marl_uav.outputs import check_creatable
 from marl_uav.schema import ConfigError
-from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS, save_checkpoint
+from marl_uav.training.checkpoint import CHECKPOINT, PREVIOUS, CheckpointError, save_checkpoint
 
 PARTIAL = ".partial"
 
@@ -130,6 +131,32 @@ def log_columns(path: Path, keys: tuple[str, ...] | None = None) -> dict[str, np
     if missing:
         raise ValueError(f"{path}: log.csv has no column(s) {missing}; it has {list(rows[0])}")
     return {k: np.array([float(r[k]) for r in rows]) for k in names}
+
+
+def restore_log(path: Path, upto: int, fields: tuple[str, ...], record: str | None, expected: range) -> None:
+    """On resume: `log.csv` as it was at the checkpoint of episode `upto`. `record` (the log's
+    text the checkpoint carries) is written back as it is, so a torn, cut or edited log loses no
+    row; without one (a checkpoint written before it carried the log) the log is cut back to the
+    rows before `upto` (`cut_log`), and refused (`CheckpointError`, one line) if any row of
+    `expected` (the episodes the log had rows for) is missing — never a silent gap."""
+    if record is not None:
+        header = record.split("\n", 1)[0].rstrip("\r").split(",")
+        if header != list(fields):
+            raise CheckpointError(f"{path}: the checkpoint's copy of the log has columns {header}, expected {fields}")
+        atomic_write(path, lambda tmp: tmp.write_text(record, newline=""))
+        return
+    data = path.read_bytes() if path.is_file() else b""
+    if not data.endswith(b"\n"):  # a last line without its line end is torn, even if it parses
+        atomic_write(path, lambda tmp: tmp.write_bytes(data[: data.rfind(b"\n") + 1]))
+    logged = {int(float(r["episode"])) for r in read_log(path, upto) if set(r) == set(fields)}
+    lost = [e for e in expected if e not in logged]
+    if lost:
+        raise CheckpointError(
+            f"{path}: the rows of episode(s) {lost[:5]}{' …' if len(lost) > 5 else ''} are missing or torn and this "
+            f"checkpoint (written before checkpoints carried the log) cannot restore them; restore {path.name} "
+            "from a backup, or train a new --out"
+        )
+    cut_log(path, upto, fields)
 
 
 def cut_log(path: Path, upto: int, fields: tuple[str, ...]) -> None:

@@ -22,7 +22,7 @@ Failure rules (`marl_uav.training.rundir`): everything that can be checked (conf
 test split `evaluate` will need, `--out`) is checked before a file is written; a fresh run is
 staged beside `--out` and appears there with its first checkpoint, so a failed `train` leaves
 nothing behind; a non-finite loss, λ or parameter stops the run (`NonFiniteError`) with its last
-good checkpoint intact; on resume `log.csv` is cut back to the checkpoint's episode.
+good checkpoint intact; on resume `log.csv` is restored from the copy the checkpoint carries.
 
 The loop runs with subnormal floats flushed to zero (`torch.set_flush_denormal`, x86 FTZ/DAZ):
 the replay holds Gumbel-softmax relaxations and Adam moments that decay below 1.2e-38, and
@@ -184,6 +184,8 @@ class _Run:
         self.log_values: dict[str, float] = {}
         """The update statistics and diagnostics the next log rows repeat until they are recomputed
         (saved in the checkpoint, so a resumed log equals the uninterrupted one)."""
+        self.log_record: str | None = None
+        """`log.csv`'s text at the checkpoint (saved in it: resume restores a torn or short log)."""
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -195,6 +197,7 @@ class _Run:
             "replay": self.replay.state_dict(),
             "rng": {"explore": self.explore_rng.bit_generator.state, "replay": self.replay_rng.bit_generator.state},
             "log_values": dict(self.log_values),
+            "log": self.log_record,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -206,6 +209,8 @@ class _Run:
         self.replay_rng.bit_generator.state = state["rng"]["replay"]
         # optional: checkpoints written before issue 23 lack it (their resumed rows start at NaN)
         self.log_values = {str(k): float(v) for k, v in dict(state.get("log_values", {})).items()}
+        log = state.get("log")  # optional too: older checkpoints carry no copy of the log
+        self.log_record = log if isinstance(log, str) else None
 
     def policy_state(self) -> dict[str, Any]:
         return self.learner.policy.state_dict()
@@ -369,7 +374,8 @@ class RunLoop:
         self.cfg, self.run, self.stage = cfg, run, stage
         work = stage.path
         dump_yaml(cfg, work / CONFIG)
-        rundir.cut_log(work / LOG, run.done, LOG_FIELDS)
+        logged = range(0, run.done, t.log_every)  # the rows before the checkpoint (`log`)
+        rundir.restore_log(work / LOG, run.done, LOG_FIELDS, run.log_record, logged)
         self.seeds = episode_seeds(cfg)
         self.log_fh = (work / LOG).open("a", newline="")
         self.writer = csv.DictWriter(self.log_fh, fieldnames=LOG_FIELDS)
@@ -532,6 +538,7 @@ class RunLoop:
             self.log_fh.flush()
             rundir.check_finite_parameters(run.learner.modules(), chunk.e0, guard.last_good, guard.scale)
             run.log_values = {**self.stats_u, **self.diag}
+            run.log_record = (self.stage.path / LOG).read_bytes().decode()
             self.stage.save_checkpoint(run.state_dict())
 
     def close(self) -> None:
