@@ -38,9 +38,11 @@ from gymnasium import spaces
 from agents.base import ComposedTeam
 from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import Episode, resolve_scenario
+from marl_uav.envs.episode import Episode, check_options, resolve_scenario
+from marl_uav.envs.spaces import check_action_array
 from marl_uav.logits.table import LogitTable
 from marl_uav.sim.offload import top_u
+from marl_uav.sim.rng import check_seed
 
 AGENTS = ("router", "experts", "uav")
 
@@ -133,9 +135,12 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # -- Gymnasium API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        check_options(options)
         if options:
             raise ValueError(f"reset: options are not used by this env; got {sorted(options)}")
-        super().reset(seed=seed)
+        if seed is not None:  # the views' one seed rule, before gymnasium reseeds np_random
+            check_seed(seed, "reset", none_ok=True)
+        super().reset(seed=None if seed is None else int(seed))
         s = self.ep.reset(seed)
         self.others.reset(s)
         before = 0.0
@@ -148,11 +153,15 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
         ep = self.ep
         if ep.st is None or ep.done:
             raise ValueError("step: the episode is over or not started; call reset()")
-        a = np.asarray(action)
-        integral = a.dtype.kind in "iu" or not isinstance(self.action_space, spaces.MultiDiscrete)
-        ok = integral and a.shape == self.action_space.shape  # a float ratio index is refused, not truncated
-        if not ok or not self.action_space.contains(a.astype(self.action_space.dtype)):
-            raise ValueError(f"{self.agent}: action must be in {self.action_space}, got {action!r}")
+        space, k = self.action_space, self.ep.num_gds
+        where = f"an action in {space}"  # the views' one check (`check_action_array`), before any change
+        if self.agent == "experts":
+            w = len(self.ep.world.ratios_W)
+            a = check_action_array(self.agent, action, where, shapes=((k,),), low=0, high=w - 1, integer=True)
+        elif self.agent == "router":
+            a = check_action_array(self.agent, action, where, shapes=((k,),), low=0.0, high=1.0)
+        else:
+            a = check_action_array(self.agent, action, where, shapes=((1,),), low=-np.pi, high=np.pi)
         if self.agent == "uav":
             reward = float(ep.advance(float(a.reshape(-1)[0])).reward_B[0])
         else:

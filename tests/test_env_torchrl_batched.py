@@ -93,9 +93,9 @@ def test_bad_actions_are_refused_and_change_nothing() -> None:
         td = _act(env, td, a)["next"]
     n0 = env._st.slot
     for key, bad, msg in [
-        ("theta", np.float32(np.nan), "uav: heading must be finite"),
-        ("theta", np.float32(4.0), "uav: heading"),
-        ("scores", np.float32(1.5), "router: scores"),
+        ("theta", np.float32(np.nan), r"uav: expected headings .*finite"),
+        ("theta", np.float32(4.0), "uav: expected headings"),
+        ("scores", np.float32(1.5), "router: expected scores"),
     ]:
         b = {k: v.copy() for k, v in a.items()}
         b[key].flat[0] = bad

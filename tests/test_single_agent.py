@@ -67,14 +67,14 @@ def test_bad_actions_are_refused_and_change_nothing() -> None:
     env.reset(seed=0)
     slot = env.ep.slot
     for bad in (np.array([0.5, 2.0, 0.1], np.float32), np.array([0.5, np.nan, 0.1], np.float32), np.zeros(2)):
-        with pytest.raises(ValueError, match=r"router: action must be in Box\(0.0, 1.0"):
+        with pytest.raises(ValueError, match=r"router: expected an action in Box\(0.0, 1.0"):
             env.step(bad)
         assert env.ep.slot == slot and not env.ep.state_.selected_BK.any()
     ex = marl_uav.single_agent_env("experts", overrides=SHAPES[0])
     ex.reset(seed=0)
     slot = ex.ep.slot
     for bad in (np.array([0, 9, 0]), np.array([0.0, 1.7, 0.0])):  # out of Ω; a float index (not truncated)
-        with pytest.raises(ValueError, match=r"experts: action must be in MultiDiscrete"):
+        with pytest.raises(ValueError, match=r"experts: expected an action in MultiDiscrete"):
             ex.step(bad)
         assert ex.ep.slot == slot
     with pytest.raises(ValueError, match="agent: expected one of"):

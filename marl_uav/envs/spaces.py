@@ -145,6 +145,53 @@ def _bad(agent: str, space: spaces.Space[Any], what: str, action: Any) -> ValueE
     return ValueError(f"{agent}: expected an action in {space} ({what}), got {action!r}")
 
 
+def _shown(action: Any) -> str:
+    text = repr(action)
+    return text if len(text) <= 200 else text[:180] + f"… ({len(text)} characters)"
+
+
+def check_action_array(
+    agent: str,
+    action: Any,
+    expected: str,
+    *,
+    shapes: tuple[tuple[int, ...], ...],
+    low: float | None = None,
+    high: float | None = None,
+    integer: bool = False,
+) -> np.ndarray:
+    """The one check of an action array, before any state changes (every view calls it for its
+    batched or vector actions; the AEC view's `check_heading` / `check_scores` / `check_expert`
+    apply the same rules to one agent's action): present, real-valued (not bool, complex or
+    string; with `integer`, an integer dtype — a float ratio index is refused, not truncated),
+    of one of `shapes`, finite, in [low, high] (float32 rounding
+    of the bounds allowed). Returns it flat, float64 (int64 with `integer`); else one-line
+    `ValueError` naming `agent`, `expected` and what arrived."""
+    if action is None:
+        raise ValueError(f"{agent}: expected {expected}, got no action (None)")
+    if hasattr(action, "detach") and hasattr(action, "cpu"):  # a torch tensor, without importing torch
+        t = action.detach().cpu()
+        action = (t.double() if t.is_floating_point() else t).numpy()  # bfloat16 has no numpy dtype
+    a = np.asarray(action)
+    kinds = "iu" if integer else "fiu"
+    if a.dtype.kind not in kinds:
+        kind = "integer" if integer else "real-valued"
+        raise ValueError(f"{agent}: expected {expected} ({kind}), got dtype {a.dtype}: {_shown(action)}")
+    if a.shape not in shapes:
+        raise ValueError(f"{agent}: expected {expected}, got shape {a.shape}: {_shown(action)}")
+    flat = a.reshape(-1).astype(np.int64 if integer else np.float64)
+    if low is not None and high is not None:
+        tol = 0.0 if integer else 1e-6 * max(1.0, abs(low), abs(high))
+        ok = (flat >= low - tol) & (flat <= high + tol)  # False for NaN too
+        if not ok.all():
+            raise ValueError(
+                f"{agent}: expected {expected}, finite and in [{low:g}, {high:g}]; got {flat[~ok][:4].tolist()}"
+            )
+    elif not integer and not np.all(np.isfinite(flat)):
+        raise ValueError(f"{agent}: expected {expected}, finite (no NaN or infinity); got {_shown(action)}")
+    return flat
+
+
 def check_heading(agent: str, action: Any, space: spaces.Space[Any], box: bool = False) -> float:
     """A heading θ in [−π, π] (rad) of shape (1,) (a bare number is accepted too) → float; with
     `box`, a value a in [−1, 1] → θ = π·a."""

@@ -62,7 +62,9 @@ from torchrl.envs import EnvBase
 
 from marl_uav.config import ScenarioConfig
 from marl_uav.envs.episode import resolve_scenario
+from marl_uav.envs.spaces import check_action_array
 from marl_uav.logits.table import LogitTable
+from marl_uav.memory import check_memory
 from marl_uav.sim import World, advance, decide, observation, reset, uav_observation
 from marl_uav.sim.observe import ObsLayout
 from marl_uav.sim.offload import top_u
@@ -95,6 +97,7 @@ class CoInferenceTorchRLEnv(EnvBase):
         cfg = resolve_scenario(scenario, config_path, overrides, observe_entropy)
         self.world = World.build(cfg, table=table, split=split)
         self.layout = ObsLayout.of(self.world)
+        _check_batch_fits(self.world, self.layout, int(num_envs))
         super().__init__(batch_size=torch.Size([int(num_envs)]), device=device)
         k = self.world.num_gds
         self.num_gds, self.max_offload = k, cfg.offload.max_offload
@@ -189,16 +192,34 @@ class CoInferenceTorchRLEnv(EnvBase):
         st, world = self._st, self.world
         if st.slot >= world.num_slots:
             raise ValueError("step: the episodes are over (done); call reset()")
-        theta_B = tensordict.get(("uav", "action")).detach().cpu().double().numpy().reshape(-1)
-        _check_range("uav", "heading", theta_B, -math.pi, math.pi)
+        b, k = self.batch_size[0], self.num_gds
+        # every group's action is checked before anything changes (`check_action_array`)
+        theta_B = check_action_array(
+            "uav",
+            _action(tensordict, "uav"),
+            f"headings of shape ({b}, 1, 1)",
+            shapes=((b, 1, 1), (b, 1), (b,)),
+            low=-math.pi,
+            high=math.pi,
+        )
         plan = None
         if world.schedule.is_decision(st.slot):
-            scores_BK = tensordict.get(("router", "action")).detach().cpu().double().numpy().reshape(-1, self.num_gds)
-            _check_range("router", "scores", scores_BK, 0.0, 1.0)
+            scores_BK = check_action_array(
+                "router",
+                _action(tensordict, "router"),
+                f"scores of shape ({b}, 1, {k})",
+                shapes=((b, 1, k), (b, k)),
+                low=0.0,
+                high=1.0,
+            ).reshape(b, k)
+            idx_BK = check_action_array(
+                "experts",
+                _action(tensordict, "experts"),
+                f"ratio indices of shape ({b}, {k})",
+                shapes=((b, k), (b, 1, k)),
+                integer=True,
+            ).reshape(b, k)
             selected_BK = top_u(scores_BK, self.max_offload)
-            idx_BK = tensordict.get(("experts", "action")).detach().cpu().numpy().reshape(-1, self.num_gds)
-            if idx_BK.dtype.kind not in "iu":
-                raise ValueError(f"experts: ratio indices must be integers, got dtype {idx_BK.dtype}")
             bad = selected_BK & ((idx_BK < 0) | (idx_BK >= self.num_ratios))
             if bad.any():
                 raise ValueError(
@@ -254,10 +275,21 @@ class CoInferenceTorchRLEnv(EnvBase):
         return out
 
 
-def _check_range(group: str, what: str, x: np.ndarray, low: float, high: float) -> None:
-    """A `ValueError` unless every entry is finite and in [low, high] (float32 rounding of the
-    bounds allowed: a float32 π is a hair above π)."""
-    tol = 1e-6 * max(1.0, abs(low), abs(high))
-    ok = np.isfinite(x) & (x >= low - tol) & (x <= high + tol)
-    if not ok.all():
-        raise ValueError(f"{group}: {what} must be finite and in [{low:g}, {high:g}], got {x[~ok][:4].tolist()}")
+def _check_batch_fits(world: World, layout: ObsLayout, b: int) -> None:
+    """ConfigError (`marl_uav.memory.check_memory`, naming `num_envs`) before the specs and the
+    B episodes are allocated: per episode the sim's state (measured on one) and about six float32
+    copies of every group's observation and action (the specs' bounds, a step's tensordicts)."""
+    k = world.num_gds
+    state = sum(v.nbytes for v in vars(reset(world, [0])).values() if isinstance(v, np.ndarray))
+    per_episode = state + 4 * 6 * (layout.uav_dim + layout.obs_dim * (1 + k) + 3 * k + 8)
+    check_memory(b * per_episode, "torchrl_env", f"{b} episodes in lockstep", f"num_envs={b}")
+
+
+def _action(td: TensorDictBase, group: str) -> Any:
+    """The step's `(group, "action")`, or a `ValueError` naming the missing key."""
+    value = td.get((group, "action"), None)
+    if value is None:
+        raise ValueError(
+            f"{group}: the step's tensordict has no ({group!r}, 'action') entry; every group acts each step"
+        )
+    return value
