@@ -315,6 +315,21 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def read_json(path: str | Path, what: str = "JSON file") -> dict[str, Any]:
+    """A JSON object from `path`; bytes that are not UTF-8, malformed JSON or a top level that is
+    not an object is a ConfigError naming the file and `what` it should have been."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a {what}: not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path}: not a {what}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: not a {what}: expected a JSON object at the top level")
+    return data
+
+
 def load(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:
     """Load `cls` from a YAML file (or defaults) with `--set` overrides applied."""
     data = read_yaml(path) if path is not None else {}

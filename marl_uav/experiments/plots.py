@@ -3,12 +3,11 @@ success bars (Table IV). Reads only the results file; matplotlib with the Agg ba
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from marl_uav.envs.render import gd_label
-from marl_uav.schema import ConfigError
+from marl_uav.schema import ConfigError, read_json
 from marl_uav.training.plots import plot_training_curve
 
 
@@ -32,9 +31,9 @@ def load_results(path: str | Path) -> dict[str, Any]:
         )
     if not path.is_file():
         raise ConfigError(f"{path}: no sweep results file (run `marl-uav sweep` first)")
-    data: dict[str, Any] = json.loads(path.read_text())
+    data = read_json(path, "sweep results file")
     if "groups" not in data:
-        raise ValueError(f"{path}: not a sweep results file (no 'groups')")
+        raise ConfigError(f"{path}: not a sweep results file (no 'groups')")
     return data
 
 
@@ -50,7 +49,7 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
         return None
     axis = axis or keys[0]
     if axis not in keys:
-        raise ValueError(f"--axis: {axis!r} is not a grid key of this sweep ({keys})")
+        raise ConfigError(f"--axis: {axis!r} is not a grid key of this sweep ({keys})")
     plt = _pyplot()
     xs = [g["grid"][axis] for g in data["groups"]]
     series: dict[str, list[tuple[float, float | None, float | None]]] = {}
@@ -91,7 +90,7 @@ def success_per_gd(data: dict[str, Any], out: Path, group: str | None = None) ->
     if group is None:
         group = next((lbl for lbl in groups if "d_max_m=800" in lbl), next(iter(groups)))
     if group not in groups:
-        raise ValueError(f"--group: {group!r} is not a grid point of this sweep ({list(groups)})")
+        raise ConfigError(f"--group: {group!r} is not a grid point of this sweep ({list(groups)})")
     plt = _pyplot()
     methods = [(n, r) for n, r in _rows(groups[group]).items() if r["kind"] == "method"]
     k = max((len(r["aggregate"].get("offload_success_ratio_per_gd", [])) for _, r in methods), default=0)

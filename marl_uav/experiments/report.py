@@ -54,7 +54,7 @@ from marl_uav.experiments.runner import (
     group_tables,
 )
 from marl_uav.files import write_text_atomic
-from marl_uav.schema import from_dict, read_yaml, to_dict, write_json_atomic
+from marl_uav.schema import from_dict, read_json, read_yaml, to_dict, write_json_atomic
 from marl_uav.training.rundir import log_columns
 
 CACHE = "report_cache.json"
@@ -104,7 +104,7 @@ def run_extras(run_dir: Path, seed: int) -> dict[str, Any]:
         out["convergence_episode"] = convergence_episode(log["reward"])
     summary = run_dir / "train" / "metrics.json"
     if summary.is_file():  # the learning diagnostics over the last 100 training episodes
-        training = json.loads(summary.read_text()).get("training", {})
+        training = read_json(summary, "run's metrics.json").get("training", {})
         keep = ("wall_s_this_session", "parameter_hash")
         out["training"] = {k: v for k, v in training.items() if k.startswith("last100_") or k in keep}
     traj = run_dir / TRAJECTORIES
@@ -505,8 +505,8 @@ def refresh_flight_references(
     shared between reports (scenarios repeat across them). Returns the JSON's path."""
 
     path = Path(report_path)
-    data = json.loads(path.read_text())
-    if not isinstance(data, dict) or "groups" not in data or "experiment_config" not in data:
+    data = read_json(path, "report of `marl-uav report`")
+    if "groups" not in data or "experiment_config" not in data:
         raise ValueError(f"{path}: not a report of `marl-uav report` (no groups / experiment_config)")
     exp_path = (
         Path(experiment) if experiment is not None else Path("configs/experiments") / f"{data['experiment']}.yaml"

@@ -20,6 +20,14 @@ def _softmax(x: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=-1, keepdims=True)
 
 
+def synthetic_table_bytes(samples: int, num_ratios: int, num_classes: int = 10) -> int:
+    """`synthetic_table`'s peak memory: per split float64 logits of the local and every UAV
+    ratio's model with their softmax temporaries (about five copies), and every split's float32
+    result kept."""
+    per_split = samples * num_classes * (num_ratios + 1)
+    return int(per_split * 8 * 5 + len(SPLITS) * per_split * 4)
+
+
 def synthetic_table(
     *,
     ratios: tuple[float, ...] = (0.2, 0.4, 0.55),

@@ -20,7 +20,7 @@ import numpy as np
 
 from marl_uav.config import ScenarioConfig
 from marl_uav.schema import ConfigError
-from marl_uav.sim.channel import rate_from_distance
+from marl_uav.sim.channel import SHADOWING_MAX_Z, rate_from_distance
 from marl_uav.sim.geometry import gd_positions
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
@@ -86,6 +86,42 @@ def check_derived(cfg: ScenarioConfig) -> None:
         r_max,
         f"{ch_in}, flight.altitude_m={h!r}",
         "a finite rate > 0 (it normalises the rate features)",
+    )
+    # the observation spaces' bounds (`ObsLayout`), float32 in every view: the rate features' bound
+    # with shadowing, the state's window capacity in payloads, the normalised positions
+    sigma = ch.shadowing_db
+    r_bound = (
+        r_max
+        if sigma == 0.0
+        else _value(lambda: rate_from_distance(np.asarray(h or 1.0), ch, h, np.asarray(-SHADOWING_MAX_Z * sigma)))
+    )
+    shadow_in = f"{ch_in}, channel.shadowing_db={sigma!r}"
+    ratio = _value(lambda: r_bound / r_max)
+    _need(
+        math.isfinite(r_bound) and ratio <= FLOAT32_MAX,
+        "the rate bound at the most favourable shadowing draw over r_max (the rate features' upper bound)",
+        ratio,
+        shadow_in,
+        f"a bound float32 can hold (<= {FLOAT32_MAX:.3g}): lower channel.shadowing_db",
+    )
+    payloads = _value(lambda: r_bound * fl.slot_s * (cfg.timing.n_sync - cfg.timing.n_local) / cfg.offload.payload_bits)
+    _need(
+        payloads <= FLOAT32_MAX,
+        "a window's capacity in payloads at the rate bound (the state's capacity feature's bound)",
+        payloads,
+        f"{shadow_in}, offload.payload_bits={cfg.offload.payload_bits!r}, {flight_in}",
+        f"a bound float32 can hold (<= {FLOAT32_MAX:.3g}): raise offload.payload_bits",
+    )
+    hx, hy = ar.half_extent
+    mx, my = (fl.start[0] + fl.end[0]) / 2, (fl.start[1] + fl.end[1]) / 2
+    cx, cy = ar.center
+    pos = _value(lambda: max(abs(mx - cx) + reach + diag, abs(my - cy) + reach + diag) / min(hx, hy))
+    _need(
+        pos <= FLOAT32_MAX,
+        "the largest normalised position feature ((reach + area size) / half the area's side)",
+        pos,
+        f"{area_in}, {flight_in}",
+        f"a bound float32 can hold (<= {FLOAT32_MAX:.3g}): an area whose sides are not vanishingly small",
     )
     gd_xy_K2 = gd_positions(cfg)  # placed in a finite area (checked above)
     if len(gd_xy_K2):

@@ -9,7 +9,9 @@ import numpy as np
 
 from marl_uav.config import ScenarioConfig
 from marl_uav.logits.resolve import resolve_table
+from marl_uav.logits.synthetic import synthetic_table_bytes
 from marl_uav.logits.table import LogitTable
+from marl_uav.memory import check_memory
 from marl_uav.sim.channel import SHADOWING_MAX_Z, rate_from_distance, rates
 from marl_uav.sim.data import Outcomes, gd_pools
 from marl_uav.sim.derived import check_derived
@@ -40,6 +42,10 @@ class World:
         """Resolve `cfg` (and its logit table, unless one is given) into a World; ConfigError if
         a derived quantity (SNR, r_max, rates, reward scale) is not finite and in range."""
         check_derived(cfg)
+        if table is None and cfg.data.table == "synthetic":  # its size is the user's: estimate it first
+            samples = cfg.data.synthetic_samples
+            need = synthetic_table_bytes(samples, len(cfg.offload.nonzero_ratios))
+            check_memory(need, "scenario", "the synthetic logit table", f"data.synthetic_samples={samples}")
         if table is None:
             table = resolve_table(
                 cfg.data.table,

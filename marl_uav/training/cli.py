@@ -24,7 +24,7 @@ from typing import Any
 
 from marl_uav.cliargs import add_common
 from marl_uav.progress import Steps, bars_wanted
-from marl_uav.schema import dump_yaml
+from marl_uav.schema import dump_yaml, read_json
 
 RUN_CONFIG = "run config YAML (sections scenario, train, eval, run; values only); default: the paper's"
 RUN_SET = "override a run-config value"
@@ -291,7 +291,7 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
         own = ev.bounds["genie_policy_path"]
         table.add(method, ev.metrics)
         table.add(f"genie_policy_path:{method}", with_headroom(own.metrics, bounds), kind="bound")
-        training = json.loads((run_dir / METRICS).read_text()).get("training", {})
+        training = read_json(run_dir / METRICS, "run's metrics.json").get("training", {})
         methods[method] = {
             "metrics": ev.metrics,
             "genie_policy_path": own.metrics,

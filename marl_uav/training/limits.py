@@ -12,21 +12,11 @@ drive it. (Per-field maxima that do not depend on the machine are documented on 
 
 from __future__ import annotations
 
-import os
+from collections.abc import Sequence
 
+from marl_uav.memory import MEMORY_SHARE, check_memory, physical_memory
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import RunConfig
-
-MEMORY_SHARE = 0.8
-"""A run may plan to use at most this share of the machine's physical memory."""
-
-
-def physical_memory() -> int | None:
-    """Bytes of physical memory (None where the OS does not say)."""
-    try:
-        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def estimated_bytes(cfg: RunConfig) -> int:
@@ -62,3 +52,19 @@ def check_fits(cfg: RunConfig) -> None:
             f"{sc.num_gds}, scenario.flight.num_slots={sc.flight.num_slots}, hidden sizes "
             f"{t.actor_hidden}/{t.expert_hidden}/{t.critic_hidden}; lower them"
         )
+
+
+def check_population_fits(cfgs: Sequence[RunConfig]) -> None:
+    """ConfigError if a population's members together (each `estimated_bytes`) exceed the limit:
+    they train in one process at once."""
+    if len(cfgs) < 2:
+        return
+    need = sum(estimated_bytes(c) for c in cfgs)
+    t = cfgs[0].train
+    check_memory(
+        need,
+        "train population",
+        f"{len(cfgs)} members (replay, seeds, networks each)",
+        f"the population size {len(cfgs)} (--seeds, --population-size) × train.replay_episodes={t.replay_episodes}, "
+        f"train.episodes={t.episodes}",
+    )

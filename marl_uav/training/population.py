@@ -45,6 +45,7 @@ from marl_uav.sim.world import World
 from marl_uav.training import rundir, trainer
 from marl_uav.training.collector import EpisodeStats, collect_batched
 from marl_uav.training.config import RunConfig
+from marl_uav.training.limits import check_population_fits
 from marl_uav.training.replay import EpisodeBatch
 
 MEMBER_FIELDS = (
@@ -131,6 +132,7 @@ def _train_population(
 ) -> list[Path]:
     if not cfgs[0].train.team.learns_anything:
         return [trainer.train(c, o, resume=resume, progress=False) for c, o in zip(cfgs, outs)]
+    check_population_fits(cfgs)  # the members allocate together: refuse before the first
     trainer.set_threads(cfgs[0])
     runs = [trainer.prepare_run(c, o, resume=resume) for c, o in zip(cfgs, outs)]  # writes nothing
     total = sum(c.train.episodes for c in cfgs)
