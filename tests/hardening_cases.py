@@ -1280,6 +1280,523 @@ def _issue23_cases() -> list[Case]:
     return c
 
 
+# -- issue 36: the third round ---------------------------------------------------------------------
+EVIL = """
+from pathlib import Path
+Path(__file__).with_name("imported").write_text("ran")  # the import-time code no run may reach
+import numpy as np
+
+class Router:
+    def scores(self, world, st, *, explore):
+        return np.zeros((st.batch, world.num_gds))
+
+class Heading:
+    def heading(self, world, st, *, explore):
+        return np.zeros(st.batch)
+
+class Experts:
+    def ratio_indices(self, world, st, selected, *, explore):
+        return np.zeros(selected.shape, dtype=np.int64)
+"""
+PAYLOADS = [
+    ("heading", "evilpart:Heading"),
+    ("router", "evilpart:Router"),
+    ("experts", "evilpart:Experts"),
+    ("router", "evilpkg.parts:Router"),
+    ("router", "this:Router"),
+]
+"""A part a config file names: modules beside the run (on sys.path, as with PYTHONPATH=.) whose
+import writes `imported`, a package whose `__init__` does, and the standard library's `this`."""
+_WATCHED = ("evilpart", "evilpkg", "evilpkg.parts", "this")
+
+
+@contextlib.contextmanager
+def _evil_on_path(tmp: Path) -> Iterator[None]:
+    import importlib
+    import sys
+
+    (tmp / "evilpart.py").write_text(EVIL)
+    (tmp / "evilpkg").mkdir(exist_ok=True)
+    (tmp / "evilpkg" / "__init__.py").write_text(EVIL)
+    (tmp / "evilpkg" / "parts.py").write_text(EVIL)
+    had = {m for m in _WATCHED if m in sys.modules}
+    sys.path.insert(0, str(tmp))
+    importlib.invalidate_caches()
+    try:
+        yield
+    finally:
+        sys.path.remove(str(tmp))
+        for m in _WATCHED:
+            if m not in had:
+                sys.modules.pop(m, None)
+
+
+def _imported(tmp: Path, had: set[str]) -> bool:
+    import sys
+
+    return (tmp / "imported").exists() or any(m in sys.modules and m not in had for m in _WATCHED)
+
+
+def _naming(path: Path, group: str, part: str) -> None:
+    """A config file (a run's config.yaml or a run config) whose team names `part` for `group`."""
+    import yaml
+
+    data = yaml.safe_load(path.read_text()) if path.exists() else {}
+    data.setdefault("train", {}).setdefault("team", {})[group] = part
+    path.write_text(yaml.safe_dump(data))
+
+
+def trust_case(how: str, group: str, part: str) -> Callable[[Path], str]:
+    """A run directory / sweep file / config file naming `part`: clear iff refused in one line
+    before anything imports it (an import is `dirty`)."""
+
+    def run(tmp: Path) -> str:
+        import sys
+
+        import yaml
+
+        had = {m for m in _WATCHED if m in sys.modules}
+        with _evil_on_path(tmp):
+            keep = set(tree(tmp))
+            if how in ("evaluate", "single_agent"):
+                rd = _copy_run(tmp)
+                _naming(rd / "config.yaml", group, part)
+                keep = set(tree(tmp))
+                if how == "evaluate":
+                    got = cli(["evaluate", str(rd), "--episodes", "2"], tmp, keep=keep)
+                else:
+                    import marl_uav
+                    from marl_uav.schema import ConfigError
+
+                    got = api_call(lambda: marl_uav.single_agent_env("router", others=rd), (ConfigError,))
+            elif how in ("sweep_overrides", "sweep_grid"):
+                exp: dict[str, Any] = {"name": "t", "methods": ["ft"], "seeds": [0], "overrides": list(TINY)}
+                if how == "sweep_overrides":
+                    exp["overrides"].append(f"train.team.{group}={part}")
+                else:  # an ablation axis over the part (a method preset would override a base's team)
+                    exp["grid"] = [{"key": f"train.team.{group}", "values": ["learned", part]}]
+                (tmp / "exp.yaml").write_text(yaml.safe_dump(exp))
+                keep = set(tree(tmp))
+                got = cli(["sweep", "--config", str(tmp / "exp.yaml"), "--dry-run"], tmp, keep=keep)
+            elif how == "train_config":
+                _naming(tmp / "mine.yaml", group, part)
+                keep = set(tree(tmp))
+                got = cli(
+                    ["train", "--config", "mine.yaml", "--out", "new", "--no-progress", *sets(TINY)], tmp, keep=keep
+                )
+            else:  # load_run_config(file) in code
+                from marl_uav.schema import ConfigError
+                from marl_uav.training.config import load_run_config
+
+                _naming(tmp / "mine.yaml", group, part)
+                got = api_call(lambda: load_run_config(tmp / "mine.yaml", list(TINY)), (ConfigError,))
+            if got == "clear" and "trust" not in LAST[0]:
+                return "traceback"  # refused, but not by the trust rule (it must say how to opt in)
+            return "dirty" if _imported(tmp, had) else got
+
+    return run
+
+
+def trust_rule(how: str) -> Callable[[Path], str]:
+    """What a run directory may still do: `plot` and `train --resume` read no part; the opt-ins
+    (`--trust-parts`, a typed `--set`) import on purpose. `rule` when it works as documented."""
+
+    def run(tmp: Path) -> str:
+        import sys
+
+        had = {m for m in _WATCHED if m in sys.modules}
+        with _evil_on_path(tmp):
+            rd = _copy_run(tmp)
+            _naming(rd / "config.yaml", "router", "evilpart:Router")
+            from marl_uav.cli import main
+
+            with contextlib.redirect_stderr(io.StringIO()) as err, contextlib.redirect_stdout(io.StringIO()):
+                if how == "plot":
+                    rc = main(["plot", str(rd)])
+                elif how == "resume":
+                    rc = main(["train", "--out", str(rd), "--resume", "--no-progress", *sets(TINY)])
+                elif how == "trust_parts":
+                    rc = main(["evaluate", str(rd), "--episodes", "2", "--trust-parts", "evilpart"])
+                else:
+                    rc = main(
+                        [
+                            "train",
+                            "--out",
+                            "typed",
+                            "--no-progress",
+                            *sets([*TINY, "train.team.router=evilpart:Router"]),
+                        ]
+                    )
+            LAST[0] = err.getvalue().strip()[:300]
+            if rc != 0:
+                return "traceback"
+            return "rule" if _imported(tmp, had) == (how in ("trust_parts", "typed")) else "silent"
+
+    return run
+
+
+def _holding(out: Path) -> Any:
+    import subprocess
+    import sys
+
+    hold = "import sys, time\nfrom marl_uav.locks import dir_lock\nwith dir_lock(sys.argv[1]):\n"
+    hold += "    print('held', flush=True)\n    time.sleep(60)\n"
+    p = subprocess.Popen([sys.executable, "-c", hold, str(out)], stdout=subprocess.PIPE, text=True)
+    assert p.stdout is not None and p.stdout.readline().strip() == "held"
+    return p
+
+
+def lock_alias(spelling: str, command: str) -> Callable[[Path], str]:
+    """A run held through its real path; a second writer through another spelling of it."""
+
+    def run(tmp: Path) -> str:
+        import time
+
+        rd = _copy_run(tmp)
+        (tmp / "alias").symlink_to(rd, target_is_directory=True)
+        (tmp / "sub").mkdir()
+        out = {"symlink": tmp / "alias", "dotdot": tmp / "sub" / ".." / "run"}[spelling]
+        holder = _holding(rd)
+        try:
+            keep = set(tree(tmp))
+            t0 = time.perf_counter()
+            if command == "train":
+                got = cli(["train", "--out", str(out), "--resume", "--no-progress", *sets(TINY)], tmp, keep=keep)
+            else:
+                got = cli(["evaluate", str(out), "--episodes", "2"], tmp, keep=keep)
+            slow = time.perf_counter() - t0 > 5.0
+        finally:
+            holder.kill()
+            holder.wait()
+        if got == "clear" and ("in use" not in LAST[0] or slow):
+            return "traceback"
+        return got
+
+    return run
+
+
+_NINE: dict[str, Path] = {}
+
+
+def _nine_episodes() -> Path:
+    """The uninterrupted 9-episode run the resumed ones must equal (trained once per process)."""
+    if "run" not in _NINE:
+        import atexit
+        import shutil
+
+        from marl_uav.training.config import load_run_config
+        from marl_uav.training.trainer import train
+
+        root = Path(tempfile.mkdtemp(prefix="hardening-nine-"))
+        atexit.register(shutil.rmtree, root, ignore_errors=True)
+        nine = [s.replace("train.episodes=6", "train.episodes=9") for s in TINY]
+        _NINE["run"] = train(load_run_config(None, nine), root / "run", progress=False)
+    return _NINE["run"]
+
+
+def _log_rows(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with path.open(newline="") as fh:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
+
+
+def log_cut(cut: str, legacy: bool = False) -> Callable[[Path], str]:
+    """`log.csv` cut (truncate -s) then `train --resume` to 9 episodes: `rule` iff the resumed log
+    equals the uninterrupted one (restored from the checkpoint's copy); with `legacy` (checkpoints
+    without the copy) the clear refusal is expected."""
+
+    def run(tmp: Path) -> str:
+        rd = _copy_run(tmp)
+        if legacy:
+            import torch
+
+            for name in ("checkpoint.pt", "checkpoint.prev.pt"):
+                state = torch.load(rd / name, weights_only=True)
+                state.pop("log", None)
+                torch.save(state, rd / name)
+        data = (rd / "log.csv").read_bytes()
+        header = data.index(b"\n") + 1
+        keep = {"-37": len(data) - 37, "-1": len(data) - 1, "-2": len(data) - 2, "0": 0, "10": 10}
+        keep |= {"header": header, "header+5": header + 5, "half": len(data) // 2}
+        (rd / "log.csv").write_bytes(data[: keep[cut]])
+        nine = [s.replace("train.episodes=6", "train.episodes=9") for s in TINY]
+        argv = ["train", "--out", str(rd), "--resume", "--no-progress", *sets(nine)]
+        if legacy:
+            return cli(argv, tmp, keep=set(tree(tmp)))
+        from marl_uav.cli import main
+
+        with contextlib.redirect_stderr(io.StringIO()) as err, contextlib.redirect_stdout(io.StringIO()):
+            rc = main(argv)
+        LAST[0] = err.getvalue().strip()[:300]
+        if rc != 0:
+            return "traceback"
+        return "rule" if _log_rows(rd / "log.csv") == _log_rows(_nine_episodes() / "log.csv") else "silent"
+
+    return run
+
+
+def _torchrl_at_decision(b: int = 4) -> Any:
+    import marl_uav
+
+    env = marl_uav.torchrl_env(overrides=SCEN, num_envs=b, seed=0)
+    td = env.reset()
+    while True:
+        td = env.rand_action(td)
+        if bool(td["router", "mask"][0, 0]) and env._st.slot > 0:
+            return env, td
+        td = env.step(td)["next"]
+
+
+def torchrl_bad(group: str, value: Any) -> Callable[[Path], str]:
+    """At a decision slot: one group's action replaced (None: removed); every group is checked
+    before the state changes."""
+
+    def run(_: Path) -> str:
+        import torch
+
+        env, td = _torchrl_at_decision()
+        td = td.clone()
+        if value is None:
+            del td[group, "action"]
+        else:
+            td[group] = td[group].empty()  # the group's sub-tensordict, its action replaced
+            td.set((group, "action"), torch.as_tensor(value) if not isinstance(value, torch.Tensor) else value)
+
+        def snap() -> Any:
+            return _snap({"st": env._st, "seeds": env.episode_seeds})
+
+        return rejects(lambda: env.step(td), snap)
+
+    return run
+
+
+def torchrl_seed(seed: Any) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        import marl_uav
+
+        env = marl_uav.torchrl_env(overrides=SCEN, num_envs=2, seed=0)
+        return rejects(lambda: env.set_seed(seed), lambda: _snap(env._episode_rng.bit_generator.state))
+
+    return run
+
+
+def _single_at(agent: str) -> Any:
+    import marl_uav
+
+    env = marl_uav.single_agent_env(agent, overrides=SCEN)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    return env
+
+
+def single_snapshot(env: Any) -> Any:
+    return _snap({"st": env.ep.st, "sel": env._selected, "rng": env.np_random.bit_generator.state})
+
+
+def single_bad(agent: str, action: Any) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        env = _single_at(agent)
+        return rejects(lambda: env.step(action), lambda: single_snapshot(env))
+
+    return run
+
+
+def single_reset(seed: Any, good: bool = False) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        env = _single_at("router")
+        if good:
+            return accepted(lambda: env.reset(seed=seed))
+        return rejects(lambda: env.reset(seed=seed), lambda: single_snapshot(env))
+
+    return run
+
+
+OVERFLOWS = [
+    ["channel.shadowing_db=1000"],
+    ["offload.payload_bits=1e-300"],
+    ["area.x_min=0", "area.x_max=1e-300"],
+]
+"""Overrides every field check accepts whose observation bounds overflow float32 (issue 36 item 8)."""
+
+
+def overflow_view(view: str, ov: list[str]) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        import marl_uav
+        from marl_uav.schema import ConfigError
+
+        make: dict[str, Callable[..., Any]] = {
+            "aec": marl_uav.raw_env,
+            "parallel": marl_uav.parallel_env,
+            "joint": marl_uav.joint_env,
+            "torchrl": lambda overrides: marl_uav.torchrl_env(overrides=overrides, num_envs=2),
+            "single_agent": lambda overrides: marl_uav.single_agent_env("router", overrides=overrides),
+        }
+
+        def go() -> None:
+            make[view](overrides=[*SCEN, *ov])
+
+        out = api_call(go, (ConfigError,))
+        field = ov[-1].split("=")[0]
+        return "traceback" if out == "clear" and field not in LAST[0] else out
+
+    return run
+
+
+def _plot_file(content: bytes) -> Callable[[Path], str]:
+    def run(tmp: Path) -> str:
+        (tmp / "f").write_bytes(content)
+        return cli(["plot", str(tmp / "f")], tmp, keep={"f"})
+
+    return run
+
+
+def _env_memory(what: str) -> Callable[[Path], str]:
+    def run(_: Path) -> str:
+        import marl_uav
+        from marl_uav.schema import ConfigError
+
+        if what == "num_envs":
+            return api_call(lambda: marl_uav.torchrl_env(overrides=SCEN, num_envs=10**9), (ConfigError,))
+        ov = [*SCEN, "data.synthetic_samples=2000000000"]
+        if what == "torchrl":
+            return api_call(lambda: marl_uav.torchrl_env(overrides=ov, num_envs=2), (ConfigError,))
+        return api_call(lambda: marl_uav.raw_env(overrides=ov), (ConfigError,))
+
+    return run
+
+
+def _population_memory(tmp: Path) -> str:
+    """A population whose members fit one by one but not together."""
+    from marl_uav.training.config import load_run_config
+    from marl_uav.training.limits import MEMORY_SHARE, estimated_bytes, physical_memory
+
+    total = physical_memory()
+    assert total is not None
+    limit = MEMORY_SHARE * total
+    one = estimated_bytes(load_run_config(None, [*TINY, "train.replay_episodes=2"]))
+    per = estimated_bytes(load_run_config(None, [*TINY, "train.replay_episodes=3"])) - one
+    replay = int((limit / 3 - one) / per)
+    ov = [*TINY, f"train.replay_episodes={replay}"]
+    return cli_sub(["train", "--out", str(tmp / "pop"), "--no-progress", "--seeds", "0,1,2,3", *sets(ov)], tmp)
+
+
+def _disk_full(tmp: Path) -> str:
+    """`ulimit -f 64` (64 KiB files): the first checkpoint cannot be written."""
+    import resource
+    import subprocess
+    import sys
+
+    def cap() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+
+    argv = ["train", "--out", str(tmp / "run"), "--no-progress", *sets(TINY)]
+    p = subprocess.run(
+        [sys.executable, "-m", "marl_uav.cli", *argv],
+        cwd=tmp,
+        capture_output=True,
+        text=True,
+        preexec_fn=cap,
+        timeout=SUB_TIMEOUT_S,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
+    )
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip() and not ln.startswith("warning:")]
+    LAST[0] = " | ".join(lines)[:300]
+    if p.returncode == 0:
+        return "silent"
+    if p.returncode != 2 or len(lines) != 1 or "Traceback" in p.stderr or "File too large" not in lines[0]:
+        return "traceback"
+    return "dirty" if tree(tmp) else "clear"
+
+
+def _issue36_cases() -> list[Case]:
+    import torch
+
+    c: list[Case] = []
+    for how in ("evaluate", "single_agent", "sweep_overrides", "sweep_grid", "train_config", "load_run_config"):
+        for group, part in PAYLOADS:
+            c.append(Case("trust", f"{how}: train.team.{group}={part} from a file", trust_case(how, group, part)))
+    for how, why in (
+        ("plot", "plot reads the log, never the team"),
+        ("resume", "train --resume takes the config from the command line and the checkpoint"),
+        ("trust_parts", "--trust-parts evilpart: the user's opt-in"),
+        ("typed", "a part typed in train --set is the user's"),
+    ):
+        c.append(Case("trust", f"rule: {why}", trust_rule(how), "rule"))
+    for spelling in ("symlink", "dotdot"):
+        for command in ("train", "evaluate"):
+            c.append(
+                Case("lock", f"{command} through a {spelling} spelling of a held run", lock_alias(spelling, command))
+            )
+    for cut in ("-37", "-1", "-2", "0", "10", "header", "header+5", "half"):
+        rule = "rule: restored from the checkpoint's copy of the log"
+        c.append(Case("resume_log", f"log.csv cut at {cut}, resumed ({rule})", log_cut(cut), "rule"))
+    for cut in ("-37", "header+5"):
+        c.append(Case("resume_log", f"log.csv cut at {cut}, checkpoints without its copy", log_cut(cut, True)))
+    f32 = np.float32
+    for group, value in (
+        ("uav", np.zeros((4, 1, 2), f32)),
+        ("uav", None),
+        ("router", None),
+        ("experts", None),
+        ("uav", torch.zeros((4, 1, 1), dtype=torch.complex64)),
+        ("uav", torch.full((4, 1, 1), float("nan"))),
+        ("uav", torch.full((4, 1, 1), 4.0)),
+        ("uav", torch.zeros((4, 1, 1), dtype=torch.bool)),
+        ("router", torch.zeros((4, 1, 4))),
+        ("router", torch.full((4, 1, 3), 1.5)),
+        ("router", torch.zeros((4, 1, 3), dtype=torch.complex64)),
+        ("experts", torch.zeros((4, 3))),
+        ("experts", torch.zeros((4, 3, 2), dtype=torch.int64)),
+        ("experts", torch.full((4, 3), 99, dtype=torch.int64)),
+    ):
+        shown = "missing" if value is None else f"{tuple(value.shape)} {value.dtype}"
+        c.append(Case("env_action", f"torchrl {group} action {shown}", torchrl_bad(group, value)))
+    for seed in (-1, 1.5, "x", True):
+        c.append(Case("env_reset", f"torchrl set_seed({seed!r})", torchrl_seed(seed)))
+    for agent, action in (
+        ("router", np.array([0.1 + 1j, 0.2, 0.3])),
+        ("router", np.array([True, False, True])),
+        ("router", np.array([0.1, np.nan, 0.3], f32)),
+        ("router", None),
+        ("router", np.zeros(4, f32)),
+        ("router", np.array(["0.5", "0.1", "0.2"])),
+        ("router", np.array([0.1, 1.5, 0.3], f32)),
+        ("experts", np.array([0.0, 1.0, 2.0])),
+        ("experts", np.array([0, 9, 0])),
+        ("experts", np.array([0, 1j, 0])),
+        ("experts", None),
+        ("experts", np.array([True, False, True])),
+        ("experts", np.zeros(2, np.int64)),
+        ("uav", np.array([0.1 + 0j])),
+        ("uav", np.array([np.nan], f32)),
+        ("uav", np.array([4.0], f32)),
+        ("uav", None),
+        ("uav", np.zeros(2, f32)),
+        ("uav", np.array([True])),
+    ):
+        c.append(Case("env_action", f"single_agent {agent} {action!r}", single_bad(agent, action)))
+    for seed in (-1, 1.5, "x", True, np.float64(2.0), [1]):
+        c.append(Case("env_reset", f"single_agent reset(seed={seed!r})", single_reset(seed)))
+    for seed in (np.int64(5), 2**64):
+        c.append(Case("env_reset", f"single_agent reset(seed={seed!r})", single_reset(seed, True), "rule"))
+    for ov in OVERFLOWS:
+        for view in ("aec", "parallel", "joint", "torchrl", "single_agent"):
+            c.append(Case("derived", f"{view} env {' '.join(ov)}", overflow_view(view, ov)))
+        c.append(Case("derived", f"train --set {' '.join(ov)}", train_cli([f"scenario.{o}" for o in ov])))
+    for content, what in ((b"x\n", "text"), (b"\xff\xfe\x00", "not UTF-8"), (b"[1, 2]", "a JSON list"), (b"{}", "{}")):
+        c.append(Case("file", f"plot a file holding {what}", _plot_file(content)))
+    c += [
+        Case("limits", "train data.synthetic_samples=2e9", _limit(["scenario.data.synthetic_samples=2000000000"])),
+        Case("limits", "aec env data.synthetic_samples=2e9", _env_memory("aec")),
+        Case("limits", "torchrl env data.synthetic_samples=2e9", _env_memory("torchrl")),
+        Case("limits", "torchrl_env(num_envs=10**9)", _env_memory("num_envs")),
+        Case("limits", "train --seeds 0,1,2,3 whose members fit alone, not together", _population_memory),
+        Case("debris", "train with ulimit -f 64 (the disk full at the first checkpoint)", _disk_full),
+    ]
+    return c
+
+
 def all_cases() -> list[Case]:
     return [
         *_env_cases(),
@@ -1289,6 +1806,7 @@ def all_cases() -> list[Case]:
         *_debris_cases(),
         *_arg_cases(),
         *_issue23_cases(),
+        *_issue36_cases(),
     ]
 
 

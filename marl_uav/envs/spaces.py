@@ -146,7 +146,11 @@ def _bad(agent: str, space: spaces.Space[Any], what: str, action: Any) -> ValueE
 
 
 def _shown(action: Any) -> str:
-    text = repr(action)
+    """What arrived, on one line: an array's first entries, anything else its repr (cut)."""
+    if isinstance(action, np.ndarray):
+        more = "…" if action.size > 4 else ""
+        return f"{action.reshape(-1)[:4].tolist()}{more}"
+    text = " ".join(repr(action).split())
     return text if len(text) <= 200 else text[:180] + f"… ({len(text)} characters)"
 
 
@@ -176,9 +180,9 @@ def check_action_array(
     kinds = "iu" if integer else "fiu"
     if a.dtype.kind not in kinds:
         kind = "integer" if integer else "real-valued"
-        raise ValueError(f"{agent}: expected {expected} ({kind}), got dtype {a.dtype}: {_shown(action)}")
+        raise ValueError(f"{agent}: expected {expected} ({kind}), got dtype {a.dtype}: {_shown(a)}")
     if a.shape not in shapes:
-        raise ValueError(f"{agent}: expected {expected}, got shape {a.shape}: {_shown(action)}")
+        raise ValueError(f"{agent}: expected {expected}, got shape {a.shape}: {_shown(a)}")
     flat = a.reshape(-1).astype(np.int64 if integer else np.float64)
     if low is not None and high is not None:
         tol = 0.0 if integer else 1e-6 * max(1.0, abs(low), abs(high))
@@ -188,7 +192,7 @@ def check_action_array(
                 f"{agent}: expected {expected}, finite and in [{low:g}, {high:g}]; got {flat[~ok][:4].tolist()}"
             )
     elif not integer and not np.all(np.isfinite(flat)):
-        raise ValueError(f"{agent}: expected {expected}, finite (no NaN or infinity); got {_shown(action)}")
+        raise ValueError(f"{agent}: expected {expected}, finite (no NaN or infinity); got {_shown(a)}")
     return flat
 
 
