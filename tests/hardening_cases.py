@@ -953,10 +953,13 @@ SUB_TIMEOUT_S = 240
 bad size must be refused at once, not tried."""
 
 
-def cli_sub(argv: list[str], root: Path, *, keep: set[str] | None = None, mem_gb: int = 8) -> str:
-    """`cli`, but in a child process (address space capped at `mem_gb`): for inputs that crashed
-    the interpreter (a segfault) or tried to allocate the machine, and to see torch's warnings
-    on the real stderr. Same classification as `cli`."""
+def cli_sub(
+    argv: list[str], root: Path, *, keep: set[str] | None = None, mem_gb: int = 8, file_bytes: int | None = None
+) -> str:
+    """`cli`, but in a child process (address space capped at `mem_gb`; files at `file_bytes`, as
+    `ulimit -f` does): for inputs that crashed the interpreter (a segfault) or tried to allocate
+    the machine, a full disk, and to see torch's warnings on the real stderr. Same classification
+    as `cli`."""
     import resource
     import subprocess
     import sys
@@ -964,6 +967,8 @@ def cli_sub(argv: list[str], root: Path, *, keep: set[str] | None = None, mem_gb
     def cap() -> None:
         lim = mem_gb * 2**30
         resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+        if file_bytes is not None:
+            resource.setrlimit(resource.RLIMIT_FSIZE, (file_bytes, file_bytes))
 
     before = tree(root)
     try:
@@ -1683,30 +1688,9 @@ def _population_memory(tmp: Path) -> str:
 
 def _disk_full(tmp: Path) -> str:
     """`ulimit -f 64` (64 KiB files): the first checkpoint cannot be written."""
-    import resource
-    import subprocess
-    import sys
-
-    def cap() -> None:
-        resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
-
     argv = ["train", "--out", str(tmp / "run"), "--no-progress", *sets(TINY)]
-    p = subprocess.run(
-        [sys.executable, "-m", "marl_uav.cli", *argv],
-        cwd=tmp,
-        capture_output=True,
-        text=True,
-        preexec_fn=cap,
-        timeout=SUB_TIMEOUT_S,
-        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
-    )
-    lines = [ln for ln in p.stderr.splitlines() if ln.strip() and not ln.startswith("warning:")]
-    LAST[0] = " | ".join(lines)[:300]
-    if p.returncode == 0:
-        return "silent"
-    if p.returncode != 2 or len(lines) != 1 or "Traceback" in p.stderr or "File too large" not in lines[0]:
-        return "traceback"
-    return "dirty" if tree(tmp) else "clear"
+    got = cli_sub(argv, tmp, file_bytes=64 * 1024)
+    return "traceback" if got == "clear" and "File too large" not in LAST[0] else got
 
 
 def _issue36_cases() -> list[Case]:
