@@ -1395,9 +1395,11 @@ def trust_case(how: str, group: str, part: str) -> Callable[[Path], str]:
 
                 _naming(tmp / "mine.yaml", group, part)
                 got = api_call(lambda: load_run_config(tmp / "mine.yaml", list(TINY)), (ConfigError,))
+            if _imported(tmp, had):
+                return "dirty"  # the module ran, whatever came after
             if got == "clear" and "trust" not in LAST[0]:
                 return "traceback"  # refused, but not by the trust rule (it must say how to opt in)
-            return "dirty" if _imported(tmp, had) else got
+            return got
 
     return run
 
