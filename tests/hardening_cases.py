@@ -1417,23 +1417,23 @@ def trust_rule(how: str) -> Callable[[Path], str]:
             _naming(rd / "config.yaml", "router", "evilpart:Router")
             from marl_uav.cli import main
 
+            argv = {
+                "plot": ["plot", str(rd)],
+                "resume": ["train", "--out", str(rd), "--resume", "--no-progress", *sets(TINY)],
+                "trust_parts": ["evaluate", str(rd), "--episodes", "2", "--trust-parts", "evilpart"],
+                "typed": [
+                    "train",
+                    "--out",
+                    "typed",
+                    "--no-progress",
+                    *sets([*TINY, "train.team.router=evilpart:Router"]),
+                ],
+            }[how]
             with contextlib.redirect_stderr(io.StringIO()) as err, contextlib.redirect_stdout(io.StringIO()):
-                if how == "plot":
-                    rc = main(["plot", str(rd)])
-                elif how == "resume":
-                    rc = main(["train", "--out", str(rd), "--resume", "--no-progress", *sets(TINY)])
-                elif how == "trust_parts":
-                    rc = main(["evaluate", str(rd), "--episodes", "2", "--trust-parts", "evilpart"])
-                else:
-                    rc = main(
-                        [
-                            "train",
-                            "--out",
-                            "typed",
-                            "--no-progress",
-                            *sets([*TINY, "train.team.router=evilpart:Router"]),
-                        ]
-                    )
+                try:
+                    rc = main(argv)
+                except SystemExit as exc:  # argparse: an option this version does not know
+                    rc = exc.code if isinstance(exc.code, int) else 1
             LAST[0] = err.getvalue().strip()[:300]
             if rc != 0:
                 return "traceback"
