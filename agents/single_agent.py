@@ -48,10 +48,12 @@ from gymnasium import spaces
 from agents.base import ComposedTeam
 from agents.heuristics import GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from marl_uav.config import ScenarioConfig
-from marl_uav.envs.episode import EnvSource, check_source, open_episode
+from marl_uav.envs.episode import EnvSource, check_options, check_source, open_episode
+from marl_uav.envs.spaces import check_action_array
 from marl_uav.sim import SlotResult, World
 from marl_uav.sim.observe import ObsLayout
 from marl_uav.sim.offload import top_u
+from marl_uav.sim.rng import check_seed
 from marl_uav.sim.state import BatchState
 
 if TYPE_CHECKING:
@@ -94,6 +96,24 @@ def one_part_spaces(agent: str, layout: ObsLayout, num_gds: int, num_ratios: int
         hi = np.concatenate([layout.obs_high, np.ones(k, f32)])
         return spaces.Box(lo, hi, dtype=f32), spaces.MultiDiscrete(np.full(k, num_ratios))
     return spaces.Box(layout.uav_low, layout.uav_high, dtype=f32), spaces.Box(-1.0, 1.0, (1,), dtype=f32)
+
+
+def check_one_part_action(agent: str, action: Any, space: spaces.Space, batch: int | None = None) -> np.ndarray:
+    """The one-part views' action check (`check_action_array`, the views' one rule), before any
+    state changes: one action of `space`, or `batch` rows of them (the VecEnv); returned shaped
+    as the space's action ((batch,) + its shape), int64 ratio indices or float64 scores /
+    headings, else a one-line ValueError naming `agent`."""
+    shape = tuple(space.shape or ())
+    want = shape if batch is None else (batch, *shape)
+    where = f"an action in {space}" if batch is None else f"{batch} rows of an action in {space} (one per env)"
+    if isinstance(space, spaces.MultiDiscrete):
+        top = int(np.max(space.nvec)) - 1
+        a = check_action_array(agent, action, where, shapes=(want,), low=0, high=top, integer=True)
+    else:
+        assert isinstance(space, spaces.Box)
+        low, high = float(np.min(space.low)), float(np.max(space.high))
+        a = check_action_array(agent, action, where, shapes=(want,), low=low, high=high)
+    return a.reshape(want)
 
 
 def fly_until_decision(others: ComposedTeam, world: World, st: BatchState, advance: Advance) -> np.ndarray:
@@ -188,9 +208,12 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # -- Gymnasium API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        check_options(options)
         if options:
             raise ValueError(f"reset: options are not used by this env; got {sorted(options)}")
-        super().reset(seed=seed)
+        if seed is not None:  # the views' one seed rule, before gymnasium reseeds np_random
+            check_seed(seed, "reset", none_ok=True)
+        super().reset(seed=None if seed is None else int(seed))
         s = self.ep.reset(seed)
         self.others.reset(s)
         before = 0.0
@@ -203,11 +226,7 @@ class SingleAgentEnv(gym.Env[np.ndarray, np.ndarray]):
         ep = self.ep
         if ep.st is None or ep.done:
             raise ValueError("step: the episode is over or not started; call reset()")
-        a = np.asarray(action)
-        integral = a.dtype.kind in "iu" or not isinstance(self.action_space, spaces.MultiDiscrete)
-        ok = integral and a.shape == self.action_space.shape  # a float ratio index is refused, not truncated
-        if not ok or not self.action_space.contains(a.astype(self.action_space.dtype)):
-            raise ValueError(f"{self.agent}: action must be in {self.action_space}, got {action!r}")
+        a = check_one_part_action(self.agent, action, self.action_space)
         sel = None if self._selected is None else self._selected[None, :]
         r_B = act(self.agent, self.others, ep.world, ep.state_, a[None], sel, self._decide, self._advance)
         reward = float(r_B[0])

@@ -42,11 +42,17 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from agents.base import ComposedTeam
-from agents.single_agent import act, check_one_part, fly_until_decision, one_part_spaces, prepare_turn
+from agents.single_agent import (
+    act,
+    check_one_part,
+    check_one_part_action,
+    fly_until_decision,
+    one_part_spaces,
+    prepare_turn,
+)
 from marl_uav.config import ScenarioConfig
 from marl_uav.envs.episode import EnvSource, check_source, next_episode_seed, resolve_scenario
 from marl_uav.sim import SlotResult, World, advance, decide, observation, reset, uav_observation
@@ -138,20 +144,7 @@ class SingleAgentVecEnv(VecEnv):
 
     def _checked(self, actions: Any) -> np.ndarray:
         """The B actions as an array, or a ValueError naming what was wrong (nothing changes)."""
-        a = np.asarray(actions)
-        space = self.action_space
-        want = (self.num_envs, *(space.shape or ()))
-        if isinstance(space, spaces.MultiDiscrete):
-            ok = a.dtype.kind in "iu" and a.shape == want and bool(((a >= 0) & (a < space.nvec)).all())
-        else:
-            assert isinstance(space, spaces.Box)
-            ok = a.dtype.kind in "fiu" and a.shape == want and bool((np.isfinite(a) & (np.abs(a) <= 1.0)).all())
-        if not ok:
-            raise ValueError(
-                f"{self.agent}: actions must be {want} of {space} (one row per env), got "
-                f"{a.dtype} {a.shape}: {np.array2string(a.reshape(-1)[:6], precision=3)}"
-            )
-        return a
+        return check_one_part_action(self.agent, actions, self.action_space, batch=self.num_envs)
 
     # -- SB3's VecEnv API -------------------------------------------------------------------------
     def reset(self) -> VecEnvObs:

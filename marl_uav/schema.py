@@ -315,6 +315,21 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def read_json(path: str | Path, what: str = "JSON file") -> dict[str, Any]:
+    """A JSON object from `path`; bytes that are not UTF-8, malformed JSON or a top level that is
+    not an object is a ConfigError naming the file and `what` it should have been."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a {what}: not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path}: not a {what}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: not a {what}: expected a JSON object at the top level")
+    return data
+
+
 def load(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:
     """Load `cls` from a YAML file (or defaults) with `--set` overrides applied."""
     data = read_yaml(path) if path is not None else {}
@@ -325,11 +340,6 @@ def load(cls: type[T], path: str | Path | None = None, overrides: list[str] | No
 def dump_yaml(obj: Any, path: str | Path) -> None:
     """Write a config as YAML, atomically (a crash never leaves half a file)."""
     write_text_atomic(path, yaml.safe_dump(to_dict(obj), sort_keys=False))
-
-
-def write_json_atomic(path: str | Path, data: Any) -> Path:
-    """Write `data` as JSON (no NaN), atomically (a crash never leaves half a file)."""
-    return write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
 # -- documentation of the schema -----------------------------------------------------------------

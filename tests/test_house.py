@@ -354,10 +354,10 @@ def test_metrics_json_has_one_reader(tmp_path: Path) -> None:
     assert metrics.trained and np.isnan(metrics.episodes_per_s)
     assert metrics.last100 == {"last100_reward": -1.5} and metrics.data["evaluation"] == {"episodes": 4}
     (tmp_path / METRICS).write_text('{"training": {"trai')
-    with pytest.raises(ConfigError, match="metrics.json: not valid JSON"):
+    with pytest.raises(ConfigError, match=r"metrics.json: not a run.s metrics.json: not valid JSON"):
         read_metrics(tmp_path)
     (tmp_path / METRICS).write_text("[1, 2]")
-    with pytest.raises(ConfigError, match="expected a JSON object"):
+    with pytest.raises(ConfigError, match="expected a JSON object at the top level"):
         read_metrics(tmp_path)
 
 

@@ -144,13 +144,13 @@ def test_bad_actions_and_arguments_are_refused_and_change_nothing() -> None:
         np.zeros((3, 3), np.float32),  # one row per env
         np.zeros((2, 2), np.float32),
     ):
-        with pytest.raises(ValueError, match=r"router: actions must be \(2, 3\) of Box\(-1.0, 1.0"):
+        with pytest.raises(ValueError, match=r"router: expected 2 rows of an action in Box\(-1.0, 1.0"):
             venv.step(bad)
         assert venv.state.slot == slot and not venv.state.selected_BK.any()
     ex = marl_uav.single_agent_vec_env("experts", overrides=SHAPES[0], num_envs=2)
     ex.reset()
     for bad in (np.full((2, 3), 9), np.full((2, 3), 1.0)):  # out of Ω; a float index is not truncated
-        with pytest.raises(ValueError, match=r"experts: actions must be \(2, 3\) of MultiDiscrete"):
+        with pytest.raises(ValueError, match=r"experts: expected 2 rows of an action in MultiDiscrete"):
             ex.step(bad)
     with pytest.raises(ValueError, match="num_envs: expected a positive integer"):
         marl_uav.single_agent_vec_env("router", overrides=S, num_envs=0)

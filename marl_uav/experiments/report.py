@@ -55,7 +55,7 @@ from marl_uav.experiments.runner import (
 )
 from marl_uav.files import write_json, write_text_atomic
 from marl_uav.palette import gd_label
-from marl_uav.schema import from_dict, read_yaml, to_dict
+from marl_uav.schema import from_dict, read_json, read_yaml, to_dict
 from marl_uav.training.rundir import LOG, log_columns, read_metrics
 
 CACHE = "report_cache.json"
@@ -505,8 +505,8 @@ def refresh_flight_references(
     shared between reports (scenarios repeat across them). Returns the JSON's path."""
 
     path = Path(report_path)
-    data = json.loads(path.read_text())
-    if not isinstance(data, dict) or "groups" not in data or "experiment_config" not in data:
+    data = read_json(path, "report of `marl-uav report`")
+    if "groups" not in data or "experiment_config" not in data:
         raise ValueError(f"{path}: not a report of `marl-uav report` (no groups / experiment_config)")
     exp_path = (
         Path(experiment) if experiment is not None else Path("configs/experiments") / f"{data['experiment']}.yaml"

@@ -24,7 +24,7 @@ from typing import Any
 from marl_uav.cliargs import add_common, add_markdown, notes_after, wants_markdown
 from marl_uav.config import run_keys
 from marl_uav.progress import Steps, bars_wanted
-from marl_uav.schema import dump_yaml
+from marl_uav.schema import dump_yaml, read_json
 
 RUN_CONFIG = "run config YAML (sections scenario, train, eval, run; values only); default: the paper's"
 RUN_SET = "override a run-config value"

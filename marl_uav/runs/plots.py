@@ -36,7 +36,7 @@ from matplotlib.figure import Figure
 from marl_uav.envs.render import draw_scenario
 from marl_uav.hdrl.config import nest_train
 from marl_uav.palette import REFERENCE_LINES, gd_label, method_colour, method_zorder
-from marl_uav.schema import ConfigError, read_yaml
+from marl_uav.schema import ConfigError, read_json, read_yaml
 from marl_uav.training.rundir import CONFIG, LOG, METRICS, TRAINING_CURVE, log_columns, read_metrics
 
 
@@ -184,7 +184,7 @@ def measured(episodes: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.n
 
 def _q_gap_note(infos: dict[str, RunInfo]) -> str:
     """Why the Monte-Carlo return is not the episode reward, and why Q sits below it, from the
-    runs' configs (see `marl_uav.training.learner`: `our_rewards`, `UpdateStats.q0_mean`)."""
+    runs' configs (see `marl_uav.hdrl.paths`: `our_rewards`, `UpdateStats.q0_mean`)."""
     paths = {i.update_path for i in infos.values() if i.update_path is not None}
     gammas = {i.gamma for i in infos.values() if i.gamma is not None}
     taus = sorted({i.tau_critic for i in infos.values() if i.tau_critic is not None})
@@ -420,9 +420,9 @@ def load_results(path: str | Path) -> dict[str, Any]:
         )
     if not path.is_file():
         raise ConfigError(f"{path}: no sweep results file (run `marl-uav sweep` first)")
-    data: dict[str, Any] = json.loads(path.read_text())
+    data = read_json(path, "sweep results file")
     if "groups" not in data:
-        raise ValueError(f"{path}: not a sweep results file (no 'groups')")
+        raise ConfigError(f"{path}: not a sweep results file (no 'groups')")
     return data
 
 
@@ -439,7 +439,7 @@ def accuracy_vs_axis(data: dict[str, Any], out: Path, axis: str | None = None) -
         return None
     axis = axis or keys[0]
     if axis not in keys:
-        raise ValueError(f"--axis: {axis!r} is not a grid key of this sweep ({keys})")
+        raise ConfigError(f"--axis: {axis!r} is not a grid key of this sweep ({keys})")
     plt = _pyplot()
     xs = [g["grid"][axis] for g in data["groups"]]
     series: dict[str, list[tuple[float, float | None, float | None]]] = {}
@@ -484,7 +484,7 @@ def success_per_gd(data: dict[str, Any], out: Path, group: str | None = None) ->
     if group is None:
         group = next((lbl for lbl in groups if "d_max_m=800" in lbl), next(iter(groups)))
     if group not in groups:
-        raise ValueError(f"--group: {group!r} is not a grid point of this sweep ({list(groups)})")
+        raise ConfigError(f"--group: {group!r} is not a grid point of this sweep ({list(groups)})")
     plt = _pyplot()
     methods = [(n, r) for n, r in _rows(groups[group]).items() if r["kind"] == "method"]
     k = max((len(r["aggregate"].get("offload_success_ratio_per_gd", [])) for _, r in methods), default=0)

@@ -24,14 +24,9 @@ from typing import Any
 
 import torch
 
-from marl_uav.training.rundir import CHECKPOINT, PREVIOUS
+from marl_uav.training.rundir import CHECKPOINT, PREVIOUS, CheckpointError
 
 FORMAT_VERSION = 1
-
-
-class CheckpointError(ValueError):
-    """A checkpoint or policy file is missing, damaged or not one marl_uav wrote; the message
-    names the file."""
 
 
 CHECKPOINT_KEYS = ("format_version", "episode", "lambda", "config", "learner", "replay", "rng")

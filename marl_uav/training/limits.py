@@ -14,22 +14,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
+from collections.abc import Sequence
 
 from marl_uav.hdrl.replay import Episodes, field_shape
+from marl_uav.memory import MEMORY_SHARE, check_memory, physical_memory
 from marl_uav.schema import ConfigError
 from marl_uav.training.config import RunConfig
-
-MEMORY_SHARE = 0.8
-"""A run may plan to use at most this share of the machine's physical memory."""
-
-
-def physical_memory() -> int | None:
-    """Bytes of physical memory (None where the OS does not say)."""
-    try:
-        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def estimated_bytes(cfg: RunConfig) -> int:
@@ -67,3 +57,19 @@ def check_fits(cfg: RunConfig) -> None:
             f"scenario.gds.count={sc.num_gds}, scenario.flight.num_slots={sc.flight.num_slots}, hidden sizes "
             f"{t.nets.actor_hidden}/{t.nets.expert_hidden}/{t.nets.critic_hidden}; lower them"
         )
+
+
+def check_population_fits(cfgs: Sequence[RunConfig]) -> None:
+    """ConfigError if a population's members together (each `estimated_bytes`) exceed the limit:
+    they train in one process at once."""
+    if len(cfgs) < 2:
+        return
+    need = sum(estimated_bytes(c) for c in cfgs)
+    t = cfgs[0].train
+    check_memory(
+        need,
+        "train population",
+        f"{len(cfgs)} members (replay, seeds, networks each)",
+        f"the population size {len(cfgs)} (--seeds, --population-size) × "
+        f"train.optim.replay_episodes={t.optim.replay_episodes}, train.loop.episodes={t.loop.episodes}",
+    )
