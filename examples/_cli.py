@@ -11,7 +11,7 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
-SYNTHETIC = ["data.table=synthetic", "data.synthetic_samples=200"]
+SYNTHETIC = ["scenario.data.table=synthetic", "scenario.data.synthetic_samples=200"]
 """Overrides for the synthetic logit table (no shipped table needed; what the tests use)."""
 
 

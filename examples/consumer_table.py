@@ -30,11 +30,11 @@ from pathlib import Path
 import numpy as np
 
 SYNTHETIC = [
-    "data.table=synthetic",
-    "data.synthetic_samples=200",
-    "flight.num_slots=16",
-    "flight.mission_s=20.0",
-    "reward.deviation_weight=0",
+    "scenario.data.table=synthetic",
+    "scenario.data.synthetic_samples=200",
+    "scenario.flight.num_slots=16",
+    "scenario.flight.mission_s=20.0",
+    "scenario.reward.deviation_weight=0",
 ]
 """The synthetic logit table and a 16-slot mission (4 decisions): short enough for CI. No
 deviation term (λ = 0): random headings would make every step's reward non-zero, so a non-zero

@@ -170,7 +170,7 @@ class ExploreConfig:
     temperature_floor: float = 0.05
     """**(ours)** lower bound of the annealed Gumbel temperatures. κ^5000·0.5 ≈ 6e-12: the
     relaxed vectors become exact one-hots, the actor gradient through them vanishes (and 1/τ
-    overflows float32), so learning of the inference actors would stop after ~1000 episodes.
+    overflows float32), so learning of the inference actors would stop early.
     0.0 = the paper's unfloored schedule."""
     heading_noise_floor: float = 0.0
     """Lower bound of the annealed heading-noise variance σ²[e]; 0 = the paper's schedule."""

@@ -26,7 +26,7 @@ from marl_uav.hdrl.config import PATH_DEFAULTS, TrainConfig, canonical_override,
 from marl_uav.schema import ConfigError, apply_overrides, from_dict, read_yaml, to_dict
 
 Method = Literal["hdrl_moe", "hdrl", "hdrl_ue", "ft", "gi", "decentralised"]
-"""The paper's methods, in the order every table lists them: the one list of them (`METHODS`,
+"""The paper's methods, in the order the presets and the §V figures list them: the one list of them (`METHODS`,
 `PRESETS` and the reports follow it)."""
 METHODS: tuple[Method, ...] = get_args(Method)
 
