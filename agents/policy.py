@@ -17,7 +17,7 @@ from typing import Any, Literal
 from torch import nn
 
 from agents.equivariant import EquivariantMoE
-from agents.flight_plans import FlightPlanner
+from agents.flight_planner import FlightPlanner
 from agents.networks import InferenceActor, MoEInference, MonolithicInference, NumpyInference, NumpyUAVActor, UAVActor
 
 Relaxation = Literal["softmax", "relaxed_topk"]

@@ -51,7 +51,7 @@ class TeamSpec:
     next reference checkpoint), `serve_selected` (a flying baseline: toward the selected GDs while
     their window is open, else the duty path), `random` (uniform headings, seeded per episode),
     `planned` (ours: a flight plan — the duty, a GD probe or a hover point — chosen on the
-    training returns by the run's `agents.flight_plans.FlightPlanner`; `train.plan_grid`,
+    training returns by the run's `agents.flight_planner.FlightPlanner`; `train.plan_grid`,
     `train.plan_explore`)."""
     router: Router | str = "learned"
     """The `router` agent: `learned` (the gating network, top-U of its logits), `greedy_entropy`

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from agents.base import ComposedTeam
-from agents.flight_plans import FlightPlan, FlightPlanner, declared_paths, flown_path, plain_flights, within_duty
+from agents.flight_planner import FlightPlanner
+from agents.flight_plans import FlightPlan, declared_paths, flown_path, plain_flights, within_duty
 from agents.heuristics import FlyTo, GreedyEntropyRouter, MaxFeasibleRatio, ReferenceFollower
 from agents.team import build_team
 from marl_uav.evaluation.rollout import rollout

@@ -312,3 +312,19 @@ def test_nothing_outside_training_imports_critics_or_optimisers() -> None:
     )
     assert not optimisers, optimisers
     assert set(LEARNER_ONLY) <= set(files)  # the names are live (a rename would empty the check)
+
+
+def test_the_command_line_starts_without_torch() -> None:
+    """`marl-uav --help` and the config / table / scenario commands' parsers import no torch (a
+    start that waits for torch's import is seconds, not a fraction of one)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import marl_uav.cli as c; c.build_parser(); "
+        "from marl_uav.runs.cli import config_text; config_text('train.loop'); "
+        "import marl_uav.evaluation.config, marl_uav.training.config; "
+        "print(sorted(m for m in ('torch', 'matplotlib') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -197,7 +197,7 @@ def _train_population(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from marl_uav.evaluation import ComparisonTable
+    from marl_uav.evaluation.table import ComparisonTable
     from marl_uav.files import json_text
     from marl_uav.locks import dir_lock
     from marl_uav.schema import ConfigError
@@ -276,7 +276,9 @@ def main_job(cfg: Any, out: Path, *, resume: bool = False, progress: bool = True
     """Train each of cfg.run.methods with the same budget, evaluate them (`evaluate_run`) beside
     the heuristic baselines and the reference points — computed once — on the same fixed test
     episodes, write the table and the plots."""
-    from marl_uav.evaluation import ComparisonTable, evaluate_team, evaluation_world, reference_points, with_headroom
+    from marl_uav.evaluation.bounds import reference_points, with_headroom
+    from marl_uav.evaluation.metrics import evaluate_team, evaluation_world
+    from marl_uav.evaluation.table import ComparisonTable
     from marl_uav.evaluation.compare import heuristic_teams
     from marl_uav.files import write_json, write_text_atomic
     from marl_uav.outputs import check_creatable

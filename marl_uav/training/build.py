@@ -16,7 +16,8 @@ import numpy as np
 import torch
 
 from agents.equivariant import EquivariantMoE
-from agents.flight_plans import FlightPlan, FlightPlanner, plain_flights, within_duty
+from agents.flight_planner import FlightPlanner
+from agents.flight_plans import FlightPlan, plain_flights, within_duty
 from agents.networks import MoEInference, MonolithicInference, ReferenceFrame, UAVActor
 from agents.policy import Policy
 from marl_uav.hdrl.config import TrainConfig

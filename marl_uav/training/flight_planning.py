@@ -17,7 +17,7 @@ import dataclasses
 
 import numpy as np
 
-from agents.flight_plans import FlightPlanner
+from agents.flight_planner import FlightPlanner
 from agents.team import TeamParts
 from marl_uav.evaluation.rollout import rollout
 from marl_uav.sim.rng import stream

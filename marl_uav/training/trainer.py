@@ -54,7 +54,7 @@ from agents.heuristics import FlyTo
 from agents.learned import ExplorationNoise
 from agents.team import TeamParts, build_team
 from agents.team_spec import PartRef, with_parts
-from marl_uav.evaluation import evaluation_world
+from marl_uav.evaluation.metrics import evaluation_world
 from marl_uav.files import write_json
 from marl_uav.hdrl.paths import UpdateStats, path_of
 from marl_uav.hdrl.replay import EpisodeBatch, EpisodeReplay
