@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from marl_uav.config import load_scenario
-from marl_uav.evaluation import REQUIRED_METRICS, EvalResult, eval_episode_seeds, evaluate_team, rollout
+from marl_uav.evaluation import REQUIRED_METRICS, EvalResult, eval_episode_seeds, evaluate_team
 from marl_uav.evaluation.metrics import compute_metrics
+from marl_uav.evaluation.rollout import rollout
 from marl_uav.logits.table import LogitSplit, LogitTable
 from marl_uav.sim import BatchState, World
 

@@ -20,7 +20,8 @@ from agents.team import build_team
 from agents.team_spec import TeamSpec
 from marl_uav.cli import main
 from marl_uav.envs.coinference import raw_env
-from marl_uav.evaluation import evaluate_team, evaluation_world, rollout
+from marl_uav.evaluation import evaluate_team, evaluation_world
+from marl_uav.evaluation.rollout import rollout
 from marl_uav.runs.evaluate import evaluate_run, load_policy, load_run_dir_config
 from marl_uav.schema import ConfigError, describe_fields, to_dict
 from marl_uav.sim.geometry import path_deviation

@@ -10,7 +10,8 @@ Metric definitions: `marl_uav.evaluation.metrics` and `docs/evaluation.md`.
 
 The package's face is lazy (PEP 562): `marl_uav.evaluation.<name>` imports the submodule that
 holds it on first use, so importing one submodule (`marl_uav.evaluation.config`, the CLI's
-`marl_uav.evaluation.cli`) loads neither the bounds nor torch.
+`marl_uav.evaluation.cli`) loads neither the bounds nor torch. The rollout function is
+`marl_uav.evaluation.rollout.rollout` (its submodule's name: the face cannot hand on both).
 """
 
 from __future__ import annotations
@@ -36,7 +37,6 @@ _WHERE: dict[str, str] = {
     "evaluate_team": "marl_uav.evaluation.metrics",
     "evaluation_world": "marl_uav.evaluation.metrics",
     "Rollout": "marl_uav.evaluation.rollout",
-    "rollout": "marl_uav.evaluation.rollout",
     "ComparisonTable": "marl_uav.evaluation.table",
     "aggregate_metrics": "marl_uav.evaluation.table",
 }
