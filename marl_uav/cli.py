@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # (module, attribute): each `register(subparsers)` adds one or more subcommands.
@@ -98,6 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with allowed_parts([*trusted, *typed_parts(getattr(args, "overrides", None) or [])]):
             return int(args.func(args) or 0)
+    except BrokenPipeError:  # the reader closed the pipe (`marl-uav config | head`): not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to flush there
+        return 0
     except expected_errors() as exc:
         if debug:
             raise

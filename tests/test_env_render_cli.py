@@ -196,3 +196,22 @@ def test_bench_steady_state_flies_the_plan() -> None:
     assert run.actors.frozen().heading_part is run.learner.policy.plan.part()
     rate, runs, collect_ms, update_ms = _episodes_per_s(cfg, 0.05, 1)
     assert rate > 0 and len(runs) == 1 and collect_ms > 0 and update_ms > 0
+
+
+def test_a_closed_pipe_is_not_an_error() -> None:
+    """`marl-uav config | head -1`: the reader stops early; the command says nothing and exits 0.
+    The pipe is shrunk to 4 KiB so the rest of the output cannot fit in it."""
+    import fcntl
+    import os
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    fcntl.fcntl(w, fcntl.F_SETPIPE_SZ, 4096)
+    proc = subprocess.Popen([sys.executable, "-m", "marl_uav.cli", "config"], stdout=w, stderr=subprocess.PIPE)
+    os.close(w)
+    with os.fdopen(r, "rb") as out:
+        assert out.read(100)  # the first lines, then the reader goes away, as `head -1` does
+    assert proc.stderr is not None
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 0 and "error" not in err, err
