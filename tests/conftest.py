@@ -4,6 +4,7 @@ table (tests never depend on the shipped table's contents unless they say so).""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -66,6 +67,16 @@ def small_scenario(**sections: object) -> ScenarioConfig:
     """The default scenario with the synthetic table, plus section replacements."""
     base = ScenarioConfig(data=DataConfig(table="synthetic", synthetic_samples=400))
     return dataclasses.replace(base, **sections)  # type: ignore[arg-type]
+
+
+@pytest.fixture
+def one_thread() -> Iterator[None]:
+    """Tiny networks: torch on one thread (its pool only adds contention on a shared machine)."""
+    torch = pytest.importorskip("torch")
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 @pytest.fixture

@@ -16,16 +16,11 @@ S = ["data.table=synthetic", "data.synthetic_samples=200"]
 
 
 @pytest.fixture(autouse=True)
-def _one_thread():
-    """Tiny networks: torch's thread pool only adds contention on a shared machine."""
-    torch = pytest.importorskip("torch")
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
+def _quiet(one_thread: None) -> None:
+    """The libraries' own deprecation chatter off; torch on one thread (`one_thread`)."""
     warnings.filterwarnings("ignore", module="pettingzoo")
     warnings.filterwarnings("ignore", module="supersuit")
     warnings.filterwarnings("ignore", module="torchrl")
-    yield
-    torch.set_num_threads(before)
 
 
 def test_sb3_ppo_through_supersuit_on_the_parallel_box_view() -> None:

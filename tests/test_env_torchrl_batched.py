@@ -19,12 +19,7 @@ S = ["data.table=synthetic", "data.synthetic_samples=200"]
 SHAPES = [[*S, "gds.count=3", "offload.max_offload=2"], [*S, "gds.count=5", "offload.max_offload=2"]]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _random_actions(env, rng: np.random.Generator) -> dict[str, np.ndarray]:

@@ -20,12 +20,7 @@ SHAPES = [[*S, "gds.count=3", "offload.max_offload=2"], [*S, "gds.count=5", "off
 AGENTS = ["router", "experts", "uav"]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _steps_per_episode(venv) -> int:

@@ -28,6 +28,7 @@ from agents.learned import Exploration
 from agents.networks import ReferenceFrame
 from agents.policy import Relaxation
 from marl_uav.hdrl.config import TrainConfig
+from marl_uav.hdrl.critics import HEAD_FEATURES, HEADING_DIMS
 from marl_uav.hdrl.factorised_critic import CriticSplit, GDGeometry
 from marl_uav.hdrl.relax import relaxed_top_k
 from marl_uav.hdrl.replay import ReplayBatch
@@ -94,11 +95,7 @@ class UpdatePath:
     relaxation: Relaxation
     """How ẑ_ξ relaxes the U-subset, in the collector and in the actor loss."""
     heading_encoding: Literal["angle", "unit"]
-    """How the critic sees θ (`head_features`)."""
-    heading_dim: int
-    """Width of θ in the critic's input (1 for the angle, 2 for (cos θ, sin θ))."""
-    head_features: Callable[[torch.Tensor], torch.Tensor]
-    """θ as the critic sees it."""
+    """How the critic sees θ: the angle (paper) or (cos θ, sin θ) (`head_features`, `heading_dim`)."""
     residual_heading: bool
     """θ = wrap(β + π·tanh f(o)) around the duty path's direction (else π·tanh f(o))."""
     bootstrap: Literal["one_step", "period"]
@@ -110,6 +107,16 @@ class UpdatePath:
     rewards: Callable[[ReplayBatch, float], torch.Tensor]
     target_decision: TargetDecision
     actor_mask: ActorMask
+
+    @property
+    def heading_dim(self) -> int:
+        """Width of θ in the critic's input (1 for the angle, 2 for (cos θ, sin θ))."""
+        return HEADING_DIMS[self.heading_encoding]
+
+    @property
+    def head_features(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        """θ as the critic sees it."""
+        return HEAD_FEATURES[self.heading_encoding]
 
 
 # -- the functions that implement a config switch's values (chosen once, in `UpdateContext.of`) ----

@@ -11,7 +11,7 @@ from __future__ import annotations
 import copy
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TypeVar
 
 import torch
@@ -36,6 +36,20 @@ def heading_features(theta_B: torch.Tensor, encoding: str) -> torch.Tensor:
     if encoding == "unit":
         return torch.stack([torch.cos(theta_B), torch.sin(theta_B)], dim=-1)
     return theta_B.unsqueeze(-1)
+
+
+def angle_heading(theta: torch.Tensor) -> torch.Tensor:
+    """θ as the paper's critic sees it: the angle itself (`assemble_action` adds its axis)."""
+    return theta
+
+
+def unit_heading(theta: torch.Tensor) -> torch.Tensor:
+    """θ as our critic sees it: (cos θ, sin θ), continuous across ±π."""
+    return heading_features(theta, "unit")
+
+
+HEAD_FEATURES: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {"angle": angle_heading, "unit": unit_heading}
+"""What the update feeds the critic for θ under each heading encoding (`UpdatePath.head_features`)."""
 
 
 def assemble_action(

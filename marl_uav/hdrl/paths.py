@@ -41,7 +41,7 @@ from torch import nn
 from agents.learned import Exploration
 from marl_uav.hdrl.config import TrainConfig
 from marl_uav.hdrl.context import Decision, UpdateContext, UpdateInputs, UpdatePath
-from marl_uav.hdrl.critics import HEADING_DIMS, heading_features, soft_update
+from marl_uav.hdrl.critics import soft_update
 from marl_uav.hdrl.qvalues import Networks
 from marl_uav.hdrl.relax import gumbel_softmax, hard_top_k
 from marl_uav.hdrl.replay import ReplayBatch
@@ -182,23 +182,11 @@ def own_top_u_mask(ctx: UpdateContext, batch: ReplayBatch, zx_logits: torch.Tens
     return stored_mask(ctx, batch, zx_logits, gx)
 
 
-def angle_heading(theta: torch.Tensor) -> torch.Tensor:
-    """θ as the paper's critic sees it: the angle itself."""
-    return theta
-
-
-def unit_heading(theta: torch.Tensor) -> torch.Tensor:
-    """θ as our critic sees it: (cos θ, sin θ), continuous across ±π."""
-    return heading_features(theta, "unit")
-
-
 PATHS: dict[str, UpdatePath] = {
     "paper": UpdatePath(
         name="paper",
         relaxation="softmax",
         heading_encoding="angle",
-        heading_dim=HEADING_DIMS["angle"],
-        head_features=angle_heading,
         residual_heading=False,
         bootstrap="one_step",
         critic_input=observation_critic_input,
@@ -212,8 +200,6 @@ PATHS: dict[str, UpdatePath] = {
         name="ours",
         relaxation="relaxed_topk",
         heading_encoding="unit",
-        heading_dim=HEADING_DIMS["unit"],
-        head_features=unit_heading,
         residual_heading=True,
         bootstrap="period",
         critic_input=extended_critic_input,
